@@ -1,0 +1,65 @@
+# vid2cad-fg default configuration. Precedence: this file < --config FILE < --set key=value.
+# Every key is documented where it is defined; unknown keys in a user file are an error.
+
+solver:
+  method: fg                 # fg: the GTSAM factor graph of this project
+  centre_term: ray           # ray: point-to-ray distance (the paper's kappa/beta terms with the
+                             #   auxiliaries eliminated in closed form; fast, the default)
+                             # paper: explicit per-frame kappa_i, beta_i variables (faithful mode)
+                             # reprojection: built-in TriangulationFactorCal3_S2 on the centres
+  use_box_term: true         # l_sb: CAD vertex-set box reprojection (paper a1/a3)
+  use_scale_prior: true      # l_s: scale from recognition (paper a2/a3)
+  use_symmetry: true         # symmetry-aware rotation term (paper a4)
+  image_units: normalized    # pixel residuals divided by image width/height (normalized: the
+                             #   detection-API convention the paper's weights were tuned in) or
+                             #   kept in pixels
+  max_iterations: 100        # Levenberg-Marquardt iteration cap -> status max-iterations
+  relative_error_tol: 1.0e-7 # LM stops when the relative cost decrease is below this
+  absolute_error_tol: 1.0e-9 # ... or the absolute decrease is below this
+  lambda_initial: 1.0e-3     # LM initial damping
+  min_depth: 0.1             # metres: the paper's hard bound beta_i > 0.1 m
+  near_clip: 0.05            # metres: box-term vertices nearer than this are projected at this
+                             #   depth, so a partly-behind object gives a finite residual
+  workers: 0                 # processes for solving objects in parallel; 0 = one per core
+  parallel_min_frames: 1200  # below this many detections in total, solve in-process (a pool
+                             #   costs more than it saves on small videos)
+  covariance: false          # also report marginal covariances of (R, t, s)
+
+weights:                     # the paper's a_* (Sec. 5, grid-searched on Scan2CAD train)
+  t: 20.0                    # a_t, translation term (metres)
+  kappa: 3.0                 # a_kappa, centre term (image units)
+  R: 0.1                     # a_R, rotation term (Frobenius norm)
+  sb: 3.0                    # a_sb, box term (image units, per side)
+  s: 1.0                     # a_s, scale prior (scale units); the paper gives no value
+
+robust:                      # Huber thresholds, in the units of each term; a small threshold
+                             # behaves like the paper's L1 norm
+  t: 0.01                    # metres
+  kappa: 0.002               # image units (normalized: ~2.5 px at 1296 px width)
+  R: 0.3                     # Frobenius (~12 degrees); larger errors (flips) count linearly
+  sb: 0.004                  # image units
+  s: 0.02                    # scale units
+
+cad:
+  vertex_count: 64           # convex-hull vertices kept for box reprojection (deterministic
+                             #   farthest-point subsampling)
+
+modal:
+  border_margin: 2.0         # pixels: a modal box side this close to the image border is
+                             #   truncated there and carries no information
+
+degenerate:
+  min_parallax_deg: 2.0      # below this largest angle between centre rays: no triangulation
+  min_baseline: 0.02         # metres: camera centres spread less than this -> static camera
+
+association:
+  mode: given                # given: group detections by track_id
+
+cad_vote:
+  use_shape_code: true       # vote with the nearest cad_models[].code to each shape_code
+                             #   when codes are present, else with cad_id
+
+eval:
+  t_threshold: 0.20          # metres
+  r_threshold: 20.0          # degrees
+  s_threshold: 0.20          # fraction

@@ -1,0 +1,65 @@
+"""The Scan2CAD errors against a real peer: ROCA's own evaluator's 778 correct pairs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vid2cad_fg.eval import aggregate, benchmark_class, evaluate, object_errors
+from vid2cad_fg.geometry import normalize_symmetry
+from vid2cad_fg.io.types import ObjectPose, Scene
+
+DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
+ROCA = DATA / "roca" / "roca_eval_output.json"
+
+
+def _pose(d: dict, sym: str | None = None) -> ObjectPose:
+    catid = str(d["catid_cad"]).zfill(8)  # ROCA writes synsets as integers
+    return ObjectPose(cls=benchmark_class(catid), t=np.array(d["t"], float),
+                      q=np.array(d["q"], float), s=np.array(d["s"], float),
+                      symmetry=normalize_symmetry(sym) or "none",
+                      cad_id=f"{catid}/{d['id_cad']}")
+
+
+@pytest.fixture(scope="module")
+def roca() -> dict:
+    if not ROCA.is_file():
+        pytest.skip(f"real data not found at {ROCA}")
+    return json.loads(ROCA.read_text())
+
+
+def _pairs(roca: dict):
+    for scene, objects in roca.items():
+        for o in objects:
+            if o["match"] is not None:
+                label = o["match"]["label"]
+                yield scene, o, _pose(o), _pose(label, label["sym"])
+
+
+def test_roca_matched_pairs_pass(roca):
+    pairs = list(_pairs(roca))
+    assert len(pairs) == 778
+    for scene, _, pred, gt in pairs:
+        t, r, s = object_errors(pred, gt)
+        assert pred.cls == gt.cls
+        assert t <= 0.20 and r <= 20.0 and s <= 0.20, (scene, pred.cad_id, t, r, s)
+
+
+def test_roca_scenes_evaluate(roca):
+    """With GT restricted to ROCA's matched labels, greedy matching finds all 778 again."""
+    results = []
+    for scene, objects in roca.items():
+        gts = {o["match"]["index"]: _pose(o["match"]["label"], o["match"]["label"]["sym"])
+               for o in objects if o["match"] is not None}
+        preds = [_pose(o) for o in objects]
+        results.append(evaluate(Scene([gts[k] for k in sorted(gts)], scene=scene),
+                                Scene(preds, scene=scene)))
+    total = aggregate(results)
+    assert sum(total.n_gt.values()) == 778
+    assert total.global_average() == 1.0
+    assert set(total.per_class()) == {
+        "bathtub", "bookshelf", "cabinet", "chair", "display", "sofa", "table", "trashbin",
+        "other"}

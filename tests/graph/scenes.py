@@ -1,0 +1,44 @@
+"""Synthetic single-object problems for the solver tests (deterministic per seed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from vid2cad_fg.config import default_config, merge
+from vid2cad_fg.io import parse_detections
+from vid2cad_fg.pipeline import build_problems
+from vid2cad_fg.synth.cads import MODELS
+from vid2cad_fg.synth.video import NoiseProfile, synth_video
+
+CAD_FOR_SYMMETRY = {sym: cad_id for cad_id, (_, sym) in MODELS.items()}
+
+
+def config(**solver) -> dict:
+    """Default config with ``solver`` keys overridden."""
+    return merge(default_config(), {"solver": solver})
+
+
+def video_problem(tmp: Path, symmetry: str, n_frames: int = 20, seed: int = 0,
+                  profile: str | NoiseProfile = "clean", doc_hook=None):
+    """(ObjectProblem, ground-truth object dict, detections doc) of one object."""
+    cad_id = CAD_FOR_SYMMETRY[symmetry]
+    det, scene = synth_video(tmp, seed=seed, n_objects=1, n_frames=n_frames, profile=profile,
+                             cad_ids=[cad_id])
+    if doc_hook is not None:
+        doc_hook(det)
+    ds = parse_detections(det, file="synthetic.json", base_dir=tmp)
+    (problem,) = build_problems(ds, default_config())
+    return problem, scene["objects"][0], det
+
+
+def errors(result, gt: dict) -> tuple[float, float, float]:
+    """(metres, degrees, scale fraction) errors of an ObjectResult against a scene object."""
+    from vid2cad_fg.geometry import quat_to_matrix, symmetric_rotation_error
+
+    t_err = float(np.linalg.norm(result.t - np.asarray(gt["t"])))
+    r_err = np.degrees(symmetric_rotation_error(result.R, quat_to_matrix(gt["q"]),
+                                                gt["symmetry"]))
+    s_err = float(abs(np.mean(result.s / np.asarray(gt["s"])) - 1.0))
+    return t_err, float(r_err), s_err

@@ -1,0 +1,118 @@
+"""read_json / write_json_atomic."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vid2cad_fg.errors import InputError
+from vid2cad_fg.io import read_json, write_json_atomic
+
+
+def test_write_then_read(tmp_path: Path) -> None:
+    obj = {"a": [1, 2.5, None, True], "b": {"c": "é"}}
+    out = write_json_atomic(tmp_path / "x.json", obj)
+    assert out == tmp_path / "x.json"
+    assert read_json(out) == obj
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]
+
+
+def test_numpy_is_converted(tmp_path: Path) -> None:
+    obj = {"m": np.eye(2), "i": np.int32(3), "f": np.float32(0.5), "b": np.bool_(True),
+           "v": [np.float64(1.25), np.arange(2)]}
+    back = read_json(write_json_atomic(tmp_path / "n.json", obj))
+    assert back == {"m": [[1.0, 0.0], [0.0, 1.0]], "i": 3, "f": 0.5, "b": True,
+                    "v": [1.25, [0, 1]]}
+
+
+def test_full_float_precision(tmp_path: Path) -> None:
+    values = np.random.default_rng(1).normal(size=50) * 10.0 ** np.arange(-25, 25)
+    values = np.append(values, [0.1, 1 / 3, 2**-1074, 1.7976931348623157e308])
+    back = read_json(write_json_atomic(tmp_path / "f.json", {"v": values}))["v"]
+    np.testing.assert_array_equal(np.array(back), values)  # bit-exact
+
+
+def test_overwrites_existing_file(tmp_path: Path) -> None:
+    path = tmp_path / "x.json"
+    path.write_text("old")
+    write_json_atomic(path, {"new": 1})
+    assert read_json(path) == {"new": 1}
+
+
+@pytest.mark.parametrize("bad", [{"x": object()}, {"x": {1, 2}}, {"x": float("nan")},
+                                 {"x": np.array([np.inf])}])
+def test_failed_serialisation_leaves_nothing(tmp_path: Path, bad: dict) -> None:
+    path = tmp_path / "out.json"
+    with pytest.raises((TypeError, ValueError)):
+        write_json_atomic(path, bad)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_serialisation_keeps_the_old_file(tmp_path: Path) -> None:
+    path = tmp_path / "out.json"
+    path.write_text('{"old": 1}')
+    with pytest.raises(TypeError):
+        write_json_atomic(path, {"x": object()})
+    assert read_json(path) == {"old": 1}
+    assert list(tmp_path.iterdir()) == [path]
+
+
+def test_failed_replace_removes_the_temp_file(tmp_path: Path, monkeypatch) -> None:
+    def broken_replace(src, dst):
+        raise OSError("disk on fire")
+
+    monkeypatch.setattr(os, "replace", broken_replace)
+    with pytest.raises(OSError, match="disk on fire"):
+        write_json_atomic(tmp_path / "out.json", {"a": 1})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_write_removes_the_temp_file(tmp_path: Path, monkeypatch) -> None:
+    def broken_fsync(fd):
+        raise OSError("fsync failed")
+
+    monkeypatch.setattr(os, "fsync", broken_fsync)
+    with pytest.raises(OSError, match="fsync failed"):
+        write_json_atomic(tmp_path / "out.json", {"a": 1})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_missing_directory_raises(tmp_path: Path) -> None:
+    with pytest.raises(OSError):
+        write_json_atomic(tmp_path / "nope" / "x.json", {})
+
+
+def test_file_mode_follows_umask(tmp_path: Path) -> None:
+    old = os.umask(0o022)
+    try:
+        path = write_json_atomic(tmp_path / "m.json", {})
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644
+
+
+@pytest.mark.parametrize("text", ["", "{", "{'a': 1}", "[1,]", "nul"])
+def test_read_json_not_json(tmp_path: Path, text: str) -> None:
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    with pytest.raises(InputError) as exc:
+        read_json(path)
+    assert str(exc.value).startswith(f"{path}: $: expected a JSON document, got ")
+    assert exc.value.path == "$"
+
+
+def test_read_json_unreadable(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match=r"\$: expected a JSON document"):
+        read_json(tmp_path / "missing.json")
+    with pytest.raises(InputError, match=r"\$: expected a JSON document"):
+        read_json(tmp_path)  # a directory
+
+
+def test_read_json_reads_utf8(tmp_path: Path) -> None:
+    path = tmp_path / "u.json"
+    path.write_bytes(json.dumps({"class": "Stuhl-ä"}, ensure_ascii=False).encode("utf-8"))
+    assert read_json(path) == {"class": "Stuhl-ä"}

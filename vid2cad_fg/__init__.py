@@ -1,0 +1,10 @@
+"""vid2cad-fg: posed RGB video + per-frame detections -> one consistent 9-DoF CAD scene."""
+
+import logging
+
+from .errors import CadError, ConfigError, InputError, SolverError, Vid2CadError
+
+__version__ = "0.1.0"
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+__all__ = ["Vid2CadError", "InputError", "ConfigError", "CadError", "SolverError", "__version__"]

@@ -1,0 +1,157 @@
+"""``vid2cad-fg``: a thin command line over the library.
+
+Known errors (:class:`~vid2cad_fg.errors.Vid2CadError`) become one line on stderr and exit
+status 2; outputs are written atomically, so a failed run leaves no partial file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import Vid2CadError
+
+EXIT_USAGE = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every sub-command."""
+    parser = argparse.ArgumentParser(prog="vid2cad-fg", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"vid2cad-fg {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_solve(sub)
+    _add_eval(sub)
+    _add_synth(sub)
+    return parser
+
+
+def _add_solve(sub) -> None:
+    p = sub.add_parser("solve", help="solve every object of a detections.json")
+    p.add_argument("detections", type=Path, help="detections.json (FORMATS.md)")
+    p.add_argument("-o", "--output", type=Path, default=Path("alignments.json"),
+                   help="alignments.json to write (default: ./alignments.json)")
+    p.add_argument("--association", choices=["given"], default="given",
+                   help="given: group detections by track_id")
+    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key, e.g. solver.centre_term=paper (repeatable)")
+    p.add_argument("--covariance", action="store_true",
+                   help="add the marginal covariance of (R, t, s) to every object")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    p.set_defaults(func=cmd_solve)
+
+
+def _add_eval(sub) -> None:
+    p = sub.add_parser("eval", help="Scan2CAD accuracy of alignments against ground truth")
+    p.add_argument("--gt", type=Path, help="scene.json (or a Scan2CAD annotation entry)")
+    p.add_argument("--pred", type=Path, help="alignments.json")
+    p.add_argument("--gt-dir", type=Path, help="folder of <scene>.json ground truth files")
+    p.add_argument("--pred-dir", type=Path, help="folder of <scene>.json predictions")
+    p.add_argument("--json", type=Path, help="also write the result as JSON here")
+    p.set_defaults(func=cmd_eval)
+
+
+def _add_synth(sub) -> None:
+    p = sub.add_parser("synth", help="write a synthetic video: detections.json + scene.json")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--profile", default="noisy", help="noise profile: clean, noisy, outliers")
+    p.add_argument("--objects", type=int, default=5, help="objects in the room (1-100)")
+    p.add_argument("--frames", type=int, default=40, help="frames in the video (1-5000)")
+    p.set_defaults(func=cmd_synth)
+
+
+def cmd_solve(args: argparse.Namespace) -> int:
+    """Load, solve, write alignments.json atomically, print a summary."""
+    from .config import load_config
+    from .io import load_detections, write_json_atomic
+    from .pipeline import solve
+
+    overrides = list(args.overrides) + [f"association.mode={args.association}"]
+    if args.covariance:
+        overrides.append("solver.covariance=true")
+    cfg = load_config(args.config, overrides)
+    detections = load_detections(args.detections)
+    result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
+    write_json_atomic(args.output, result.to_json())
+    if not args.quiet:
+        _print_summary(result.objects, args.output, result.seconds)
+    return 0
+
+
+def _print_summary(objects: list[dict], output: Path, seconds: float) -> None:
+    print(f"{'id':>3} {'class':<12} {'frames':>6} {'iters':>5} {'cost':>10}  status")
+    for o in objects:
+        print(f"{o['id']:>3} {o['class']:<12} {o['n_frames']:>6} {o['iterations']:>5} "
+              f"{o['cost']:>10.3f}  {o['status']}")
+    print(f"wrote {len(objects)} objects to {output} ({seconds:.3f} s)")
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    """Scan2CAD accuracy of one scene or of two folders of scenes."""
+    from .eval import evaluate, evaluate_dirs
+    from .io import load_scene, write_json_atomic
+
+    if args.gt_dir or args.pred_dir:
+        if not (args.gt_dir and args.pred_dir):
+            raise _usage("--gt-dir and --pred-dir go together")
+        result = evaluate_dirs(args.gt_dir, args.pred_dir, load_scene)
+    elif args.gt and args.pred:
+        result = evaluate(load_gt(args.gt), load_scene(args.pred))
+    else:
+        raise _usage("give --gt and --pred, or --gt-dir and --pred-dir")
+    print(result.format_table())
+    if args.json:
+        write_json_atomic(args.json, result.to_json())
+    return 0
+
+
+def load_gt(path: Path):
+    """A scene.json, or a Scan2CAD ``full_annotations.json`` entry (told apart by its keys)."""
+    from .io import load_scene, read_json
+    from .io.scan2cad import load_scan2cad_entry
+
+    doc = read_json(path)
+    if isinstance(doc, dict) and "aligned_models" in doc:
+        return load_scan2cad_entry(path)
+    return load_scene(path)
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    """Write a synthetic video and its ground truth."""
+    from .io import write_json_atomic
+    from .synth.video import PROFILES, synth_video
+
+    if args.profile not in PROFILES:
+        raise _usage(f"--profile must be one of {', '.join(PROFILES)}, got '{args.profile}'")
+    if not (1 <= args.objects <= 100 and 1 <= args.frames <= 5000):
+        raise _usage("--objects must be in 1-100 and --frames in 1-5000")
+    det, scene = synth_video(args.out, seed=args.seed, n_objects=args.objects,
+                             n_frames=args.frames, profile=args.profile)
+    write_json_atomic(args.out / "detections.json", det)
+    write_json_atomic(args.out / "scene.json", scene)
+    print(f"wrote {args.out / 'detections.json'} and {args.out / 'scene.json'}")
+    return 0
+
+
+def _usage(message: str) -> Vid2CadError:
+    return Vid2CadError(message)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except Vid2CadError as exc:
+        print(f"vid2cad-fg: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("vid2cad-fg: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""Configuration: packaged defaults < a user file < ``key=value`` overrides.
+
+The defaults live in ``configs/default.yaml`` (installed as ``vid2cad_fg.configs``), each key
+commented where it is defined.
+"""
+
+from __future__ import annotations
+
+import copy
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+
+
+def default_config() -> dict[str, Any]:
+    """The packaged defaults as a fresh nested dict."""
+    return yaml.safe_load(default_config_path().read_text())
+
+
+def default_config_path() -> Path:
+    """Path of ``configs/default.yaml``: the source tree's, else the installed copy."""
+    source = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
+    if source.is_file():
+        return source
+    return Path(str(resources.files("vid2cad_fg.configs").joinpath("default.yaml")))
+
+
+def merge(base: dict, override: dict, where: str = "") -> dict:
+    """Recursively merge ``override`` into a copy of ``base``; unknown keys raise ConfigError."""
+    out = copy.deepcopy(base)
+    for key, value in (override or {}).items():
+        name = f"{where}{key}"
+        if key not in out:
+            raise ConfigError(f"unknown config key '{name}'")
+        if isinstance(out[key], dict):
+            if not isinstance(value, dict):
+                raise ConfigError(f"config key '{name}' must be a mapping")
+            out[key] = merge(out[key], value, name + ".")
+        else:
+            out[key] = _coerce(name, out[key], value)
+    return out
+
+
+def _coerce(name: str, default: Any, value: Any) -> Any:
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"config key '{name}' must be true or false, got {value!r}")
+    if isinstance(default, (int, float)) and not isinstance(default, bool):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"config key '{name}' must be a number, got {value!r}")
+        return type(default)(value) if isinstance(default, float) else value
+    if isinstance(default, str) and not isinstance(value, str):
+        raise ConfigError(f"config key '{name}' must be a string, got {value!r}")
+    return value
+
+
+def parse_override(item: str) -> dict:
+    """``"solver.max_iterations=50"`` -> ``{"solver": {"max_iterations": 50}}`` (YAML value)."""
+    if "=" not in item:
+        raise ConfigError(f"--set expects key=value, got '{item}'")
+    key, raw = item.split("=", 1)
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        value = raw
+    out: dict = {}
+    node = out
+    parts = key.strip().split(".")
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+    node[parts[-1]] = value
+    return out
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> dict:
+    """Resolve the configuration: defaults, then the YAML file at ``path``, then overrides."""
+    cfg = default_config()
+    if path is not None:
+        try:
+            user = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(f"{path}: cannot read config: {exc}".splitlines()[0]) from None
+        if not isinstance(user, dict):
+            raise ConfigError(f"{path}: expected a mapping at the top level")
+        cfg = merge(cfg, user)
+    for item in overrides or []:
+        cfg = merge(cfg, parse_override(item))
+    return cfg

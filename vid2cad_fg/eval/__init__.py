@@ -1,0 +1,25 @@
+"""Evaluation of CAD alignments (Scan2CAD accuracy)."""
+
+from .scan2cad import (
+    BENCHMARK_CLASSES,
+    SYNSET_TO_CLASS,
+    EvalResult,
+    ObjectRecord,
+    aggregate,
+    benchmark_class,
+    evaluate,
+    evaluate_dirs,
+    object_errors,
+)
+
+__all__ = [
+    "BENCHMARK_CLASSES",
+    "SYNSET_TO_CLASS",
+    "EvalResult",
+    "ObjectRecord",
+    "aggregate",
+    "benchmark_class",
+    "evaluate",
+    "evaluate_dirs",
+    "object_errors",
+]

@@ -1,0 +1,68 @@
+"""Per-frame rotation term ``l_R = || R_i - E_R R ||_F`` (paper eq. 5), symmetry-aware.
+
+For ``rot2``/``rot4`` the residual of each frame is taken at the symmetric copy ``R Ry(2 pi k/n)``
+closest to the prediction; for ``inf`` it is ``sqrt(2) (E_R R e_y - R_i e_y)``, whose squared
+norm equals ``min_theta || R_i - E_R R Ry(theta) ||_F^2`` exactly.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from ...geometry import skew, symmetry_rotations
+from .base import ROT, custom_factor, robust_noise
+
+E_Y = np.array([0.0, 1.0, 0.0])
+
+
+def rows_per_frame(symmetry: str) -> int:
+    """Residual rows one frame contributes: 3 for ``inf``, else the 9 matrix entries."""
+    return 3 if symmetry == "inf" else 9
+
+
+def rotation_residual(R: np.ndarray, E_R: np.ndarray, R_pred: np.ndarray,
+                      symmetry: str) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked residual of all frames and its Jacobian w.r.t. a right perturbation of R.
+
+    Args:
+        R: (3, 3) CAD -> world rotation.
+        E_R: (N, 3, 3) world -> camera rotations.
+        R_pred: (N, 3, 3) predicted CAD -> camera rotations.
+        symmetry: ``none``, ``rot2``, ``rot4`` or ``inf``.
+
+    Returns:
+        r: (N * rows,) residual, frame-major; rows = :func:`rows_per_frame`.
+        J: (N * rows, 3) derivative for ``R -> R Exp(w)``.
+    """
+    B = E_R @ R                                              # (N, 3, 3)
+    if symmetry == "inf":
+        r = np.sqrt(2.0) * (B[:, :, 1] - R_pred[:, :, 1])    # (N, 3)
+        J = -np.sqrt(2.0) * B @ skew(E_Y)                    # (N, 3, 3)
+        return r.reshape(-1), J.reshape(-1, 3)
+    S = _closest_copies(B, R_pred, symmetry)                 # (N, 3, 3)
+    r = np.swapaxes(B @ S - R_pred, 1, 2)                    # row j = column j of the matrix
+    J = -B[:, None] @ skew(np.swapaxes(S, 1, 2))             # (N, 3 cols, 3, 3)
+    return r.reshape(-1), J.reshape(-1, 3)
+
+
+def _closest_copies(B: np.ndarray, R_pred: np.ndarray, symmetry: str) -> np.ndarray:
+    """(N, 3, 3) the symmetry rotation S_k minimising ||B S_k - R_pred||_F per frame."""
+    copies = symmetry_rotations(symmetry)                    # (n, 3, 3)
+    # ||B S - A||^2 = 6 - 2 tr(A^T B S): maximise the trace.
+    M = np.einsum("nji,njk->nik", R_pred, B)                 # A^T B, (N, 3, 3)
+    traces = np.einsum("nik,cki->nc", M, copies)             # tr(A^T B S_c), (N, n)
+    return copies[np.argmax(traces, axis=1)]
+
+
+def rotation_factor(E_R: np.ndarray, R_pred: np.ndarray, symmetry: str, weight: float,
+                    threshold: float) -> gtsam.CustomFactor:
+    """Stacked robust rotation factor on the :data:`ROT` key for N frames ((N,3,3) inputs)."""
+    rows = rows_per_frame(symmetry) * len(E_R)
+    noise = robust_noise(weight, threshold, np.ones(rows))
+
+    def residual(values: gtsam.Values):
+        r, J = rotation_residual(values.atRot3(ROT).matrix(), E_R, R_pred, symmetry)
+        return r, [J]
+
+    return custom_factor(noise, [ROT], [3], residual, "rotation factor")

@@ -1,0 +1,83 @@
+"""One object's optimisation problem as plain arrays (picklable, solver-independent)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..io.types import Camera, Detection
+
+
+@dataclass
+class ObjectProblem:
+    """Everything the factor graph of one object needs.
+
+    Attributes:
+        frames: (N,) frame ``index`` values of the detections.
+        K: (N, 3, 3) intrinsics. T_cw: (N, 4, 4) world -> camera.
+        size: (N, 2) image width, height in pixels.
+        boxes: (N, 4) detected boxes, pixels. centres: (N, 2) predicted centres, pixels.
+        scores: (N,) detection scores.
+        rotations: (N, 3, 3) CAD -> camera predictions (identity where absent).
+        has_rotation: (N,) bool. scales: (N, 3) predictions (NaN where absent).
+        verts: (M, 3) CAD vertex set relative to the CAD box centre.
+        box_centre: (3,) the CAD's box centre in its canonical frame.
+        box_kind: ``amodal`` or ``modal``.
+    """
+
+    cls: str
+    symmetry: str
+    frames: np.ndarray
+    K: np.ndarray
+    T_cw: np.ndarray
+    size: np.ndarray
+    boxes: np.ndarray
+    centres: np.ndarray
+    scores: np.ndarray
+    rotations: np.ndarray
+    has_rotation: np.ndarray
+    scales: np.ndarray
+    verts: np.ndarray
+    box_centre: np.ndarray
+    box_kind: str = "amodal"
+    cad_id: str | None = None
+    track_ids: list = field(default_factory=list)
+
+    @property
+    def n(self) -> int:
+        """Number of detections (frames) of the object."""
+        return len(self.frames)
+
+    @property
+    def has_scale(self) -> np.ndarray:
+        """(N,) bool: frames with a predicted scale."""
+        return np.all(np.isfinite(self.scales), axis=1)
+
+
+def build_problem(observations: list[tuple[int, Camera, Detection]], cls: str, symmetry: str,
+                  verts: np.ndarray, box_centre: np.ndarray, box_kind: str,
+                  cad_id: str | None = None, track_ids: list | None = None) -> ObjectProblem:
+    """Stack ``(frame index, camera, detection)`` triples of one object into arrays.
+
+    ``verts`` (M, 3) are CAD vertices in the canonical frame; they are re-centred on
+    ``box_centre`` (3,) here.
+    """
+    dets = [d for _, _, d in observations]
+    cams = [c for _, c, _ in observations]
+    return ObjectProblem(
+        cls=cls, symmetry=symmetry, box_kind=box_kind, cad_id=cad_id,
+        track_ids=list(track_ids or []),
+        frames=np.array([f for f, _, _ in observations], dtype=int),
+        K=np.stack([c.K for c in cams]),
+        T_cw=np.stack([c.world_to_camera for c in cams]),
+        size=np.array([[c.width, c.height] for c in cams], dtype=float),
+        boxes=np.stack([d.box for d in dets]),
+        centres=np.stack([d.center for d in dets]),
+        scores=np.array([d.score for d in dets], dtype=float),
+        rotations=np.stack([d.rotation if d.rotation is not None else np.eye(3) for d in dets]),
+        has_rotation=np.array([d.rotation is not None for d in dets]),
+        scales=np.stack([d.scale if d.scale is not None else np.full(3, np.nan) for d in dets]),
+        verts=np.asarray(verts, dtype=float) - np.asarray(box_centre, dtype=float),
+        box_centre=np.asarray(box_centre, dtype=float),
+    )

@@ -1,0 +1,206 @@
+"""Build and solve the factor graph of one object (paper eq. 10 with robust noise).
+
+Variables: R (Rot3, CAD -> world), the box centre t (Point3), log s (Vector3), and in the
+faithful ``paper`` mode the per-frame kappa_i (Vector2) and u_i (Vector1, beta_i = 0.1 + e^u).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from ..errors import SolverError
+from ..geometry import matrix_to_quat, skew
+from .factors.base import CENTRE, LOGSCALE, ROT, beta_key, kappa_key
+from .factors.box import box_factor, box_mask
+from .factors.centre import centre_rays, paper_centre_factors, ray_factor, reprojection_factors
+from .factors.rotation import rotation_factor
+from .factors.scale import scale_factor
+from .init import box_depth_centre, geometry_status, init_rotation, init_scale, triangulate
+from .problem import ObjectProblem
+
+log = logging.getLogger(__name__)
+
+# Weak priors that keep an unobserved direction (no rotation predictions, no scale, ...)
+# from making the linear system singular; far too weak to move a constrained solution.
+WEAK_SIGMAS = {"rot": 1e3, "centre": 1e4, "logscale": 1e2}
+
+
+@dataclass
+class ObjectResult:
+    """Solution of one object.
+
+    Attributes:
+        R: (3, 3) CAD -> world. centre: (3,) world box centre. s: (3,) scale.
+        t: (3,) world position of the CAD origin, ``centre - R diag(s) c``. q: (4,) wxyz.
+        status: ``converged``, ``max-iterations`` or a named degenerate case.
+        covariance: (9, 9) of (rotation [rad, CAD frame], t [m], s), or None.
+    """
+
+    R: np.ndarray
+    centre: np.ndarray
+    s: np.ndarray
+    t: np.ndarray
+    q: np.ndarray
+    status: str
+    cost: float
+    initial_cost: float
+    iterations: int
+    covariance: np.ndarray | None = None
+
+
+def solve_object(problem: ObjectProblem, cfg: dict) -> ObjectResult:
+    """Initialise from the data, build the graph, run Levenberg-Marquardt."""
+    sol = cfg["solver"]
+    symmetry = problem.symmetry if sol["use_symmetry"] else "none"
+    origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
+    degenerate, values = initial_values(problem, cfg, origins, dirs, symmetry)
+    graph = build_graph(problem, cfg, origins, dirs, symmetry)
+    initial_cost = graph.error(values)
+    try:
+        values, iterations = _optimize(graph, values, sol)
+    except (SolverError, RuntimeError) as exc:
+        log.warning("object %s: %s", problem.cls, exc)
+        return _result(problem, values, "numerical-failure", initial_cost, initial_cost, 0, None)
+    status = degenerate or ("max-iterations" if iterations >= sol["max_iterations"]
+                            else "converged")
+    if status == "converged" and _behind_every_camera(problem, values.atPoint3(CENTRE), sol):
+        status = "behind-cameras"
+    cov = _covariance(graph, values, problem) if sol["covariance"] else None
+    return _result(problem, values, status, graph.error(values), initial_cost, iterations, cov)
+
+
+def initial_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
+                   symmetry: str) -> tuple[str | None, gtsam.Values]:
+    """Degenerate-case name (or None) and the initial Values of every variable."""
+    sol, deg = cfg["solver"], cfg["degenerate"]
+    status = geometry_status(origins, dirs, deg["min_baseline"], deg["min_parallax_deg"])
+    R0 = init_rotation(problem, symmetry)
+    s_guess = (np.median(problem.scales[problem.has_scale], axis=0)
+               if problem.has_scale.any() else np.ones(3))
+    t0 = None
+    if status is None:
+        t0 = triangulate(origins, dirs)
+        if _behind_every_camera(problem, t0, sol):
+            status = "behind-cameras"
+    if status is not None:
+        t0 = box_depth_centre(problem, origins, dirs, s_guess)
+    s0 = init_scale(problem, R0, t0, sol["near_clip"])
+    values = gtsam.Values()
+    values.insert(ROT, gtsam.Rot3(R0))
+    values.insert(CENTRE, np.asarray(t0, dtype=float))
+    values.insert(LOGSCALE, np.log(s0))
+    if sol["centre_term"] == "paper":
+        _insert_auxiliaries(values, problem, t0, sol["min_depth"])
+    return status, values
+
+
+def _insert_auxiliaries(values: gtsam.Values, problem: ObjectProblem, t0: np.ndarray,
+                        min_depth: float) -> None:
+    depth = problem.T_cw[:, 2, :3] @ t0 + problem.T_cw[:, 2, 3]
+    for i in range(problem.n):
+        values.insert(kappa_key(i), problem.centres[i].astype(float))
+        values.insert(beta_key(i), np.array([np.log(max(depth[i] - min_depth, 1e-2))]))
+
+
+def build_graph(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
+                symmetry: str) -> gtsam.NonlinearFactorGraph:
+    """The object's NonlinearFactorGraph with every enabled term."""
+    sol, w, rb = cfg["solver"], cfg["weights"], cfg["robust"]
+    units = _unit_scale(problem, sol["image_units"])            # (N, 2)
+    graph = gtsam.NonlinearFactorGraph()
+    for factor in _centre_factors(problem, cfg, origins, dirs, units):
+        graph.add(factor)
+    if problem.has_rotation.any():
+        has = problem.has_rotation
+        graph.add(rotation_factor(problem.T_cw[has, :3, :3], problem.rotations[has], symmetry,
+                                  w["R"], rb["R"]))
+    if sol["use_box_term"]:
+        mask = box_mask(problem.boxes, problem.size[:, 0], problem.size[:, 1], problem.box_kind,
+                        cfg["modal"]["border_margin"])
+        graph.add(box_factor(problem.verts, problem.K, problem.T_cw, problem.boxes, mask,
+                             sol["near_clip"], w["sb"], rb["sb"], np.tile(units, (1, 2))))
+    if sol["use_scale_prior"] and problem.has_scale.any():
+        graph.add(scale_factor(problem.scales[problem.has_scale], w["s"], rb["s"]))
+    _add_weak_priors(graph)
+    return graph
+
+
+def _centre_factors(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
+                    units: np.ndarray) -> list:
+    sol, w, rb = cfg["solver"], cfg["weights"], cfg["robust"]
+    mode = sol["centre_term"]
+    if mode == "ray":
+        return [ray_factor(origins, dirs, sol["min_depth"], w["t"], rb["t"])]
+    if mode == "paper":
+        return paper_centre_factors(problem.K, problem.T_cw, problem.centres, cfg, units)
+    if mode == "reprojection":
+        return reprojection_factors(problem.K, problem.T_cw, problem.centres, w["kappa"],
+                                    rb["kappa"], units)
+    raise SolverError(f"unknown solver.centre_term '{mode}' (ray, paper or reprojection)")
+
+
+def _unit_scale(problem: ObjectProblem, units: str) -> np.ndarray:
+    """(N, 2) per-axis scale of image residuals: 1 for pixels, (W, H) for normalized."""
+    if units == "pixels":
+        return np.ones((problem.n, 2))
+    if units == "normalized":
+        return problem.size.copy()
+    raise SolverError(f"unknown solver.image_units '{units}' (pixels or normalized)")
+
+
+def _add_weak_priors(graph: gtsam.NonlinearFactorGraph) -> None:
+    iso = gtsam.noiseModel.Isotropic.Sigma
+    graph.add(gtsam.PriorFactorRot3(ROT, gtsam.Rot3(), iso(3, WEAK_SIGMAS["rot"])))
+    graph.add(gtsam.PriorFactorPoint3(CENTRE, np.zeros(3), iso(3, WEAK_SIGMAS["centre"])))
+    graph.add(gtsam.PriorFactorVector(LOGSCALE, np.zeros(3), iso(3, WEAK_SIGMAS["logscale"])))
+
+
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+              sol: dict) -> tuple[gtsam.Values, int]:
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(int(sol["max_iterations"]))
+    params.setRelativeErrorTol(float(sol["relative_error_tol"]))
+    params.setAbsoluteErrorTol(float(sol["absolute_error_tol"]))
+    params.setlambdaInitial(float(sol["lambda_initial"]))
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    result = optimizer.optimize()
+    return result, int(optimizer.iterations())
+
+
+def _behind_every_camera(problem: ObjectProblem, centre: np.ndarray, sol: dict) -> bool:
+    depth = problem.T_cw[:, 2, :3] @ centre + problem.T_cw[:, 2, 3]
+    return bool(np.all(depth < sol["min_depth"]))
+
+
+def _result(problem: ObjectProblem, values: gtsam.Values, status: str, cost: float,
+            initial_cost: float, iterations: int, cov: np.ndarray | None) -> ObjectResult:
+    R = values.atRot3(ROT).matrix()
+    centre = values.atPoint3(CENTRE)
+    s = np.exp(values.atVector(LOGSCALE))
+    t = centre - R @ (s * problem.box_centre)
+    return ObjectResult(R=R, centre=centre, s=s, t=t, q=matrix_to_quat(R), status=status,
+                        cost=float(cost), initial_cost=float(initial_cost),
+                        iterations=iterations, covariance=cov)
+
+
+def _covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                problem: ObjectProblem) -> np.ndarray | None:
+    """(9, 9) marginal covariance of (rotation, CAD-origin t, s), first-order propagated."""
+    try:
+        marginals = gtsam.Marginals(graph, values)
+        keys = gtsam.KeyVector([ROT, CENTRE, LOGSCALE])
+        C = marginals.jointMarginalCovariance(keys).fullMatrix()
+    except RuntimeError as exc:
+        log.warning("covariance unavailable: %s", exc)
+        return None
+    R, s = values.atRot3(ROT).matrix(), np.exp(values.atVector(LOGSCALE))
+    sc = s * problem.box_centre
+    J = np.eye(9)
+    J[3:6, 0:3] = R @ skew(sc)
+    J[3:6, 6:9] = -R @ np.diag(sc)
+    J[6:9, 6:9] = np.diag(s)
+    return J @ C @ J.T

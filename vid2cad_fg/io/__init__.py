@@ -1,0 +1,36 @@
+"""Reading and writing the interchange files of FORMATS.md (detections, scene, alignments)."""
+
+from .detections import load_detections, parse_detections
+from .json_io import read_json, write_json_atomic
+from .scene import load_scene, parse_scene, scene_to_json, write_scene
+from .types import (
+    BOX_KINDS,
+    SYMMETRIES,
+    CadModelRef,
+    Camera,
+    Detection,
+    DetectionSet,
+    Frame,
+    ObjectPose,
+    Scene,
+)
+
+__all__ = [
+    "BOX_KINDS",
+    "SYMMETRIES",
+    "CadModelRef",
+    "Camera",
+    "Detection",
+    "DetectionSet",
+    "Frame",
+    "ObjectPose",
+    "Scene",
+    "load_detections",
+    "load_scene",
+    "parse_detections",
+    "parse_scene",
+    "read_json",
+    "scene_to_json",
+    "write_json_atomic",
+    "write_scene",
+]

@@ -1,0 +1,278 @@
+"""Reading JSON input and writing JSON output atomically.
+
+Output is strict JSON (no NaN / Infinity literals); floats are written with ``repr`` precision,
+so every float64 reads back bit-identical. numpy arrays and scalars are converted on the way out.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import numbers
+import os
+import uuid
+from pathlib import Path
+from typing import NoReturn
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import is_rotation, normalize_symmetry
+
+QUAT_NORM_TOL = 2e-2
+"""A quaternion is accepted when its norm is within this of 1 (then renormalised).
+
+Not 1e-3: the examples of FORMATS.md itself write quaternions rounded to two decimals
+(``[0.98, 0, 0.17, 0]`` has norm 0.9946, ``[0.99, 0.01, 0.03, -0.01]`` 0.9906), and the
+contract requires every such file to be accepted. Two-decimal rounding moves the norm by at
+most 0.01; 0.02 still rejects vectors that are no rotation (zero, ``[1, 1, 0, 0]``, ...).
+"""
+ROTATION_TOL = 1e-4
+"""A matrix is a rotation when ``R R^T = I`` and ``det R = 1`` within this."""
+
+__all__ = ["read_json", "to_jsonable", "to_jsonable_tree", "write_json_atomic"]
+
+
+def read_json(path: str | Path) -> object:
+    """Parse the JSON document at ``path``.
+
+    Raises:
+        InputError: the file cannot be read or is not JSON (path ``$``).
+    """
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except json.JSONDecodeError as exc:
+        raise InputError(path, "$", "a JSON document", f"{exc.msg} at line {exc.lineno} "
+                         f"column {exc.colno}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(path, "$", "a JSON document", f"unreadable file ({exc})") from exc
+
+
+def to_jsonable(obj: object) -> object:
+    """``json.dumps`` ``default`` hook: numpy arrays -> lists, numpy scalars -> Python scalars.
+
+    Raises:
+        TypeError: anything else that JSON cannot hold.
+    """
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"object of type {type(obj).__name__} is not JSON serialisable")
+
+
+def to_jsonable_tree(value: object) -> object:
+    """``value`` with every numpy array / scalar inside dicts, lists and tuples converted."""
+    if isinstance(value, dict):
+        return {k: to_jsonable_tree(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable_tree(v) for v in value]
+    if isinstance(value, (np.ndarray, np.generic)):
+        return to_jsonable(value)
+    return value
+
+
+def dumps(obj: object, indent: int | None = 1) -> str:
+    """Serialise ``obj`` to strict JSON text (numpy converted, NaN/inf rejected)."""
+    return json.dumps(obj, indent=indent, default=to_jsonable, allow_nan=False,
+                      ensure_ascii=False) + "\n"
+
+
+def write_json_atomic(path: str | Path, obj: object, indent: int | None = 1) -> Path:
+    """Write ``obj`` as JSON to ``path`` atomically; returns the path.
+
+    The text goes to a temporary file in the same directory, which is fsynced and then
+    ``os.replace``-d onto ``path``: readers see the old file or the whole new one, never a
+    partial one. On any failure the temporary file is removed and ``path`` is untouched.
+
+    Raises:
+        TypeError / ValueError: ``obj`` is not JSON-serialisable (or holds NaN / inf).
+        OSError: the directory is not writable.
+    """
+    path = Path(path)
+    text = dumps(obj, indent)
+    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp"
+    # O_EXCL: never clobber; mode 0666 & ~umask, like a plain open(path, "w").
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def _fsync_dir(directory: Path) -> None:
+    """Best-effort fsync of a directory so the rename itself is durable."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+# --------------------------------------------------------------------------------------------
+# Validation helpers shared by the parsers (detections.py, scene.py, scan2cad.py).
+
+
+class _Missing:
+    """Sentinel for an absent key; its repr reads well inside an InputError message."""
+
+    def __repr__(self) -> str:
+        return "nothing (key missing)"
+
+
+MISSING = _Missing()
+
+
+def key_path(base: str, key: str | int) -> str:
+    """JSON path of ``key`` below ``base``: ``frames[3]`` + ``box`` -> ``frames[3].box``."""
+    if isinstance(key, int):
+        return f"{base}[{key}]"
+    return f"{base}.{key}" if base else key
+
+
+def is_number(x: object) -> bool:
+    """True for a real number that is not a bool (JSON ``true`` is not a number)."""
+    return isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+
+
+def is_finite_number(x: object) -> bool:
+    """True for a finite real number that is not a bool."""
+    return is_number(x) and math.isfinite(float(x))
+
+
+def _as_list(value: object) -> list | None:
+    """A JSON array (list / tuple / numpy array) as a list, else None."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return list(value) if isinstance(value, (list, tuple)) else None
+
+
+class Checker:
+    """Typed access to a parsed JSON document that raises :class:`InputError` on bad values.
+
+    Every method takes the value and its JSON path and returns the value converted
+    (numpy float64 arrays for vectors and matrices).
+    """
+
+    def __init__(self, file: str | Path | None, logger: logging.Logger | None = None):
+        self.file = str(file) if file is not None else "<input>"
+        self.logger = logger or logging.getLogger(__name__)
+        self._warned: set[str] = set()
+
+    def fail(self, path: str, expected: str, got: object = None) -> NoReturn:
+        """Raise the InputError for ``path``."""
+        raise InputError(self.file, path, expected, got)
+
+    def obj(self, value: object, path: str, what: str = "an object") -> dict:
+        """A JSON object."""
+        if not isinstance(value, dict):
+            self.fail(path, what, value)
+        return value
+
+    def array(self, value: object, path: str, what: str = "a list", min_len: int = 0) -> list:
+        """A JSON array of at least ``min_len`` items."""
+        items = _as_list(value)
+        if items is None or len(items) < min_len:
+            self.fail(path, what, value)
+        return items
+
+    def string(self, value: object, path: str, what: str = "a non-empty string") -> str:
+        """A non-empty string."""
+        if not isinstance(value, str) or not value:
+            self.fail(path, what, value)
+        return value
+
+    def integer(self, value: object, path: str, minimum: int | None = None,
+                what: str = "an integer") -> int:
+        """An integer (``3.0`` counts, as in JSON Schema; ``true`` does not)."""
+        ok = is_finite_number(value) and float(value).is_integer()
+        if not ok or (minimum is not None and value < minimum):
+            self.fail(path, what, value)
+        return int(value)
+
+    def number(self, value: object, path: str, lo: float | None = None, hi: float | None = None,
+               what: str = "a finite number") -> float:
+        """A finite number in ``[lo, hi]``."""
+        ok = is_finite_number(value)
+        if not ok or (lo is not None and value < lo) or (hi is not None and value > hi):
+            self.fail(path, what, value)
+        return float(value)
+
+    def vector(self, value: object, path: str, n: int | None = None, positive: bool = False,
+               what: str | None = None) -> np.ndarray:
+        """(n,) finite (optionally positive) numbers; ``n=None``: any non-zero length."""
+        items = _as_list(value)
+        ok = items is not None and (len(items) == n if n else len(items) > 0)
+        ok = ok and all(is_finite_number(x) and (not positive or x > 0) for x in items)
+        if not ok:
+            kind = "positive finite numbers" if positive else "finite numbers"
+            default = f"a list of {n} {kind}" if n else f"a non-empty list of {kind}"
+            self.fail(path, what or default, value)
+        return np.asarray(items, dtype=float)
+
+    def matrix(self, value: object, path: str, rows: int, cols: int,
+               what: str | None = None) -> np.ndarray:
+        """(rows, cols) finite numbers given as a list of row lists."""
+        items = _as_list(value)
+        ok = items is not None and len(items) == rows
+        ok = ok and all((r := _as_list(row)) is not None and len(r) == cols
+                        and all(is_finite_number(x) for x in r) for row in items)
+        if not ok:
+            self.fail(path, what or f"a {rows}x{cols} matrix of finite numbers", value)
+        return np.asarray([_as_list(row) for row in items], dtype=float)
+
+    def rotation(self, value: object, path: str) -> np.ndarray:
+        """(4,) unit quaternion ``[w, x, y, z]`` (renormalised) or (3, 3) rotation matrix.
+
+        The shape says which; a quaternion must have norm within 1e-3 of 1, a matrix must be
+        a proper rotation within 1e-4 (:func:`geometry.is_rotation`).
+        """
+        expected = "a unit quaternion [w, x, y, z] or a 3x3 rotation matrix"
+        items = _as_list(value)
+        if items is not None and len(items) == 4 and all(is_finite_number(x) for x in items):
+            q = np.asarray(items, dtype=float)
+            norm = float(np.linalg.norm(q))
+            if abs(norm - 1.0) > QUAT_NORM_TOL:
+                self.fail(path, f"{expected} (quaternion norm 1 within {QUAT_NORM_TOL:g}, "
+                          f"norm is {norm:.6g})", value)
+            return q / norm
+        if items is not None and len(items) == 3 and all(_as_list(r) is not None for r in items):
+            R = self.matrix(value, path, 3, 3, expected)
+            if not is_rotation(R, ROTATION_TOL):
+                self.fail(path, f"{expected} (R R^T = I and det R = +1 within "
+                          f"{ROTATION_TOL:g})", value)
+            return R
+        self.fail(path, expected, value)
+
+    def symmetry(self, value: object, path: str) -> str:
+        """A symmetry label (ours or Scan2CAD's, null -> ``none``), normalised."""
+        label = normalize_symmetry(value) if value is None or isinstance(value, str) else None
+        if label is None:
+            self.fail(path, "a symmetry label (none, rot2, rot4, inf or a Scan2CAD __SYM_ "
+                      "spelling)", value)
+        return label
+
+    def warn_unknown(self, d: dict, known: frozenset[str] | set[str], path: str) -> None:
+        """Log one warning per unknown key name (per Checker) and otherwise ignore it."""
+        for key in d:
+            if key not in known and key not in self._warned:
+                self._warned.add(key)
+                self.logger.warning("%s: ignoring unknown key %r (first seen at %s)",
+                                    self.file, key, key_path(path, str(key)))
