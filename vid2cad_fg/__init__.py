@@ -7,4 +7,4 @@ from .errors import CadError, ConfigError, InputError, SolverError, Vid2CadError
 __version__ = "0.1.0"
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
-__all__ = ["Vid2CadError", "InputError", "ConfigError", "CadError", "SolverError", "__version__"]
+__all__ = ["CadError", "ConfigError", "InputError", "SolverError", "Vid2CadError", "__version__"]

@@ -67,13 +67,14 @@ def cmd_solve(args: argparse.Namespace) -> int:
     """Load, solve, write alignments.json atomically, print a summary."""
     from .config import load_config
     from .io import load_detections, write_json_atomic
-    from .pipeline import solve
 
     overrides = list(args.overrides) + [f"association.mode={args.association}"]
     if args.covariance:
         overrides.append("solver.covariance=true")
     cfg = load_config(args.config, overrides)
     detections = load_detections(args.detections)
+    from .pipeline import solve  # gtsam is imported only once the input is known to be good
+
     result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
     write_json_atomic(args.output, result.to_json())
     if not args.quiet:

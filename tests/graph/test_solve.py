@@ -51,7 +51,7 @@ def test_converges_from_a_bad_start(tmp_path, symmetry):
 @pytest.mark.parametrize("symmetry", SYMMETRIES)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_robust_to_20_percent_outlier_frames(tmp_path, symmetry, seed):
-    problem, gt, det = video_problem(tmp_path, symmetry, n_frames=40, seed=seed,
+    problem, gt, _ = video_problem(tmp_path, symmetry, n_frames=40, seed=seed,
                                      profile=OUTLIERS_20)
     result = solve_object(problem, config())
     t_err, r_err, s_err = errors(result, gt)

@@ -1,0 +1,151 @@
+"""Every malformed input of the core issue, through the CLI: one line, exit 2, no file."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vid2cad_fg.synth.video import synth_video
+
+NAME = "bad_detections.json"
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory) -> dict:
+    folder = tmp_path_factory.mktemp("good")
+    det, _ = synth_video(folder, seed=2, n_objects=2, n_frames=6, profile="clean")
+    for cad in det["cad_models"]:
+        cad["path"] = str(folder / cad["path"])   # absolute, so the copy can live elsewhere
+    return det
+
+
+def first_det(doc: dict) -> dict:
+    return next(f for f in doc["frames"] if f["detections"])["detections"][0]
+
+
+def first_det_path(doc: dict) -> str:
+    i = next(i for i, f in enumerate(doc["frames"]) if f["detections"])
+    return f"frames[{i}].detections[0]"
+
+
+def _set(key, value):
+    def edit(doc):
+        doc[key] = value
+    return edit
+
+
+def _frame(key, value):
+    def edit(doc):
+        if value is _DELETE:
+            del doc["frames"][0][key]
+        else:
+            doc["frames"][0][key] = value
+    return edit
+
+
+def _det(key, value):
+    def edit(doc):
+        first_det(doc)[key] = value
+    return edit
+
+
+_DELETE = object()
+NOT_RIGID = [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+WITH_NAN = [[1, 0, 0, math.nan], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+
+
+def _both_poses(doc):
+    doc["frames"][0]["world_to_camera"] = doc["frames"][0]["camera_to_world"]
+
+
+def _duplicate_index(doc):
+    doc["frames"][1]["index"] = doc["frames"][0]["index"]
+
+
+def _missing_cad(doc):
+    doc["cad_models"][0]["path"] = "no/such/model.obj"
+
+
+CASES = {
+    "format": (_set("format", "vid2cad-scene"), "format"),
+    "version": (_set("version", 2), "version"),
+    "missing K": (_frame("K", _DELETE), "frames[0].K"),
+    "K not 3x3": (_frame("K", [[1, 0], [0, 1]]), "frames[0].K"),
+    "pose not rigid": (_frame("camera_to_world", NOT_RIGID), "frames[0].camera_to_world"),
+    "pose NaN": (_frame("camera_to_world", WITH_NAN), "frames[0].camera_to_world"),
+    "both poses": (_both_poses, "frames[0]"),
+    "neither pose": (_frame("camera_to_world", _DELETE), "frames[0]"),
+    "box x0 >= x1": (_det("box", [300, 10, 200, 50]), "DET.box"),
+    "score > 1": (_det("score", 1.5), "DET.score"),
+    "score < 0": (_det("score", -0.1), "DET.score"),
+    "rotation length": (_det("rotation", [1, 0, 0]), "DET.rotation"),
+    "rotation not unit": (_det("rotation", [2, 0, 0, 0]), "DET.rotation"),
+    "scale not positive": (_det("scale", [1, 0, 1]), "DET.scale"),
+    "cad path missing": (_missing_cad, "cad_models[0].path"),
+    "empty frames": (_set("frames", []), "frames"),
+    "duplicate index": (_duplicate_index, "frames[1].index"),
+}
+
+
+def run_solve(tmp: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve", NAME, "-o", "out.json"],
+                          cwd=tmp, capture_output=True, text=True, timeout=60)
+
+
+def assert_one_line_error(out: subprocess.CompletedProcess, tmp: Path, path: str) -> None:
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, out.stderr
+    assert len(lines) == 1 and "Traceback" not in out.stderr
+    assert NAME in lines[0] and path in lines[0] and "expected" in lines[0]
+    assert not (tmp / "out.json").exists()
+    assert not [p for p in tmp.iterdir() if p.name.startswith("out.json")]
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_detections(good, tmp_path, case):
+    edit, path = CASES[case]
+    doc = copy.deepcopy(good)
+    path = path.replace("DET", first_det_path(doc))
+    edit(doc)
+    (tmp_path / NAME).write_text(json.dumps(doc))
+    assert_one_line_error(run_solve(tmp_path), tmp_path, path)
+
+
+def test_not_json(tmp_path):
+    (tmp_path / NAME).write_text("{ this is not json")
+    assert_one_line_error(run_solve(tmp_path), tmp_path, "$")
+
+
+def test_missing_file(tmp_path):
+    out = run_solve(tmp_path)
+    assert out.returncode == 2 and NAME in out.stderr and "Traceback" not in out.stderr
+
+
+def test_existing_output_survives_a_failed_run(good, tmp_path):
+    (tmp_path / "out.json").write_text("previous result")
+    doc = copy.deepcopy(good)
+    doc["frames"] = []
+    (tmp_path / NAME).write_text(json.dumps(doc))
+    out = run_solve(tmp_path)
+    assert out.returncode == 2
+    assert (tmp_path / "out.json").read_text() == "previous result"
+
+
+@pytest.mark.parametrize("frames, status", [(1, "single-frame"), ("static", "static-camera")])
+def test_degenerate_video_is_solved_with_a_status(good, tmp_path, frames, status):
+    doc = copy.deepcopy(good)
+    first = next(f for f in doc["frames"] if f["detections"])
+    count = 1 if frames == 1 else 5
+    doc["frames"] = [dict(copy.deepcopy(first), index=i, time=i * 0.1) for i in range(count)]
+    (tmp_path / NAME).write_text(json.dumps(doc))
+    out = run_solve(tmp_path)
+    assert out.returncode == 0, out.stderr
+    objects = json.loads((tmp_path / "out.json").read_text())["objects"]
+    assert objects and all(o["status"] == status for o in objects)
+    assert all(math.isfinite(v) for o in objects for v in o["t"] + o["q"] + o["s"])
