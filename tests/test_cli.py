@@ -15,7 +15,7 @@ from vid2cad_fg.synth.video import synth_video
 
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
                           capture_output=True, text=True, timeout=120)
 
 

@@ -95,7 +95,7 @@ CASES = {
 
 def run_solve(tmp: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve", NAME, "-o", "out.json"],
-                          cwd=tmp, capture_output=True, text=True, timeout=60)
+                          check=False, cwd=tmp, capture_output=True, text=True, timeout=60)
 
 
 def assert_one_line_error(out: subprocess.CompletedProcess, tmp: Path, path: str) -> None:
