@@ -14,7 +14,7 @@ solver:
                              #   detection-API convention the paper's weights were tuned in) or
                              #   kept in pixels
   max_iterations: 100        # Levenberg-Marquardt iteration cap -> status max-iterations
-  relative_error_tol: 1.0e-7 # LM stops when the relative cost decrease is below this
+  relative_error_tol: 1.0e-5 # LM stops when the relative cost decrease is below this
   absolute_error_tol: 1.0e-9 # ... or the absolute decrease is below this
   lambda_initial: 1.0e-3     # LM initial damping
   min_depth: 0.1             # metres: the paper's hard bound beta_i > 0.1 m

@@ -7,6 +7,7 @@ commented where it is defined.
 from __future__ import annotations
 
 import copy
+import functools
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,12 @@ from .errors import ConfigError
 
 
 def default_config() -> dict[str, Any]:
-    """The packaged defaults as a fresh nested dict."""
+    """The packaged defaults as a fresh nested dict (parsed once, copied per call)."""
+    return copy.deepcopy(_parsed_defaults())
+
+
+@functools.lru_cache(maxsize=1)
+def _parsed_defaults() -> dict[str, Any]:
     return yaml.safe_load(default_config_path().read_text())
 
 
@@ -51,11 +57,22 @@ def _coerce(name: str, default: Any, value: Any) -> Any:
             return value
         raise ConfigError(f"config key '{name}' must be true or false, got {value!r}")
     if isinstance(default, (int, float)) and not isinstance(default, bool):
+        value = _number(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"config key '{name}' must be a number, got {value!r}")
         return type(default)(value) if isinstance(default, float) else value
     if isinstance(default, str) and not isinstance(value, str):
         raise ConfigError(f"config key '{name}' must be a string, got {value!r}")
+    return value
+
+
+def _number(value: Any) -> Any:
+    """YAML 1.1 reads ``1e-5`` (no dot) as a string; read it as the number it is."""
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
     return value
 
 

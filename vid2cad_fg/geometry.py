@@ -6,6 +6,8 @@ about the CAD's +y axis applied on the right (FORMATS.md).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 SYMMETRY_ORDER = {"none": 1, "rot2": 2, "rot4": 4}
@@ -62,14 +64,17 @@ def rot_y(theta: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
+@functools.lru_cache(maxsize=16)
 def symmetry_rotations(symmetry: str, inf_steps: int = 36) -> np.ndarray:
-    """(n, 3, 3) the rotations ``Ry(2 pi k / n)`` of a symmetry label.
+    """(n, 3, 3) the rotations ``Ry(2 pi k / n)`` of a symmetry label (read-only, cached).
 
     ``inf`` is sampled every ``360 / inf_steps`` degrees (36 -> every 10 degrees, as the
     Scan2CAD evaluator does).
     """
     n = inf_steps if symmetry == "inf" else SYMMETRY_ORDER[symmetry]
-    return np.stack([rot_y(2 * np.pi * k / n) for k in range(n)])
+    out = np.stack([rot_y(2 * np.pi * k / n) for k in range(n)])
+    out.setflags(write=False)
+    return out
 
 
 def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:

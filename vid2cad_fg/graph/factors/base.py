@@ -30,7 +30,8 @@ def beta_key(i: int) -> int:
     return gtsam.symbol("b", i)
 
 
-Residual = Callable[[gtsam.Values], tuple[np.ndarray, list[np.ndarray]]]
+# residual(values, want_jacobians) -> (r, [J_k]); the list may be empty when not wanted
+Residual = Callable[[gtsam.Values, bool], tuple[np.ndarray, list[np.ndarray]]]
 
 
 def robust_noise(weight: float, threshold: float, unit_scale: np.ndarray) -> gtsam.noiseModel.Base:
@@ -52,11 +53,13 @@ def robust_noise(weight: float, threshold: float, unit_scale: np.ndarray) -> gts
 
 def custom_factor(noise: gtsam.noiseModel.Base, keys: Sequence[int], dims: Sequence[int],
                   residual: Residual, name: str) -> gtsam.CustomFactor:
-    """Wrap ``residual(values) -> (r (m,), [J_k (m, dims[k])])`` as a checked CustomFactor."""
+    """Wrap ``residual(values, want_jacobians) -> (r (m,), [J_k (m, dims[k])])`` as a checked
+    CustomFactor. GTSAM asks for Jacobians only when it linearises; error-only calls skip them.
+    """
     m = noise.dim()
 
     def error(_factor: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        r, jac = residual(values)
+        r, jac = residual(values, jacobians is not None)
         _check(name, r, (m,))
         if jacobians is not None:
             for k, (J, d) in enumerate(zip(jac, dims)):
@@ -70,5 +73,5 @@ def custom_factor(noise: gtsam.noiseModel.Base, keys: Sequence[int], dims: Seque
 def _check(name: str, array: np.ndarray, shape: tuple[int, ...]) -> None:
     if array.shape != shape:
         raise SolverError(f"{name}: array of shape {array.shape}, expected {shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array.sum()):   # a sum is finite only if every entry is
         raise SolverError(f"{name}: non-finite residual or Jacobian")

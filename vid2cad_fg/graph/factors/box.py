@@ -33,7 +33,7 @@ def box_mask(boxes: np.ndarray, width: np.ndarray, height: np.ndarray, kind: str
 
 def box_residual(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
                  K: np.ndarray, T_cw: np.ndarray, boxes: np.ndarray, mask: np.ndarray,
-                 near: float) -> tuple[np.ndarray, list[np.ndarray]]:
+                 near: float, jacobians: bool = True) -> tuple[np.ndarray, list[np.ndarray]]:
     """Projected-box minus detected-box sides, stacked over frames.
 
     Args:
@@ -41,6 +41,7 @@ def box_residual(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndar
         verts: (M, 3) CAD vertices relative to the CAD's box centre.
         K: (N, 3, 3). T_cw: (N, 4, 4). boxes: (N, 4) pixels. mask: (N, 4) from :func:`box_mask`.
         near: depth clamp in metres.
+        jacobians: compute the Jacobians too (else an empty list is returned).
 
     Returns:
         r: (4N,) pixels, and Jacobians (4N, 3) w.r.t. rotation (right perturbation),
@@ -56,6 +57,8 @@ def box_residual(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndar
     rows = np.arange(n)[:, None]
     side = np.where(np.arange(4) % 2 == 0, u[rows, idx], v[rows, idx])
     r = (side - boxes) * mask
+    if not jacobians:
+        return r.reshape(-1), []
     D = _side_derivative(P[rows, idx], near, K) * mask[..., None, None]
     E_R = T_cw[:, None, :3, :3]                                 # (N, 1, 3, 3)
     J_rot = D @ (-(E_R @ R) @ skew(sv[idx]))                    # (N, 4, 1, 3)
@@ -88,8 +91,8 @@ def box_factor(verts: np.ndarray, K: np.ndarray, T_cw: np.ndarray, boxes: np.nda
     """Stacked robust box factor on (ROT, CENTRE, LOGSCALE); ``unit_scale`` is (N, 4)."""
     noise = robust_noise(weight, threshold, unit_scale.reshape(-1))
 
-    def residual(values: gtsam.Values):
+    def residual(values: gtsam.Values, want: bool):
         return box_residual(values.atRot3(ROT).matrix(), values.atPoint3(CENTRE),
-                            values.atVector(LOGSCALE), verts, K, T_cw, boxes, mask, near)
+                            values.atVector(LOGSCALE), verts, K, T_cw, boxes, mask, near, want)
 
     return custom_factor(noise, [ROT, CENTRE, LOGSCALE], [3, 3, 3], residual, "box factor")

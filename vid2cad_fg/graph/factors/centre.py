@@ -62,7 +62,7 @@ def ray_factor(origins: np.ndarray, dirs: np.ndarray, min_depth: float, weight: 
     """Stacked point-to-ray factor on :data:`CENTRE` ((N, 3) rays, weight a_t, metres)."""
     noise = robust_noise(weight, threshold, np.ones(3 * len(origins)))
 
-    def residual(values: gtsam.Values):
+    def residual(values: gtsam.Values, _want: bool):
         r, J = ray_residual(values.atPoint3(CENTRE), origins, dirs, min_depth)
         return r, [J]
 
@@ -104,7 +104,7 @@ def _translation_factor(i: int, K: np.ndarray, T_cw: np.ndarray, min_depth: floa
                         noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
     keys = [kappa_key(i), beta_key(i), CENTRE]
 
-    def residual(values: gtsam.Values):
+    def residual(values: gtsam.Values, _want: bool):
         kappa, u = values.atVector(keys[0]), values.atVector(keys[1])[0]
         return translation_residual(kappa, u, values.atPoint3(CENTRE), K, T_cw, min_depth)
 

@@ -61,7 +61,7 @@ def rotation_factor(E_R: np.ndarray, R_pred: np.ndarray, symmetry: str, weight: 
     rows = rows_per_frame(symmetry) * len(E_R)
     noise = robust_noise(weight, threshold, np.ones(rows))
 
-    def residual(values: gtsam.Values):
+    def residual(values: gtsam.Values, _want: bool):
         r, J = rotation_residual(values.atRot3(ROT).matrix(), E_R, R_pred, symmetry)
         return r, [J]
 

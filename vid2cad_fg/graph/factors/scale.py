@@ -31,7 +31,7 @@ def scale_factor(s_pred: np.ndarray, weight: float, threshold: float) -> gtsam.C
     """Stacked robust scale prior on :data:`LOGSCALE` for (N, 3) predicted scales."""
     noise = robust_noise(weight, threshold, np.ones(3 * len(s_pred)))
 
-    def residual(values: gtsam.Values):
+    def residual(values: gtsam.Values, _want: bool):
         r, J = scale_residual(values.atVector(LOGSCALE), s_pred)
         return r, [J]
 
