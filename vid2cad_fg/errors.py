@@ -39,6 +39,10 @@ class CadError(Vid2CadError):
     """A CAD model file that cannot be read or has no usable geometry."""
 
 
+class OutputError(Vid2CadError):
+    """An output file that cannot be written (missing permission, full disk, ...)."""
+
+
 class SolverError(Vid2CadError):
     """A numerical failure inside a factor (non-finite residual or Jacobian)."""
 

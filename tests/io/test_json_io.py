@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.errors import InputError, OutputError
 from vid2cad_fg.io import read_json, write_json_atomic
 
 
@@ -66,7 +66,7 @@ def test_failed_replace_removes_the_temp_file(tmp_path: Path, monkeypatch) -> No
         raise OSError("disk on fire")
 
     monkeypatch.setattr(os, "replace", broken_replace)
-    with pytest.raises(OSError, match="disk on fire"):
+    with pytest.raises(OutputError, match="disk on fire"):
         write_json_atomic(tmp_path / "out.json", {"a": 1})
     assert list(tmp_path.iterdir()) == []
 
@@ -76,14 +76,20 @@ def test_failed_write_removes_the_temp_file(tmp_path: Path, monkeypatch) -> None
         raise OSError("fsync failed")
 
     monkeypatch.setattr(os, "fsync", broken_fsync)
-    with pytest.raises(OSError, match="fsync failed"):
+    with pytest.raises(OutputError, match="fsync failed"):
         write_json_atomic(tmp_path / "out.json", {"a": 1})
     assert list(tmp_path.iterdir()) == []
 
 
-def test_missing_directory_raises(tmp_path: Path) -> None:
-    with pytest.raises(OSError):
-        write_json_atomic(tmp_path / "nope" / "x.json", {})
+def test_missing_directories_are_created(tmp_path: Path) -> None:
+    path = write_json_atomic(tmp_path / "a" / "b" / "x.json", {"k": 1})
+    assert json.loads(path.read_text()) == {"k": 1}
+
+
+def test_unwritable_place_is_an_output_error(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("")
+    with pytest.raises(OutputError, match="cannot write"):
+        write_json_atomic(tmp_path / "file" / "x.json", {})
 
 
 def test_file_mode_follows_umask(tmp_path: Path) -> None:

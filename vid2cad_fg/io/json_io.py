@@ -17,7 +17,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, OutputError
 from ..geometry import is_rotation, normalize_symmetry
 
 QUAT_NORM_TOL = 2e-2
@@ -87,26 +87,34 @@ def write_json_atomic(path: str | Path, obj: object, indent: int | None = 1) -> 
     ``os.replace``-d onto ``path``: readers see the old file or the whole new one, never a
     partial one. On any failure the temporary file is removed and ``path`` is untouched.
 
+    Missing parent folders are created.
+
     Raises:
         TypeError / ValueError: ``obj`` is not JSON-serialisable (or holds NaN / inf).
-        OSError: the directory is not writable.
+        OutputError: the folder cannot be created or written.
     """
     path = Path(path)
     text = dumps(obj, indent)
     tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp"
-    # O_EXCL: never clobber; mode 0666 & ~umask, like a plain open(path, "w").
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # O_EXCL: never clobber; mode 0666 & ~umask, like a plain open(path, "w").
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
         raise
     _fsync_dir(path.parent)
     return path

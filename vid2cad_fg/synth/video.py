@@ -7,13 +7,14 @@ each object's CAD vertex set, so noise-free detections are exactly consistent wi
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..cad.mesh import canonical_box, load_cad
-from ..geometry import matrix_to_quat, project_points, rot_y
+from ..geometry import matrix_to_quat, normalize_symmetry, project_points, rot_y
 from .cads import MODELS, write_cad_library
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])   # CAD +y -> world +z
@@ -93,16 +94,18 @@ def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarr
 
 def make_objects(rng: np.random.Generator, n_objects: int, models: dict,
                  cad_ids: list[str] | None = None) -> list[SynthObject]:
-    """Objects on a jittered floor grid (no overlaps), random yaw, realistic sizes."""
-    ids = cad_ids or list(MODELS)
+    """Objects on a jittered floor grid (no overlaps), random yaw, realistic sizes.
+
+    ``models`` maps cad id -> (class, symmetry, verts (M, 3), box centre (3,)).
+    """
+    ids = cad_ids or sorted(models)
     side = int(np.ceil(np.sqrt(n_objects)))
     cells = rng.permutation(side * side)[:n_objects]
     spacing = 1.6
     objects = []
     for i, cell in enumerate(cells):
         cad_id = ids[i % len(ids)]
-        cls, symmetry = MODELS.get(cad_id, ("object", "none"))
-        verts, centre = models[cad_id]
+        cls, symmetry, verts, centre = models[cad_id]
         s = rng.uniform(0.9, 1.6, 3) * np.array([1.0, 1.0, 1.0])
         R = Y_UP_TO_Z_UP @ rot_y(rng.uniform(0, 2 * np.pi))
         grid = (np.array([cell % side, cell // side]) - (side - 1) / 2) * spacing
@@ -164,16 +167,21 @@ def _small_rotation(rng: np.random.Generator, deg: float) -> np.ndarray:
 def synth_video(out_dir: Path | None = None, seed: int = 0, n_objects: int = 5,
                 n_frames: int = 40, profile: str | NoiseProfile = "clean", width: int = 640,
                 height: int = 480, box_kind: str = "amodal",
-                cad_ids: list[str] | None = None) -> tuple[dict, dict]:
+                cad_ids: list[str] | None = None,
+                cad_index: Path | None = None) -> tuple[dict, dict]:
     """A synthetic video: (detections.json document, scene.json document).
 
     With ``out_dir`` the CAD models are written to ``out_dir/cads`` and referenced from the
     documents (paths relative to ``out_dir``); without it every object uses the canonical box.
-    Deterministic per ``seed``.
+    ``cad_index`` (a vid2cad-cad-index JSON such as ../shared/data/cads/cads.json) uses those
+    models instead, referenced by absolute path and never copied. Deterministic per ``seed``.
     """
     rng = np.random.default_rng(seed)
     noise = PROFILES[profile] if isinstance(profile, str) else profile
-    cad_models, models = _models(out_dir, cad_ids)
+    if cad_index is not None:
+        cad_models, models = _indexed_models(Path(cad_index), cad_ids)
+    else:
+        cad_models, models = _models(out_dir, cad_ids)
     objects = make_objects(rng, n_objects, models, cad_ids)
     K = np.array([[0.9 * width, 0, width / 2], [0, 0.9 * width, height / 2], [0, 0, 1.0]])
     frames = []
@@ -194,15 +202,32 @@ def synth_video(out_dir: Path | None = None, seed: int = 0, n_objects: int = 5,
 
 
 def _models(out_dir: Path | None, cad_ids: list[str] | None):
-    """cad_models entries and {cad_id: (verts (M, 3), box centre (3,))}."""
+    """cad_models entries and {cad_id: (class, symmetry, verts (M, 3), box centre (3,))}."""
     if out_dir is None:
         box = canonical_box()
-        return [], {cad_id: (box.vertices, box.box_center) for cad_id in (cad_ids or MODELS)}
+        return [], {cad_id: (*MODELS[cad_id], box.vertices, box.box_center)
+                    for cad_id in (cad_ids or MODELS)}
     entries = write_cad_library(Path(out_dir) / "cads")
     models = {}
     for e in entries:
         m = load_cad(Path(out_dir) / e["path"])
-        models[e["id"]] = (m.vertices, m.box_center)
+        models[e["id"]] = (e["class"], e["symmetry"], m.vertices, m.box_center)
+    return entries, models
+
+
+def _indexed_models(index: Path, cad_ids: list[str] | None):
+    """Like :func:`_models` for the models of a CAD index file (absolute paths)."""
+    doc = json.loads(index.read_text())
+    entries, models = [], {}
+    for e in doc["models"]:
+        if cad_ids and e["id"] not in cad_ids:
+            continue
+        path = (index.parent / e["path"]).resolve()
+        symmetry = normalize_symmetry(e.get("symmetry")) or "none"
+        m = load_cad(path)
+        models[e["id"]] = (e["class"], symmetry, m.vertices, m.box_center)
+        entries.append({"id": e["id"], "class": e["class"], "symmetry": symmetry,
+                        "path": str(path)})
     return entries, models
 
 
