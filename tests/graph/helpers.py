@@ -13,6 +13,8 @@ from collections.abc import Callable, Sequence
 import gtsam
 import numpy as np
 
+from vid2cad_fg.graph.factors.box import box_mask
+
 # --------------------------------------------------------------------------------- random states
 
 
@@ -76,6 +78,56 @@ def project(K: np.ndarray, T_cw: np.ndarray, X: np.ndarray) -> np.ndarray:
     return q[..., :2] / q[..., 2:3]
 
 
+def box_state(seed: int, kind: str, near_case: bool, n: int = 4, near: float = 0.05):
+    """Random object (40 vertices), ``n`` cameras, detected boxes, mask and (N, 4) unit scale.
+
+    Margins against the non-smooth points are enforced by retrying: no vertex depth within
+    1e-4 m of ``near`` and no extreme vertex tied with the runner-up within 0.05 px.
+    ``near_case``: cameras 0.25-0.45 m from the centre so that some vertices lie behind the
+    near clip and at least one side's extreme vertex is clamped; else every vertex is in front.
+    ``kind == "modal"``: detections 0, 1, 2 touch the left, bottom and right image border.
+    """
+    rng = np.random.default_rng(5000 + seed + (100 if near_case else 0))
+    while True:
+        R = random_rotation(rng)
+        t = rng.normal(size=3)
+        log_s = rng.normal(scale=0.3, size=3)
+        verts = rng.uniform(-1, 1, size=(40, 3)) * rng.uniform(0.2, 0.6, size=3)
+        dist = (0.25, 0.45) if near_case else (2.0, 5.0)
+        K, T = random_cameras(rng, n, t, distance=dist, jitter=0.2)
+        X = t + (verts * np.exp(log_s)) @ R.T
+        P = camera_points(T, X)
+        if np.any(np.abs(P[..., 2] - near) < 1e-4):
+            continue
+        z = np.maximum(P[..., 2], near)
+        uv = np.stack([(K[:, None, 0, 0] * P[..., 0] + K[:, None, 0, 1] * P[..., 1]) / z
+                       + K[:, None, 0, 2], K[:, None, 1, 1] * P[..., 1] / z + K[:, None, 1, 2]],
+                      axis=-1)                                          # (N, M, 2)
+        srt = np.sort(uv, axis=1)
+        gaps = np.concatenate([srt[:, 1] - srt[:, 0], srt[:, -1] - srt[:, -2]], axis=1)
+        if np.any(gaps < 0.05):                      # a nearly tied extreme vertex: retry
+            continue
+        ext = np.stack([uv[..., 0].argmin(1), uv[..., 1].argmin(1),
+                        uv[..., 0].argmax(1), uv[..., 1].argmax(1)], axis=1)
+        clamped_extreme = P[np.arange(n)[:, None], ext, 2] < near
+        if near_case and not (np.any(P[..., 2] < near) and np.any(clamped_extreme)):
+            continue
+        if not near_case and np.any(P[..., 2] < near):
+            continue
+        sides = np.concatenate([srt[:, 0], srt[:, -1]], axis=1)         # x0, y0, x1, y1
+        boxes = sides + rng.normal(scale=15.0, size=(n, 4))
+        width, height = 2 * K[:, 0, 2], 2 * K[:, 1, 2]
+        if kind == "modal":   # truncated detections: sides on the image border
+            boxes[0, 0] = 0.0
+            boxes[1, 3] = height[1] - 1.0
+            boxes[2, 2] = width[2] + 0.5
+        mask = box_mask(boxes, width, height, kind, 2.0)
+        unit_scale = np.stack([width, height, width, height], axis=1)
+        return {"R": R, "t": t, "log_s": log_s, "verts": verts, "K": K, "T": T, "boxes": boxes,
+                "mask": mask, "unit_scale": unit_scale, "near": near,
+                "clamped_extreme": clamped_extreme}
+
+
 # ---------------------------------------------------------------------------------- gtsam values
 
 
@@ -100,8 +152,8 @@ def make_values(items: dict[int, object]) -> gtsam.Values:
 
 def key_dims(values: gtsam.Values) -> dict[int, int]:
     """Tangent dimension of every key of ``values``."""
-    zero = values.zeroVectors()
-    return {key: len(zero.at(key)) for key in values.keys()}
+    zero, keys = values.zeroVectors(), values.keys()
+    return {key: len(zero.at(key)) for key in keys}
 
 
 def retract_key(values: gtsam.Values, key: int, delta: np.ndarray) -> gtsam.Values:
@@ -128,7 +180,8 @@ def numerical_jacobian(fn: Callable[[gtsam.Values], np.ndarray], values: gtsam.V
 def numerical_factor_jacobians(factor: gtsam.NonlinearFactor, values: gtsam.Values,
                                eps: float = 1e-6) -> list[np.ndarray]:
     """Numerical Jacobians of ``factor.unwhitenedError`` w.r.t. each of the factor's keys."""
-    return [numerical_jacobian(factor.unwhitenedError, values, key, eps) for key in factor.keys()]
+    keys = factor.keys()
+    return [numerical_jacobian(factor.unwhitenedError, values, key, eps) for key in keys]
 
 
 def linearized_blocks(factor: gtsam.NonlinearFactor, values: gtsam.Values,

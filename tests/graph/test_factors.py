@@ -23,6 +23,7 @@ import pytest
 
 from tests.graph.helpers import (
     assert_jacobians_close,
+    box_state,
     camera_points,
     huber_whitening,
     linearized_blocks,
@@ -42,7 +43,7 @@ from vid2cad_fg.graph.factors.base import (
     custom_factor,
     kappa_key,
 )
-from vid2cad_fg.graph.factors.box import box_factor, box_mask, box_residual
+from vid2cad_fg.graph.factors.box import box_factor, box_residual
 from vid2cad_fg.graph.factors.centre import (
     centre_rays,
     paper_centre_factors,
@@ -56,7 +57,9 @@ from vid2cad_fg.graph.factors.scale import scale_factor, scale_residual
 SEEDS = range(6)
 RTOL = 1e-6
 
-PureResidual = Callable[[gtsam.Values], tuple[np.ndarray, list[np.ndarray]]]
+# pure(values, want_jacobians=True) -> (r, [J_k]): the residual function behind a factor, called
+# the way custom_factor calls it.
+PureResidual = Callable[..., tuple[np.ndarray, list[np.ndarray]]]
 
 
 def check_factor(factor: gtsam.NonlinearFactor, values: gtsam.Values, pure: PureResidual,
@@ -123,7 +126,7 @@ def test_rotation_factor_jacobians(symmetry, seed):
     factor = rotation_factor(E_R, R_pred, symmetry, weight, threshold)
     values = make_values({ROT: R})
 
-    def pure(v):
+    def pure(v, _want=True):
         r, J = rotation_residual(v.atRot3(ROT).matrix(), E_R, R_pred, symmetry)
         return r, [J]
 
@@ -157,7 +160,7 @@ def test_scale_factor_jacobians(seed):
     factor = scale_factor(s_pred, weight, threshold)
     values = make_values({LOGSCALE: log_s})
 
-    def pure(v):
+    def pure(v, _want=True):
         r, J = scale_residual(v.atVector(LOGSCALE), s_pred)
         return r, [J]
 
@@ -196,7 +199,7 @@ def test_ray_factor_jacobians(seed, clamped):
     factor = ray_factor(origins, dirs, min_depth, weight, threshold)
     values = make_values({CENTRE: t})
 
-    def pure(v):
+    def pure(v, _want=True):
         r, J = ray_residual(v.atPoint3(CENTRE), origins, dirs, min_depth)
         return r, [J]
 
@@ -241,13 +244,13 @@ def test_paper_translation_factor_jacobians(seed):
         assert isinstance(trans, gtsam.CustomFactor)
         assert list(trans.keys()) == [kappa_key(i), beta_key(i), CENTRE]
 
-        def pure(v, i=i):
+        def pure(v, _want=True, *, i=i):
             kv, uv = v.atVector(kappa_key(i)), v.atVector(beta_key(i))[0]
             return translation_residual(kv, uv, v.atPoint3(CENTRE), K[i], T[i], min_depth)
 
         check_factor(trans, values, pure, [2, 1, 3], CFG["weights"]["t"], CFG["robust"]["t"])
 
-        def prior_pure(v, i=i):
+        def prior_pure(v, _want=True, *, i=i):
             return v.atVector(kappa_key(i)) - c[i], [np.eye(2)]
 
         check_factor(prior, values, prior_pure, [2], CFG["weights"]["kappa"],
@@ -268,48 +271,6 @@ def test_paper_translation_residual_is_zero_on_the_ray():
 # ------------------------------------------------------------------------------------------ box
 
 
-def box_state(seed: int, kind: str, near_case: bool, n: int = 4, near: float = 0.05):
-    """Random object, cameras, detected boxes and mask; margins checked (see module doc)."""
-    rng = np.random.default_rng(5000 + seed + (100 if near_case else 0))
-    while True:
-        R = random_rotation(rng)
-        t = rng.normal(size=3)
-        log_s = rng.normal(scale=0.3, size=3)
-        verts = rng.uniform(-1, 1, size=(40, 3)) * rng.uniform(0.2, 0.6, size=3)
-        dist = (0.25, 0.45) if near_case else (2.0, 5.0)
-        K, T = random_cameras(rng, n, t, distance=dist, jitter=0.2)
-        X = t + (verts * np.exp(log_s)) @ R.T
-        P = camera_points(T, X)
-        if np.any(np.abs(P[..., 2] - near) < 1e-4):
-            continue
-        z = np.maximum(P[..., 2], near)
-        uv = np.stack([(K[:, None, 0, 0] * P[..., 0] + K[:, None, 0, 1] * P[..., 1]) / z
-                       + K[:, None, 0, 2], K[:, None, 1, 1] * P[..., 1] / z + K[:, None, 1, 2]],
-                      axis=-1)                                          # (N, M, 2)
-        srt = np.sort(uv, axis=1)
-        gaps = np.concatenate([srt[:, 1] - srt[:, 0], srt[:, -1] - srt[:, -2]], axis=1)
-        if np.any(gaps < 0.05):                      # a nearly tied extreme vertex: retry
-            continue
-        ext = np.stack([uv[..., 0].argmin(1), uv[..., 1].argmin(1),
-                        uv[..., 0].argmax(1), uv[..., 1].argmax(1)], axis=1)
-        clamped_extreme = P[np.arange(n)[:, None], ext, 2] < near
-        if near_case and not (np.any(P[..., 2] < near) and np.any(clamped_extreme)):
-            continue
-        if not near_case and np.any(P[..., 2] < near):
-            continue
-        sides = np.concatenate([srt[:, 0], srt[:, -1]], axis=1)         # x0, y0, x1, y1
-        boxes = sides + rng.normal(scale=15.0, size=(n, 4))
-        width, height = 2 * K[:, 0, 2], 2 * K[:, 1, 2]
-        if kind == "modal":   # truncated detections: sides on the image border
-            boxes[0, 0] = 0.0
-            boxes[1, 3] = height[1] - 1.0
-            boxes[2, 2] = width[2] + 0.5
-        mask = box_mask(boxes, width, height, kind, 2.0)
-        unit_scale = np.stack([width, height, width, height], axis=1)
-        return dict(R=R, t=t, log_s=log_s, verts=verts, K=K, T=T, boxes=boxes, mask=mask,
-                    unit_scale=unit_scale, near=near, clamped_extreme=clamped_extreme)
-
-
 @pytest.mark.parametrize("near_case", [False, True], ids=["in-front", "behind-near-clip"])
 @pytest.mark.parametrize("kind", ["amodal", "modal"])
 @pytest.mark.parametrize("seed", SEEDS)
@@ -326,7 +287,7 @@ def test_box_factor_jacobians(seed, kind, near_case):
     factor = box_factor(*args, weight, threshold, st["unit_scale"])
     values = make_values({ROT: st["R"], CENTRE: st["t"], LOGSCALE: st["log_s"]})
 
-    def pure(v):
+    def pure(v, _want=True):
         return box_residual(v.atRot3(ROT).matrix(), v.atPoint3(CENTRE),
                             v.atVector(LOGSCALE), *args)
 

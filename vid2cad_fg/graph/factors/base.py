@@ -59,13 +59,21 @@ def custom_factor(noise: gtsam.noiseModel.Base, keys: Sequence[int], dims: Seque
     m = noise.dim()
 
     def error(_factor: gtsam.CustomFactor, values: gtsam.Values, jacobians) -> np.ndarray:
-        r, jac = residual(values, jacobians is not None)
-        _check(name, r, (m,))
-        if jacobians is not None:
-            for k, (J, d) in enumerate(zip(jac, dims)):
-                _check(name, J, (m, d))
-                jacobians[k] = J
-        return r
+        try:
+            r, jac = residual(values, jacobians is not None)
+            _check(name, r, (m,))
+            if jacobians is not None:
+                if len(jac) != len(dims):
+                    raise SolverError(f"{name}: {len(jac)} Jacobians for {len(dims)} keys")
+                for k, (J, d) in enumerate(zip(jac, dims)):
+                    _check(name, J, (m, d))
+                    jacobians[k] = J
+            return r
+        except BaseException:
+            # GTSAM's JacobianVector dangles once the call returns: a traceback that keeps
+            # this frame (and reprs its locals) must not hold it.
+            jacobians = None
+            raise
 
     return gtsam.CustomFactor(noise, list(keys), error)
 
@@ -73,5 +81,5 @@ def custom_factor(noise: gtsam.noiseModel.Base, keys: Sequence[int], dims: Seque
 def _check(name: str, array: np.ndarray, shape: tuple[int, ...]) -> None:
     if array.shape != shape:
         raise SolverError(f"{name}: array of shape {array.shape}, expected {shape}")
-    if not np.isfinite(array.sum()):   # a sum is finite only if every entry is
+    if not np.isfinite(array).all():
         raise SolverError(f"{name}: non-finite residual or Jacobian")

@@ -1,0 +1,40 @@
+"""CAD and class selection by score-weighted vote."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vid2cad_fg.cad.vote import vote_cad, vote_class
+from vid2cad_fg.io.types import CadModelRef, Detection
+
+
+def det(cls="chair", score=0.5, code=None, cad_id=None) -> Detection:
+    return Detection(cls=cls, score=score, box=np.array([0, 0, 1, 1.0]), center=np.zeros(2),
+                     shape_code=None if code is None else np.asarray(code, float), cad_id=cad_id)
+
+
+MODELS = [CadModelRef("a", "chair", code=np.array([1.0, 0])),
+          CadModelRef("b", "chair", code=np.array([0.0, 1])),
+          CadModelRef("c", "table", code=np.array([0.9, 0.1]))]
+
+
+def test_shape_codes_vote_for_the_nearest_model_of_the_class():
+    dets = [det(code=[0.8, 0.2], score=0.9), det(code=[0.1, 0.9], score=0.3),
+            det(code=[0.2, 0.8], score=0.3)]
+    # "c" is nearest to the first code but is a table; weights: a 0.9 vs b 0.6
+    assert vote_cad(dets, MODELS, "chair") == "a"
+
+
+def test_score_weighting_beats_majority():
+    dets = [det(cad_id="x", score=0.2), det(cad_id="x", score=0.2), det(cad_id="y", score=0.9)]
+    assert vote_cad(dets, [], "chair") == "y"
+
+
+def test_cad_id_is_used_without_codes_and_none_without_anything():
+    assert vote_cad([det(cad_id="x")], MODELS, "chair", use_shape_code=False) == "x"
+    assert vote_cad([det()], [], "chair") is None
+
+
+def test_class_vote():
+    dets = [det("chair", 0.3), det("chair", 0.3), det("sofa", 0.7)]
+    assert vote_class(dets) == "sofa"

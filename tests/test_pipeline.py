@@ -1,0 +1,60 @@
+"""vid2cad_fg.solve over whole videos: parallel = serial, CAD geometry, output keys."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vid2cad_fg
+from vid2cad_fg.errors import InputError
+from vid2cad_fg.io import parse_detections, parse_scene
+from vid2cad_fg.synth.video import synth_video
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("pipe")
+    det, scene = synth_video(folder, seed=4, n_objects=6, n_frames=30, profile="noisy")
+    return parse_detections(det, file="d.json", base_dir=folder), scene, det, folder
+
+
+def test_parallel_equals_serial(video):
+    ds, _, _, _ = video
+    serial = vid2cad_fg.solve(ds, {"solver": {"workers": 1}})
+    parallel = vid2cad_fg.solve(ds, {"solver": {"workers": 2, "parallel_min_frames": 0}})
+    assert len(serial.objects) == len(parallel.objects) > 1
+    for a, b in zip(serial.objects, parallel.objects):
+        assert np.allclose(a["t"], b["t"]) and np.allclose(a["q"], b["q"])
+
+
+def test_output_is_a_valid_prediction_file(video):
+    ds, scene, _, _ = video
+    doc = vid2cad_fg.solve(ds).to_json()
+    pred = parse_scene(doc, file="alignments.json")
+    assert len(pred.objects) == len(doc["objects"])
+    assert doc["config"]["weights"] == {"t": 20.0, "kappa": 3.0, "R": 0.1, "sb": 3.0, "s": 1.0}
+    # t is the CAD origin: the box centre differs from it by R diag(s) c for an off-centre CAD
+    gt = {o["cad_id"]: o for o in scene["objects"]}
+    for obj in doc["objects"]:
+        assert obj["cad_id"] in gt
+        assert not np.allclose(obj["t"], obj["box_centre"], atol=1e-3)
+
+
+def test_given_association_needs_track_ids(video):
+    _, _, det, folder = video
+    det = {**det, "frames": [dict(f) for f in det["frames"]]}
+    frame = next(f for f in det["frames"] if f["detections"])
+    frame["detections"] = [{k: v for k, v in d.items() if k != "track_id"}
+                           for d in frame["detections"]]
+    ds = parse_detections(det, file="d.json", base_dir=folder)
+    with pytest.raises(InputError, match="track_id"):
+        vid2cad_fg.solve(ds)
+
+
+def test_ablations_change_the_graph(video):
+    ds, _, _, _ = video
+    full = vid2cad_fg.solve(ds).objects
+    no_box = vid2cad_fg.solve(ds, {"solver": {"use_box_term": False}}).objects
+    no_prior = vid2cad_fg.solve(ds, {"solver": {"use_scale_prior": False}}).objects
+    assert any(not np.allclose(a["s"], b["s"]) for a, b in zip(full, no_box))
+    assert any(not np.allclose(a["s"], b["s"]) for a, b in zip(full, no_prior))
