@@ -2,7 +2,9 @@
 # Every key is documented where it is defined; unknown keys in a user file are an error.
 
 solver:
-  method: fg                 # fg: the GTSAM factor graph of this project
+  method: fg                 # fg: the GTSAM factor graph of this project (paper F / a1-a4)
+                             # paper-gd: the paper's objective by gradient descent from its
+                             #   constant start; single-frame: b4/b5; single-frame-avg: b2/b3
   centre_term: ray           # ray: point-to-ray distance (the paper's kappa/beta terms with the
                              #   auxiliaries eliminated in closed form; fast, the default)
                              # paper: explicit per-frame kappa_i, beta_i variables (faithful mode)
@@ -53,7 +55,34 @@ degenerate:
   min_baseline: 0.02         # metres: camera centres spread less than this -> static camera
 
 association:
-  mode: given                # given: group detections by track_id
+  mode: auto                 # auto: tracking-by-detection, then 3D fragment merging (paper F)
+                             # given: group detections by their track_id (upstream association)
+
+track:                       # tracking-by-detection (vid2cad_fg/track/tracker.py)
+  score_threshold: 0.2       # detections below this score are ignored (the paper's 0.2)
+  min_iou: 0.2               # smallest 2D box IoU of a link to a track's predicted box
+  max_centre_dist: 0.2       # largest centre distance of a link, fraction of the image diagonal
+  max_gap: 5                 # frames a track may go undetected and still be continued
+  min_length: 3              # tracks with fewer detections are dropped
+  min_mean_score: 0.3        # tracks with a lower mean detection score are dropped
+  use_3d: true               # predict each track's box in a new frame by reprojecting its
+                             #   running 3D estimate (handles camera motion), else last box
+
+merge:                       # fragment merging: cluster per-track results in 3D, re-solve
+  enabled: true
+  t: 0.4                     # metres (the paper's 40 cm)
+  r_deg: 40.0                # degrees
+  s: 0.4                     # scale error |mean(s / s_ref) - 1|
+
+paper_gd:                    # the paper's own optimiser (method paper-gd), a reference only
+  iterations: 3000           # gradient steps per object
+  learning_rate: 0.01        # step size (Adam)
+
+single_frame:                # single-frame baselines (methods single-frame, single-frame-avg)
+  score_threshold: 0.2       # with automatic association: keep detections above this (b3/b5)
+  average_depth: 2.5         # metres: the class-average depth of b2/b3
+  average_scale: {}          # class -> [sx, sy, sz] for b2/b3; classes not listed use the
+                             #   simulator's class priors (vid2cad_fg/synth)
 
 cad_vote:
   use_shape_code: true       # vote with the nearest cad_models[].code to each shape_code

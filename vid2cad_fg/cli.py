@@ -32,8 +32,12 @@ def _add_solve(sub) -> None:
     p.add_argument("detections", type=Path, help="detections.json (FORMATS.md)")
     p.add_argument("-o", "--output", type=Path, default=Path("alignments.json"),
                    help="alignments.json to write (default: ./alignments.json)")
-    p.add_argument("--association", choices=["given"], default="given",
-                   help="given: group detections by track_id")
+    p.add_argument("--association", choices=["auto", "given"],
+                   help="auto (default): track detections and merge fragments in 3D; "
+                        "given: group detections by their track_id")
+    p.add_argument("--method", choices=["fg", "paper-gd", "single-frame", "single-frame-avg"],
+                   help="fg (default): the factor graph; the others are the paper's "
+                        "baselines, for comparison")
     p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key, e.g. solver.centre_term=paper (repeatable)")
@@ -68,7 +72,11 @@ def cmd_solve(args: argparse.Namespace) -> int:
     from .config import load_config
     from .io import load_detections, write_json_atomic
 
-    overrides = list(args.overrides) + [f"association.mode={args.association}"]
+    overrides = list(args.overrides)       # flags given explicitly win over --config/--set
+    if args.association:
+        overrides.append(f"association.mode={args.association}")
+    if args.method:
+        overrides.append(f"solver.method={args.method}")
     if args.covariance:
         overrides.append("solver.covariance=true")
     cfg = load_config(args.config, overrides)

@@ -40,6 +40,9 @@ def merge(base: dict, override: dict, where: str = "") -> dict:
     out = copy.deepcopy(base)
     for key, value in (override or {}).items():
         name = f"{where}{key}"
+        if isinstance(out, dict) and not base:   # an empty default mapping takes any keys
+            out[key] = value
+            continue
         if key not in out:
             raise ConfigError(f"unknown config key '{name}'")
         if isinstance(out[key], dict):

@@ -12,6 +12,7 @@ import multiprocessing as mp
 import os
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from tqdm import tqdm
@@ -19,10 +20,11 @@ from tqdm import tqdm
 from .cad.mesh import canonical_box, load_cad
 from .cad.vote import vote_cad, vote_class
 from .config import default_config, merge
-from .errors import InputError
+from .errors import ConfigError, InputError
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
 from .io.types import Camera, Detection, DetectionSet
+from .track.cluster import ClusterThresholds, cluster_objects
 
 log = logging.getLogger(__name__)
 Observation = tuple[int, Camera, Detection]
@@ -62,47 +64,118 @@ def solve(detections: DetectionSet, config: dict | None = None,
     """
     cfg = merge(default_config(), config or {})
     start = time.perf_counter()
-    problems = build_problems(detections, cfg)
-    results = _solve_all(problems, cfg, progress)
+    method = cfg["solver"]["method"]
+    if method in SINGLE_FRAME_METHODS:
+        from .baselines.single_frame import single_frame_objects
+
+        objects = single_frame_objects(detections, cfg, SINGLE_FRAME_METHODS[method])
+        return SolveResult(objects=objects, config=cfg, scene=detections.scene,
+                           seconds=time.perf_counter() - start)
+    solver = object_solver(method)
+    problems = build_problems(detections, cfg, associate(detections, cfg))
+    results = _solve_all(problems, cfg, progress, solver)
+    if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
+        problems, results = merge_fragments(detections, problems, results, cfg, solver)
     objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
     return SolveResult(objects=objects, config=cfg, scene=detections.scene,
                        seconds=time.perf_counter() - start, problems=problems)
 
 
-def group_by_track(detections: DetectionSet) -> dict[object, list[Observation]]:
-    """Observations of each ``track_id``, in frame order; every detection must have one."""
-    groups: dict[object, list[Observation]] = defaultdict(list)
-    for fi, frame in enumerate(detections.frames):
-        for di, det in enumerate(frame.detections):
-            if det.track_id is None:
-                raise InputError(detections.source, f"frames[{fi}].detections[{di}].track_id",
-                                 "a track_id on every detection with --association given")
-            groups[det.track_id].append((frame.index, frame.camera, det))
-    return groups
+SINGLE_FRAME_METHODS = {"single-frame": "pred", "single-frame-avg": "avg"}
+Solver = Callable[[ObjectProblem, dict], ObjectResult]
 
 
-def build_problems(detections: DetectionSet, cfg: dict) -> list[ObjectProblem]:
-    """One :class:`ObjectProblem` per track: class and CAD by vote, CAD geometry loaded."""
+def object_solver(method: str) -> Solver:
+    """The per-object solver of a method name (``fg`` or ``paper-gd``)."""
+    if method == "fg":
+        return solve_object
+    if method == "paper-gd":
+        from .baselines.paper_gd import solve_object_gd
+
+        return solve_object_gd
+    raise ConfigError(f"unknown solver.method '{method}' (fg, paper-gd, single-frame, "
+                      "single-frame-avg)")
+
+
+def associate(detections: DetectionSet, cfg: dict) -> list[list[Observation]]:
+    """Observation lists of the objects: by ``track_id`` (given) or by the tracker (auto)."""
     mode = cfg["association"]["mode"]
-    if mode != "given":
-        raise InputError(None, "association.mode", "'given' (automatic tracking is not built yet)",
-                         mode)
-    cads = detections.cad_by_id()
-    problems = []
-    for track, obs in sorted(group_by_track(detections).items(), key=lambda kv: str(kv[0])):
-        dets = [d for _, _, d in obs]
-        cls = vote_class(dets)
-        cad_id = vote_cad(dets, detections.cad_models, cls, cfg["cad_vote"]["use_shape_code"])
-        ref = cads.get(cad_id) if cad_id is not None else None
-        model = (load_cad(ref.path, cfg["cad"]["vertex_count"])
-                 if ref is not None and ref.path is not None else canonical_box())
-        symmetry = ref.symmetry if ref is not None else "none"
-        problems.append(build_problem(obs, cls, symmetry, model.vertices, model.box_center,
-                                      detections.boxes, cad_id, [track]))
-    return problems
+    if mode == "given":
+        return list(group_by_track(detections).values())
+    if mode == "auto":
+        from .track.tracker import track_detections
+
+        return track_detections(detections, cfg)
+    raise ConfigError(f"unknown association.mode '{mode}' (auto or given)")
 
 
-def _solve_all(problems: list[ObjectProblem], cfg: dict, progress: bool) -> list[ObjectResult]:
+def group_by_track(detections: DetectionSet) -> dict[object, list[Observation]]:
+    """Observations of each ``track_id``, in frame order, sorted by track id.
+
+    Detections without a track id (an upstream association that left them out, like the
+    paper's ground-truth association drops unmatched boxes) are skipped with a warning; a
+    video where none has one is an error.
+    """
+    groups: dict[object, list[Observation]] = defaultdict(list)
+    skipped = 0
+    for frame in detections.frames:
+        for det in frame.detections:
+            if det.track_id is None:
+                skipped += 1
+                continue
+            groups[det.track_id].append((frame.index, frame.camera, det))
+    if not groups and skipped:
+        raise InputError(detections.source, "frames[*].detections[*].track_id",
+                         "track_ids on the detections with --association given")
+    if skipped:
+        log.warning("given association: %d detections without track_id skipped", skipped)
+    return dict(sorted(groups.items(), key=lambda kv: str(kv[0])))
+
+
+def build_problems(detections: DetectionSet, cfg: dict,
+                   groups: list[list[Observation]]) -> list[ObjectProblem]:
+    """One :class:`ObjectProblem` per observation group: class and CAD by vote."""
+    return [problem_for(detections, cfg, obs) for obs in groups if obs]
+
+
+def problem_for(detections: DetectionSet, cfg: dict, obs: list[Observation]) -> ObjectProblem:
+    """The problem of one object: class and CAD by score-weighted vote, CAD geometry loaded."""
+    dets = [d for _, _, d in obs]
+    cls = vote_class(dets)
+    cad_id = vote_cad(dets, detections.cad_models, cls, cfg["cad_vote"]["use_shape_code"])
+    ref = detections.cad_by_id().get(cad_id) if cad_id is not None else None
+    model = (load_cad(ref.path, cfg["cad"]["vertex_count"])
+             if ref is not None and ref.path is not None else canonical_box())
+    symmetry = ref.symmetry if ref is not None else "none"
+    tracks = sorted({d.track_id for d in dets if d.track_id is not None}, key=str)
+    return build_problem(obs, cls, symmetry, model.vertices, model.box_center,
+                         detections.boxes, cad_id, tracks)
+
+
+def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
+                    results: list[ObjectResult], cfg: dict,
+                    solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Cluster per-track results in 3D (40 cm / 40 deg / 40 %) and re-solve each cluster with
+    all the detections of its tracks (paper Sec. 3.4)."""
+    m = cfg["merge"]
+    thr = ClusterThresholds(t=m["t"], r_deg=m["r_deg"], s=m["s"])
+    estimates = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
+    out_p, out_r = [], []
+    for members in cluster_objects(estimates, thr):
+        if len(members) == 1:
+            out_p.append(problems[members[0]])
+            out_r.append(results[members[0]])
+            continue
+        obs = sorted((o for i in members for o in problems[i].observations),
+                     key=lambda o: o[0])
+        merged = problem_for(detections, cfg, obs)
+        out_p.append(merged)
+        out_r.append(solver(merged, cfg))
+    return out_p, out_r
+
+
+def _solve_all(problems: list[ObjectProblem], cfg: dict, progress: bool,
+               solver: Solver = solve_object) -> list[ObjectResult]:
     sol = cfg["solver"]
     workers = sol["workers"] or os.cpu_count() or 1
     total = sum(p.n for p in problems)
@@ -110,21 +183,22 @@ def _solve_all(problems: list[ObjectProblem], cfg: dict, progress: bool) -> list
     if workers <= 1 or len(problems) < 2 or total < sol["parallel_min_frames"]:
         results = []
         for p in problems:
-            results.append(solve_object(p, cfg))
+            results.append(solver(p, cfg))
             bar.update()
     else:
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         with ctx.Pool(min(workers, len(problems))) as pool:
             results = []
-            for r in pool.imap(_solve_one, [(p, cfg) for p in problems]):
+            for r in pool.imap(_solve_one, [(solver, p, cfg) for p in problems]):
                 results.append(r)
                 bar.update()
     bar.close()
     return results
 
 
-def _solve_one(args: tuple[ObjectProblem, dict]) -> ObjectResult:
-    return solve_object(*args)
+def _solve_one(args: tuple[Solver, ObjectProblem, dict]) -> ObjectResult:
+    solver, problem, cfg = args
+    return solver(problem, cfg)
 
 
 def object_json(i: int, p: ObjectProblem, r: ObjectResult, cfg: dict) -> dict:

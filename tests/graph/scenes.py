@@ -8,7 +8,7 @@ import numpy as np
 
 from vid2cad_fg.config import default_config, merge
 from vid2cad_fg.io import parse_detections
-from vid2cad_fg.pipeline import build_problems
+from vid2cad_fg.pipeline import associate, build_problems
 from vid2cad_fg.synth.cads import MODELS
 from vid2cad_fg.synth.video import NoiseProfile, synth_video
 
@@ -29,7 +29,8 @@ def video_problem(tmp: Path, symmetry: str, n_frames: int = 20, seed: int = 0,
     if doc_hook is not None:
         doc_hook(det)
     ds = parse_detections(det, file="synthetic.json", base_dir=tmp)
-    (problem,) = build_problems(ds, default_config())
+    cfg = merge(default_config(), {"association": {"mode": "given"}})
+    (problem,) = build_problems(ds, cfg, associate(ds, cfg))
     return problem, scene["objects"][0], det
 
 

@@ -43,6 +43,7 @@ class ObjectProblem:
     box_kind: str = "amodal"
     cad_id: str | None = None
     track_ids: list = field(default_factory=list)
+    observations: list = field(default_factory=list, repr=False)  # (frame, Camera, Detection)
 
     @property
     def n(self) -> int:
@@ -80,4 +81,5 @@ def build_problem(observations: list[tuple[int, Camera, Detection]], cls: str, s
         scales=np.stack([d.scale if d.scale is not None else np.full(3, np.nan) for d in dets]),
         verts=np.asarray(verts, dtype=float) - np.asarray(box_centre, dtype=float),
         box_centre=np.asarray(box_centre, dtype=float),
+        observations=list(observations),
     )
