@@ -7,6 +7,7 @@ status 2; outputs are written atomically, so a failed run leaves no partial file
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -24,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_solve(sub)
     _add_eval(sub)
     _add_synth(sub)
+    _add_bench(sub)
     return parser
 
 
@@ -65,6 +67,61 @@ def _add_synth(sub) -> None:
     p.add_argument("--objects", type=int, default=5, help="objects in the room (1-100)")
     p.add_argument("--frames", type=int, default=40, help="frames in the video (1-5000)")
     p.set_defaults(func=cmd_synth)
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="the paper's Table 2 on seeded simulated videos")
+    p.add_argument("--profiles", default="low,medium,high",
+                   help="comma-separated noise profiles (default: low,medium,high)")
+    p.add_argument("--videos", type=int, default=8, help="videos per profile (1-1000)")
+    p.add_argument("--frames", type=int, default=40, help="frames per video (the paper's 40)")
+    p.add_argument("--objects", type=int, help="objects per video (default: the simulator's)")
+    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--rows", help="comma-separated subset of rows, e.g. F,b5,paper-gd")
+    p.add_argument("--out", type=Path, default=Path("benchmarks"),
+                   help="folder for bench.json, bench.md and the curve plots")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Run the benchmark, write its report, print the tables."""
+    import platform
+    import time
+
+    from .eval.bench import ROWS, format_report, run_bench, write_outputs
+    from .synth.video import PROFILES
+
+    profiles = [p for p in args.profiles.split(",") if p]
+    unknown = [p for p in profiles if p not in PROFILES]
+    if unknown or not profiles:
+        raise _usage(f"--profiles: unknown {unknown}; choose from {', '.join(PROFILES)}")
+    rows = _bench_rows(args.rows, ROWS)
+    if not (1 <= args.videos <= 1000 and 1 <= args.frames <= 5000):
+        raise _usage("--videos must be in 1-1000 and --frames in 1-5000")
+    start = time.perf_counter()
+    report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
+                       progress=sys.stderr.isatty())
+    report["command"] = "vid2cad-fg " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["bench"]
+                                                 else sys.argv[1:])
+    report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
+                         f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
+                         f"{time.perf_counter() - start:.0f} s wall")
+    paths = write_outputs(report, args.out, plots=not args.no_plots)
+    print(format_report(report))
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _bench_rows(spec: str | None, rows: tuple) -> tuple:
+    if not spec:
+        return rows
+    wanted = [r for r in spec.split(",") if r]
+    known = {r.id: r for r in rows}
+    bad = [r for r in wanted if r not in known]
+    if bad or not wanted:
+        raise _usage(f"--rows: unknown {bad}; choose from {', '.join(known)}")
+    return tuple(known[r] for r in wanted)
 
 
 def cmd_solve(args: argparse.Namespace) -> int:

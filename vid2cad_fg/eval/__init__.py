@@ -9,7 +9,9 @@ from .scan2cad import (
     benchmark_class,
     evaluate,
     evaluate_dirs,
+    greedy_match,
     object_errors,
+    pair_errors,
 )
 
 __all__ = [
@@ -21,5 +23,7 @@ __all__ = [
     "benchmark_class",
     "evaluate",
     "evaluate_dirs",
+    "greedy_match",
     "object_errors",
+    "pair_errors",
 ]

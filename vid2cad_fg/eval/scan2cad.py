@@ -165,31 +165,45 @@ def _passes(err: tuple[float, float, float], thr: tuple[float, float, float]) ->
 
 
 def evaluate(gt: Scene, pred: Scene, t_thr: float = 0.20, r_thr: float = 20.0,
-             s_thr: float = 0.20) -> EvalResult:
+             s_thr: float = 0.20, errors: dict | None = None) -> EvalResult:
     """Scan2CAD accuracy of one predicted scene against its ground truth.
 
     Each prediction in descending score (None = 0, ties in file order) takes the still-unmatched
     same-class GT object with the smallest translation error among those passing all three
-    thresholds (``t_thr`` m, ``r_thr`` degrees, ``s_thr`` fraction).
+    thresholds (``t_thr`` m, ``r_thr`` degrees, ``s_thr`` fraction). ``errors`` may pass in
+    :func:`pair_errors` of the same scenes, to sweep thresholds without recomputing them.
     """
-    thr = (t_thr, r_thr, s_thr)
-    gt_cls = [benchmark_class(o.cls) for o in gt.objects]
-    pr_cls = [benchmark_class(o.cls) for o in pred.objects]
-    err = {(i, j): object_errors(p, g) for j, p in enumerate(pred.objects)
-           for i, g in enumerate(gt.objects) if gt_cls[i] == pr_cls[j]}
-    order = sorted(range(len(pred.objects)), key=lambda j: -(pred.objects[j].score or 0.0))
-    match: dict[int, int] = {}
-    for j in order:
-        fits = [i for i in range(len(gt.objects)) if i not in match and (i, j) in err
-                and _passes(err[i, j], thr)]
-        if fits:
-            match[min(fits, key=lambda i: err[i, j][0])] = j
+    err = pair_errors(gt, pred) if errors is None else errors
+    match = greedy_match(pred, err, (t_thr, r_thr, s_thr))
     result = EvalResult(thresholds={"t": t_thr, "r_deg": r_thr, "s": s_thr}, scene=gt.scene)
-    for i, c in enumerate(gt_cls):
+    for i, g in enumerate(gt.objects):
+        c = benchmark_class(g.cls)
         result.n_gt[c] = result.n_gt.get(c, 0) + 1
         result.n_correct[c] = result.n_correct.get(c, 0) + (i in match)
         result.objects.append(_record(i, c, match.get(i), err, gt.scene))
     return result
+
+
+def pair_errors(gt: Scene, pred: Scene) -> dict[tuple[int, int], tuple[float, float, float]]:
+    """``{(gt index, pred index): (t, r, s) errors}`` for every same-class pair."""
+    gt_cls = [benchmark_class(o.cls) for o in gt.objects]
+    pr_cls = [benchmark_class(o.cls) for o in pred.objects]
+    return {(i, j): object_errors(p, g) for j, p in enumerate(pred.objects)
+            for i, g in enumerate(gt.objects) if gt_cls[i] == pr_cls[j]}
+
+
+def greedy_match(pred: Scene, err: dict, thr: tuple[float, float, float]) -> dict[int, int]:
+    """``{gt index: pred index}``: greedy one-to-one matching in descending prediction score."""
+    order = sorted(range(len(pred.objects)), key=lambda j: -(pred.objects[j].score or 0.0))
+    by_pred: dict[int, list[int]] = {}
+    for i, j in err:
+        by_pred.setdefault(j, []).append(i)
+    match: dict[int, int] = {}
+    for j in order:
+        fits = [i for i in by_pred.get(j, []) if i not in match and _passes(err[i, j], thr)]
+        if fits:
+            match[min(fits, key=lambda i: err[i, j][0])] = j
+    return match
 
 
 def _record(i: int, cls: str, j: int | None, err: dict, scene: str | None) -> ObjectRecord:

@@ -93,8 +93,12 @@ def write_json_atomic(path: str | Path, obj: object, indent: int | None = 1) -> 
         TypeError / ValueError: ``obj`` is not JSON-serialisable (or holds NaN / inf).
         OutputError: the folder cannot be created or written.
     """
+    return write_text_atomic(path, dumps(obj, indent))
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`write_json_atomic`."""
     path = Path(path)
-    text = dumps(obj, indent)
     tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,49 @@
+"""Configuration: defaults < file < overrides, strict keys, typed values."""
+
+from __future__ import annotations
+
+import pytest
+
+from vid2cad_fg.config import default_config, load_config, merge, parse_override
+from vid2cad_fg.errors import ConfigError
+
+
+def test_defaults_hold_the_paper_weights():
+    w = default_config()["weights"]
+    assert (w["t"], w["kappa"], w["R"], w["sb"]) == (20.0, 3.0, 0.1, 3.0)
+
+
+def test_precedence_file_then_overrides(tmp_path):
+    (tmp_path / "c.yaml").write_text("solver:\n  max_iterations: 7\n  min_depth: 0.2\n")
+    cfg = load_config(tmp_path / "c.yaml", ["solver.max_iterations=9"])
+    assert cfg["solver"]["max_iterations"] == 9 and cfg["solver"]["min_depth"] == 0.2
+
+
+def test_exponent_without_dot_is_a_number():
+    cfg = load_config(overrides=["solver.relative_error_tol=1e-4"])
+    assert cfg["solver"]["relative_error_tol"] == pytest.approx(1e-4)
+
+
+@pytest.mark.parametrize("item, message", [
+    ("solver.nope=1", "unknown config key 'solver.nope'"),
+    ("solver.max_iterations=ten", "must be a number"),
+    ("solver.use_box_term=3", "must be true or false"),
+    ("solver=3", "must be a mapping"),
+    ("no_equals_sign", "key=value"),
+])
+def test_bad_overrides(item, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(overrides=[item])
+
+
+def test_free_form_mapping_takes_new_keys():
+    cfg = merge(default_config(), parse_override("single_frame.average_scale={chair: [1, 2, 3]}"))
+    assert cfg["single_frame"]["average_scale"] == {"chair": [1, 2, 3]}
+
+
+def test_unreadable_file(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read config"):
+        load_config(tmp_path / "missing.yaml")
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="mapping at the top level"):
+        load_config(tmp_path / "list.yaml")

@@ -1,0 +1,240 @@
+"""``vid2cad-fg bench``: the paper's Table 2 on seeded simulated videos.
+
+Every row runs on the same videos: F (fully automatic), the given-association ablations
+a1-a4, the single-frame baselines b2 / b4 / b5, and the paper's own optimiser (paper-gd) with
+the tracker's and with the given association. Reported per row: Scan2CAD class and global
+accuracy, per-class accuracy, solve time, ODAM 3D-box P/R/F1; plus accuracy-vs-threshold
+curves (Fig. 5).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ..cad.mesh import load_cad
+from ..config import default_config, merge
+from ..io import parse_detections, parse_scene
+from ..io.types import DetectionSet, ObjectPose, Scene
+from .curves import accuracy_curves
+from .odam import UNIT_BOX, aggregate_odam, odam_metrics
+from .scan2cad import aggregate, evaluate
+
+GIVEN = {"association": {"mode": "given"}}
+AUTO = {"association": {"mode": "auto"}}
+
+
+@dataclass(frozen=True)
+class Row:
+    """One line of the table: an id, what it is, and its configuration override."""
+
+    id: str
+    label: str
+    config: dict
+
+
+ROWS = (
+    Row("F", "full automatic: tracker, mv + pred scale, symmetry", AUTO),
+    Row("a1", "given assoc., box term only for scale",
+        {**GIVEN, "solver": {"use_scale_prior": False, "use_symmetry": False}}),
+    Row("a2", "given assoc., scale prior only",
+        {**GIVEN, "solver": {"use_box_term": False, "use_symmetry": False}}),
+    Row("a3", "given assoc., both", {**GIVEN, "solver": {"use_symmetry": False}}),
+    Row("a4", "given assoc., both + symmetry", GIVEN),
+    Row("b2", "single frame, class-average depth and scale, given assoc.",
+        {**GIVEN, "solver": {"method": "single-frame-avg"}}),
+    Row("b4", "single frame, pred. scale, depth from box, given assoc.",
+        {**GIVEN, "solver": {"method": "single-frame"}}),
+    Row("b5", "single frame, pred. scale, depth from box, score 0.2",
+        {**AUTO, "solver": {"method": "single-frame"}}),
+    Row("paper-gd", "paper objective by gradient descent, tracker assoc.",
+        {**AUTO, "solver": {"method": "paper-gd"}}),
+    Row("paper-gd-given", "paper objective by gradient descent, given assoc.",
+        {**GIVEN, "solver": {"method": "paper-gd"}}),
+)
+
+
+@dataclass
+class VideoRun:
+    """Everything one row produced on one video."""
+
+    row: str
+    gt: Scene
+    pred: Scene
+    seconds: float
+    odam: dict
+
+
+def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
+              n_objects: int | None) -> list[VideoRun]:
+    """Simulate one video and run every row on it."""
+    from ..pipeline import solve
+    from ..synth.video import synth_video
+
+    with tempfile.TemporaryDirectory() as tmp:
+        kwargs = {"n_objects": n_objects} if n_objects else {}
+        det_doc, scene_doc = synth_video(Path(tmp), seed=seed, n_frames=n_frames,
+                                         profile=profile, **kwargs)
+        detections = parse_detections(det_doc, file=f"{profile}-{seed}", base_dir=Path(tmp))
+        gt = parse_scene(scene_doc, file=f"{profile}-{seed}-gt")
+        box_of = cad_boxes(detections)
+        runs = []
+        for row in rows:
+            cfg = merge(default_config(), row.config)
+            cfg["solver"]["workers"] = 1
+            start = time.perf_counter()
+            result = solve(detections, cfg)
+            seconds = time.perf_counter() - start
+            pred = parse_scene(result.to_json(), file=row.id)
+            runs.append(VideoRun(row.id, gt, pred, seconds, odam_metrics(gt, pred, box_of)))
+    return runs
+
+
+def cad_boxes(detections: DetectionSet):
+    """``box_of(obj) -> (lo, hi)``: the canonical box of an object's CAD (unit box if none)."""
+    boxes = {m.id: load_cad(m.path) for m in detections.cad_models if m.path is not None}
+
+    def box_of(obj: ObjectPose):
+        model = boxes.get(obj.cad_id)
+        return (model.box_min, model.box_max) if model is not None else UNIT_BOX
+
+    return box_of
+
+
+def run_bench(profiles: list[str], n_videos: int, seed: int = 0, n_frames: int = 40,
+              n_objects: int | None = None, rows: tuple[Row, ...] = ROWS,
+              workers: int = 0, progress: bool = False) -> dict:
+    """Run every row on ``n_videos`` seeded videos per profile; returns the report dict."""
+    jobs = [(p, seed + k, rows, n_frames, n_objects) for p in profiles for k in range(n_videos)]
+    workers = workers or os.cpu_count() or 1
+    bar = tqdm(total=len(jobs), desc="bench", unit="video", disable=not progress, leave=False)
+    runs: dict[str, list[VideoRun]] = {p: [] for p in profiles}
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    with ctx.Pool(min(workers, len(jobs))) as pool:
+        for job, out in zip(jobs, pool.imap(_run_job, jobs)):
+            runs[job[0]].extend(out)
+            bar.update()
+    bar.close()
+    return {"profiles": {p: summarise(runs[p], rows) for p in profiles},
+            "settings": {"videos_per_profile": n_videos, "seed": seed, "frames": n_frames,
+                         "objects": n_objects, "rows": [r.id for r in rows]}}
+
+
+def _run_job(job: tuple) -> list[VideoRun]:
+    return run_video(*job)
+
+
+def summarise(runs: list[VideoRun], rows: tuple[Row, ...]) -> dict:
+    """Aggregate accuracy, time, ODAM and curves of each row over the videos."""
+    out = {}
+    for row in rows:
+        mine = [r for r in runs if r.row == row.id]
+        acc = aggregate([evaluate(r.gt, r.pred) for r in mine])
+        out[row.id] = {
+            "label": row.label,
+            "class_average": acc.class_average(), "global_average": acc.global_average(),
+            "per_class": {c: v for c, v in acc.per_class().items()},
+            "n_gt": sum(acc.n_gt.values()),
+            "n_pred": sum(len(r.pred.objects) for r in mine),
+            "seconds": sum(r.seconds for r in mine),
+            "odam": aggregate_odam([r.odam for r in mine]),
+            "curves": accuracy_curves([(r.gt, r.pred) for r in mine]),
+        }
+    return out
+
+
+TABLE_CLASSES = ("bathtub", "bookshelf", "cabinet", "chair", "display", "sofa", "table",
+                 "trashbin", "other")
+
+
+def format_profile(name: str, summary: dict) -> str:
+    """Markdown table of one profile in the layout of the paper's Table 2."""
+    head = ["id", "class avg.", "global avg."] + [c for c in TABLE_CLASSES] + [
+        "F1@0.25", "F1@0.5", "time (s)"]
+    lines = [f"### profile `{name}`", "", "| " + " | ".join(head) + " |",
+             "|" + "---|" * len(head)]
+    for rid, r in summary.items():
+        cells = [rid, _pct(r["class_average"]), _pct(r["global_average"])]
+        cells += [_pct(r["per_class"].get(c)) for c in TABLE_CLASSES]
+        cells += [f"{r['odam']['0.25']['f1']:.2f}" if r["odam"] else "-",
+                  f"{r['odam']['0.5']['f1']:.2f}" if r["odam"] else "-",
+                  f"{r['seconds']:.2f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", *[f"- {line}" for line in target_checks(summary)], ""]
+    return "\n".join(lines)
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None or x != x else f"{100 * x:.1f}"
+
+
+def target_checks(summary: dict) -> list[str]:
+    """The issue's targets, measured on this profile (only for rows that ran)."""
+    out = []
+    get = summary.get
+    if get("F") and get("b5"):
+        ratio = summary["F"]["class_average"] / max(summary["b5"]["class_average"], 1e-9)
+        out.append(f"F / b5 class average: {ratio:.2f}x (target >= 3x; the paper 2.6x)")
+    if get("F") and get("paper-gd"):
+        gap = 100 * (summary["F"]["class_average"] - summary["paper-gd"]["class_average"])
+        out.append(f"F - paper-gd (same tracker): {gap:+.1f} points (target >= +5)")
+    if get("F") and get("a4"):
+        gap = 100 * (summary["a4"]["class_average"] - summary["F"]["class_average"])
+        out.append(f"a4 - F (given vs automatic association): {gap:.1f} points "
+                   "(target <= 5; the paper 6.9)")
+    if get("F") and get("paper-gd"):
+        speed = summary["paper-gd"]["seconds"] / max(summary["F"]["seconds"], 1e-9)
+        out.append(f"paper-gd / F time: {speed:.1f}x (target fg >= 20x faster)")
+    return out
+
+
+def format_report(report: dict) -> str:
+    """The whole report as markdown."""
+    s = report["settings"]
+    lines = ["# vid2cad-fg bench", "",
+             f"Command: `{report.get('command', '')}`  ",
+             f"Machine: {report.get('machine', '')}  ",
+             f"{s['videos_per_profile']} simulated videos per profile, {s['frames']} frames "
+             f"each, seeds from {s['seed']}; accuracy in % (Scan2CAD 20 cm / 20 deg / 20 %), "
+             "ODAM F1 at 3D IoU 0.25 / 0.5, total solve time over the videos.", ""]
+    rows = next(iter(report["profiles"].values()), {})
+    lines += [f"- **{rid}**: {r['label']}" for rid, r in rows.items()] + [""]
+    for name, summary in report["profiles"].items():
+        lines.append(format_profile(name, summary))
+    return "\n".join(lines)
+
+
+def write_outputs(report: dict, out_dir: Path, plots: bool = True) -> list[Path]:
+    """Write bench.json, bench.md and (with matplotlib) one curve PNG per profile."""
+    from ..io import write_json_atomic
+    from ..io.json_io import write_text_atomic
+
+    out_dir = Path(out_dir)
+    written = [write_json_atomic(out_dir / "bench.json", _no_nan(report)),
+               write_text_atomic(out_dir / "bench.md", format_report(report))]
+    if plots:
+        from ..viz.plots import plot_accuracy_curves
+
+        for name, summary in report["profiles"].items():
+            curves = {rid: r["curves"] for rid, r in summary.items()
+                      if rid in ("F", "a4", "b5", "paper-gd")}
+            written.append(plot_accuracy_curves(curves, out_dir / f"curves_{name}.png",
+                                                f"accuracy vs threshold, profile {name}"))
+    return written
+
+
+def _no_nan(value):
+    """Copy of a JSON-like tree with NaN floats replaced by None (strict JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_no_nan(v) for v in value]
+    if isinstance(value, float) and value != value:
+        return None
+    return value
