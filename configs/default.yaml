@@ -92,3 +92,16 @@ eval:
   t_threshold: 0.20          # metres
   r_threshold: 20.0          # degrees
   s_threshold: 0.20          # fraction
+
+detect:                      # the ONNX per-frame detector (vid2cad_fg/detect)
+  model: null                # .onnx file; null = the shipped default model in models/
+  providers: [CPUExecutionProvider]  # onnxruntime execution providers, in order of preference
+  intra_op_threads: 0        # onnxruntime intra-op threads; 0 = onnxruntime's default
+  batch_size: 4              # images per inference call
+  score_threshold: 0.3       # detections below this score are dropped
+  nms_iou: 0.5               # class-wise NMS IoU, applied when the model does not do NMS
+  max_detections: 50         # per image, after NMS
+
+input:                       # reading a video for `vid2cad-fg detect` / `run`
+  frames: 40                 # N frames spread uniformly over the video (the paper's 40)
+  every: 0                   # > 0: take every k-th frame instead of N uniform ones

@@ -98,8 +98,10 @@ def test_synth_command_is_deterministic(tmp_path):
         (tmp_path / "y/detections.json").read_text()
 
 
-def _drop_track(doc):
-    del doc["frames"][0]["detections"][0]["track_id"]
+def _drop_tracks(doc):
+    for frame in doc["frames"]:
+        for det in frame["detections"]:
+            del det["track_id"]
 
 
 def _bad_config(tmp: Path) -> list[str]:
@@ -108,7 +110,7 @@ def _bad_config(tmp: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("edit, args, message", [
-    (_drop_track, [], "track_id"),
+    (_drop_tracks, ["--association", "given"], "track_id"),
     (None, ["--set", "solver.max_iterations=abc"], "solver.max_iterations"),
     (None, ["--set", "nope=1"], "unknown config key 'nope'"),
     (None, "bad-config", "unknown config key 'solver.no_such_key'"),

@@ -40,15 +40,33 @@ def test_output_is_a_valid_prediction_file(video):
         assert not np.allclose(obj["t"], obj["box_centre"], atol=1e-3)
 
 
+def _without_track_ids(det: dict, frames) -> dict:
+    det = {**det, "frames": [dict(f) for f in det["frames"]]}
+    for i in frames:
+        det["frames"][i]["detections"] = [{k: v for k, v in d.items() if k != "track_id"}
+                                          for d in det["frames"][i]["detections"]]
+    return det
+
+
+def test_given_association_skips_detections_without_track_id(video):
+    _, _, det, folder = video
+    given = {"association": {"mode": "given"}}
+    full = vid2cad_fg.solve(parse_detections(det, file="d.json", base_dir=folder), given)
+    part = vid2cad_fg.solve(parse_detections(_without_track_ids(det, [0, 1]), file="d.json",
+                                             base_dir=folder), given)
+    dropped = len(det["frames"][0]["detections"]) + len(det["frames"][1]["detections"])
+    assert dropped > 0
+    n = sum(o["n_frames"] for o in full.objects)
+    assert sum(o["n_frames"] for o in part.objects) == n - dropped
+
+
 def test_given_association_needs_track_ids(video):
     _, _, det, folder = video
-    det = {**det, "frames": [dict(f) for f in det["frames"]]}
-    frame = next(f for f in det["frames"] if f["detections"])
-    frame["detections"] = [{k: v for k, v in d.items() if k != "track_id"}
-                           for d in frame["detections"]]
-    ds = parse_detections(det, file="d.json", base_dir=folder)
+    ds = parse_detections(_without_track_ids(det, range(len(det["frames"]))), file="d.json",
+                          base_dir=folder)
     with pytest.raises(InputError, match="track_id"):
-        vid2cad_fg.solve(ds)
+        vid2cad_fg.solve(ds, {"association": {"mode": "given"}})
+    assert vid2cad_fg.solve(ds).objects          # the default (auto) needs none
 
 
 def test_ablations_change_the_graph(video):

@@ -60,13 +60,11 @@ def _add_eval(sub) -> None:
 
 
 def _add_synth(sub) -> None:
-    p = sub.add_parser("synth", help="write a synthetic video: detections.json + scene.json")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--profile", default="noisy", help="noise profile: clean, noisy, outliers")
-    p.add_argument("--objects", type=int, default=5, help="objects in the room (1-100)")
-    p.add_argument("--frames", type=int, default=40, help="frames in the video (1-5000)")
-    p.set_defaults(func=cmd_synth)
+    from .synth import cli as synth_cli
+
+    p = sub.add_parser("synth", help="write a simulated video: detections.json + scene.json")
+    synth_cli.add_arguments(p)
+    p.set_defaults(func=synth_cli.run)
 
 
 def _add_bench(sub) -> None:
@@ -183,23 +181,6 @@ def load_gt(path: Path):
     if isinstance(doc, dict) and "aligned_models" in doc:
         return load_scan2cad_entry(path)
     return load_scene(path)
-
-
-def cmd_synth(args: argparse.Namespace) -> int:
-    """Write a synthetic video and its ground truth."""
-    from .io import write_json_atomic
-    from .synth.video import PROFILES, synth_video
-
-    if args.profile not in PROFILES:
-        raise _usage(f"--profile must be one of {', '.join(PROFILES)}, got '{args.profile}'")
-    if not (1 <= args.objects <= 100 and 1 <= args.frames <= 5000):
-        raise _usage("--objects must be in 1-100 and --frames in 1-5000")
-    det, scene = synth_video(args.out, seed=args.seed, n_objects=args.objects,
-                             n_frames=args.frames, profile=args.profile)
-    write_json_atomic(args.out / "detections.json", det)
-    write_json_atomic(args.out / "scene.json", scene)
-    print(f"wrote {args.out / 'detections.json'} and {args.out / 'scene.json'}")
-    return 0
 
 
 def _usage(message: str) -> Vid2CadError:

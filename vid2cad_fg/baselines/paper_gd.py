@@ -11,8 +11,10 @@ Objective (paper eq. 10 plus the scale term eq. 9), true L1 / Frobenius norms, n
 ``u_i`` is the image size (W, H) when ``solver.image_units`` is ``normalized``, else 1 (pixels).
 Start: t = 0, s = 1, R = I (q = [1, 0, 0, 0]), kappa_i = image centre, beta_i = 1 m. Hard
 constraints by projection after every step: q renormalised, beta_i clamped to ``min_depth``
-(0.1 m). Gradients are analytic (sign(r)^T J and r^T J / ||r|| from the residual functions of
-``vid2cad_fg.graph.factors``), vectorised over frames.
+(0.1 m); one more, not in the paper: s >= :data:`MIN_SCALE` (the box term needs s > 0).
+Gradients are analytic (sign(r)^T J and r^T J / ||r|| from the residual functions of
+``vid2cad_fg.graph.factors``), vectorised over frames. The optimiser (Adam with per-parameter
+step sizes, a warm-up and a cosine decay) and why it needs each part: :func:`solve_object_gd`.
 """
 
 from __future__ import annotations
@@ -23,9 +25,9 @@ import numpy as np
 
 from ..geometry import matrix_to_quat, quat_to_matrix
 from ..graph.factors.box import box_mask, box_residual
+from ..graph.factors.centre import centre_rays
 from ..graph.factors.rotation import rotation_residual, rows_per_frame
 from ..graph.init import geometry_status
-from ..graph.factors.centre import centre_rays
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
 
@@ -35,7 +37,11 @@ CONVERGENCE_WINDOW = 100  # steps over which the objective must change < CONVERG
 CONVERGENCE_RTOL = 1e-6
 BETAS = (0.9, 0.999)      # Adam moment decay rates
 ADAM_EPS = 1e-8
-FINAL_LR_FRACTION = 1e-2  # the learning rate decays (cosine) from lr to lr * this
+FINAL_LR_FRACTION = 1e-3  # the learning rate decays (cosine) from lr to lr * this
+BOX_WARMUP = 1 / 3        # fraction of the iterations before the box term may turn R
+VARIABLES = ("q", "t", "s", "kappa", "beta")
+# Adam step = lr * STEP_SCALE * (normalised moment); kappa steps are fractions of the image size
+STEP_SCALE = {"q": 1.0, "t": 10.0, "s": 1.0, "kappa": 3.0, "beta": 10.0}
 
 
 @dataclass
@@ -44,8 +50,8 @@ class GdData:
 
     Attributes:
         A: (N, 3, 3) pixel -> world direction ``E_R^T K^-1``. origins: (N, 3) camera centres.
-        units: (N, 2) image-unit divisors. box_mask: (N, 4).
-        rot_frames: (N,) bool, frames with a predicted rotation. scale_frames: (N,) bool.
+        units: (N, 2) image-unit divisors. box_mask: (N, 4) sides that count.
+        use_box, use_scale: which optional terms are on (use_scale needs a predicted scale).
     """
 
     problem: ObjectProblem
@@ -80,19 +86,60 @@ class GdState:
 def solve_object_gd(problem: ObjectProblem, cfg: dict) -> ObjectResult:
     """Minimise the paper's objective by Adam from the paper's constant initialisation.
 
-    Filled in below once the optimiser settings are fixed by experiment.
+    Settings: ``paper_gd.learning_rate`` (lr) and ``paper_gd.iterations``; the rest are the
+    module constants. ``status`` is ``converged`` when the objective varied by less than
+    1e-6 (relative) over the last 100 steps, else ``max-iterations``; a degenerate view
+    geometry (one frame, static camera, collinear rays) is named instead, as the fg solver
+    does. ``t`` is the CAD origin, ``centre - R diag(s) c``.
+
+    What it needed to converge from the constant start (found on 16 noise-free and 16 noisy
+    -- 4 px boxes, 3 px centres, 5 deg, 5 % scale -- 20-view canonical-box objects with
+    cameras 2-4 m away, 8 each for rot2 / rot4 / inf, pixel units and the box term off, and
+    the 40 objects of 8 noisy ``synth_video`` scenes with their CAD meshes, 7-30 views each):
+
+    * Adam, not plain gradient descent. The gradient magnitudes differ by ~1e4 between kappa
+      and t; plain GD with lr 1e-5 / 1e-4 is still > 1 m and > 90 deg off after 3000 steps,
+      lr 1e-3 reaches ~4 cm but keeps one 107 deg flip in 6.
+    * A warm-up in which the box term's gradient does not reach R (the first
+      :data:`BOX_WARMUP` of the steps; it does move t and s, and the objective is unchanged).
+      At the paper's weights the L1 box term's pull on R is ~30x the rotation term's, and
+      while t is still wrong it locks R into a box-symmetric local minimum 80-180 deg off:
+      without the warm-up 0 / 12 canonical objects and 6 / 40 scene objects end within
+      20 deg. Switching the whole box term off during the warm-up instead fixes R but lets
+      t drift along the rays of low-parallax objects (one scene object ended 33 deg off);
+      ramping its weight up fails like no warm-up (26 / 40). Warm-ups of 0.2-0.5 of the
+      steps all give 40 / 40; 0.1 gives 39 / 40.
+    * Per-parameter step sizes (:data:`STEP_SCALE`): kappa steps in fractions of the image
+      size (in pixels lr 0.01 is 0.01 px per step and kappa never arrives), t and beta at
+      10 lr. In normalized image units a pixel of kappa costs a_kappa / W, less than the
+      a_t beta / f it saves in l_t, so kappa_i follows the projection of t (l_t ~ 0) and t is
+      pulled only through the auxiliaries, at ~1 mm per step with uniform steps: then 14 / 40
+      scene objects end within 20 cm, and 10 / 12 canonical ones within 5 cm.
+    * A cosine learning-rate decay to lr * :data:`FINAL_LR_FRACTION`: at a constant lr the L1
+      objective keeps oscillating (noise-free final cost ~10x higher).
+
+    With all four: 16 / 16 noise-free and 16 / 16 noisy canonical objects within 5 cm / 5 deg
+    / 5 % (noisy: ~1 cm, 1-2 deg, 1 %; final objective within 0.4 % of Adam restarted from
+    the fg solution), 8 / 8 for rot2, inf, pixel units and no box term, 40 / 40 scene
+    objects within 20 cm / 20 deg / 20 %. Symmetric objects do stop in local minima:
+    noise-free, 2-4 rot4 / inf objects in 8 end at an objective of 1-4 instead of ~0.02
+    (still <= 2 deg off), and 2 noisy rot4 objects in 8 end 3-6 deg off at an objective
+    ~40 % above the one reached from the fg solution. The 1e-6 criterion is not met in 3000
+    (nor 10000) steps: on the L1 terms Adam keeps the objective fluctuating by 0.3-1.5 %
+    over the last 100 steps (noisy), so the status is ``max-iterations`` in practice.
+    Cost: ~0.8 s per 20-frame object (3000 steps, one core).
     """
     data = gd_data(problem, cfg)
-    state = initial_state(problem)
     gd = cfg["paper_gd"]
-    state, cost0, cost, iterations, converged = adam(data, state, float(gd["learning_rate"]),
-                                                     int(gd["iterations"]))
-    status = "converged" if converged else "max-iterations"
+    state, cost0, cost, iterations, converged = adam(
+        data, initial_state(problem), float(gd["learning_rate"]), int(gd["iterations"]))
     origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
     deg = cfg["degenerate"]
-    status = geometry_status(origins, dirs, deg["min_baseline"], deg["min_parallax_deg"]) or status
-    if not np.isfinite(cost):
-        status = "numerical-failure"
+    status = (geometry_status(origins, dirs, deg["min_baseline"], deg["min_parallax_deg"])
+              or ("converged" if converged else "max-iterations"))
+    if not (np.isfinite(cost) and all(np.isfinite(getattr(state, k)).all()
+                                      for k in VARIABLES)):
+        state, cost, status = initial_state(problem), cost0, "numerical-failure"
     return result_of(problem, state, status, cost, cost0, iterations)
 
 
@@ -124,12 +171,14 @@ def objective(data: GdData, x: GdState) -> float:
     return objective_and_gradient(data, x, gradient=False)[0]
 
 
-def objective_and_gradient(data: GdData, x: GdState,
-                           gradient: bool = True) -> tuple[float, GdState | None]:
+def objective_and_gradient(data: GdData, x: GdState, gradient: bool = True,
+                           box_rotation: bool = True) -> tuple[float, GdState | None]:
     """L at ``x`` and its (sub)gradient w.r.t. every variable, as a :class:`GdState`.
 
     The quaternion gradient is the Euclidean gradient of ``L(R(q / |q|))`` at unit ``q``
-    (tangent to the unit sphere).
+    (tangent to the unit sphere). Where an L1 / Frobenius term is exactly 0 its subgradient
+    0 is taken. ``box_rotation=False`` leaves the box term's share out of the rotation
+    gradient (the warm-up of :func:`adam`); the cost is the full objective either way.
     """
     p, w = data.problem, data.weights
     R = quat_to_matrix(x.q)
@@ -139,7 +188,7 @@ def objective_and_gradient(data: GdData, x: GdState,
     cost = _centre_terms(data, x, g)
     cost += _rotation_term(data, R, g_rot)
     if data.use_box:
-        cost += _box_term(data, R, x, g, g_rot)
+        cost += _box_term(data, R, x, g, g_rot if box_rotation else np.zeros(3), gradient)
     if data.use_scale:
         r = x.s[None, :] - p.scales[p.has_scale]
         cost += w["s"] * np.abs(r).sum()
@@ -180,16 +229,19 @@ def _rotation_term(data: GdData, R: np.ndarray, g_rot: np.ndarray) -> float:
     return data.weights["R"] * norm.sum()
 
 
-def _box_term(data: GdData, R: np.ndarray, x: GdState, g: GdState, g_rot: np.ndarray) -> float:
+def _box_term(data: GdData, R: np.ndarray, x: GdState, g: GdState, g_rot: np.ndarray,
+              gradient: bool) -> float:
     """L1 box term in image units; adds its gradients (scale: chain rule through log s)."""
     p, a = data.problem, data.weights["sb"]
-    r, (J_rot, J_t, J_ls) = box_residual(R, x.t, np.log(x.s), p.verts, p.K, p.T_cw, p.boxes,
-                                         data.box_mask, data.near)
+    r, jac = box_residual(R, x.t, np.log(x.s), p.verts, p.K, p.T_cw, p.boxes, data.box_mask,
+                          data.near, gradient)
     u4 = np.tile(data.units, (1, 2)).reshape(-1)
-    e = a * np.sign(r) / u4
-    g_rot += e @ J_rot
-    g.t += e @ J_t
-    g.s += (e @ J_ls) / x.s
+    if gradient:
+        J_rot, J_t, J_ls = jac
+        e = a * np.sign(r) / u4
+        g_rot += e @ J_rot
+        g.t += e @ J_t
+        g.s += (e @ J_ls) / x.s
     return a * np.abs(r / u4).sum()
 
 
@@ -208,32 +260,31 @@ def project(data: GdData, x: GdState) -> GdState:
 
 
 def adam(data: GdData, x: GdState, lr: float, iterations: int):
-    """Adam with a cosine learning-rate decay; kappa steps in fractions of the image size.
+    """Adam from ``x`` with the schedule of :func:`solve_object_gd`.
 
-    Returns (state, initial cost, final cost, iterations run, converged).
+    Returns (state, initial cost, final cost, steps taken, converged); costs are of the
+    full objective.
     """
-    names = ("q", "t", "s", "kappa", "beta")
-    step_scale = {"q": 1.0, "t": 1.0, "s": 1.0, "kappa": data.problem.size, "beta": 1.0}
-    m = {k: np.zeros_like(getattr(x, k)) for k in names}
-    v = {k: np.zeros_like(getattr(x, k)) for k in names}
+    m = {k: np.zeros_like(getattr(x, k)) for k in VARIABLES}
+    v = {k: np.zeros_like(getattr(x, k)) for k in VARIABLES}
+    scale = dict(STEP_SCALE, kappa=STEP_SCALE["kappa"] * data.problem.size)
     x = project(data, x.copy())
-    cost0 = objective(data, x)
-    history = [cost0]
-    it = 0
-    for it in range(1, iterations + 1):
-        _, g = objective_and_gradient(data, x)
-        rate = lr * _cosine(it, iterations)
-        for k in names:
+    cost0, history, steps = objective(data, x), [], 0
+    warmup = int(BOX_WARMUP * iterations)
+    while steps < iterations and not (steps > warmup and _converged(history)):
+        steps += 1
+        cost, g = objective_and_gradient(data, x, box_rotation=steps > warmup)
+        history.append(cost)
+        rate = lr * _cosine(steps, iterations)
+        for k in VARIABLES:
             gk = getattr(g, k)
             m[k] = BETAS[0] * m[k] + (1 - BETAS[0]) * gk
             v[k] = BETAS[1] * v[k] + (1 - BETAS[1]) * gk * gk
-            mh, vh = m[k] / (1 - BETAS[0] ** it), v[k] / (1 - BETAS[1] ** it)
-            setattr(x, k, getattr(x, k) - rate * step_scale[k] * mh / (np.sqrt(vh) + ADAM_EPS))
+            step = (m[k] / (1 - BETAS[0] ** steps)) / (
+                np.sqrt(v[k] / (1 - BETAS[1] ** steps)) + ADAM_EPS)
+            setattr(x, k, getattr(x, k) - rate * scale[k] * step)
         project(data, x)
-        history.append(objective(data, x))
-        if _converged(history):
-            return x, cost0, history[-1], it, True
-    return x, cost0, history[-1], it, False
+    return x, cost0, objective(data, x), steps, _converged(history)
 
 
 def _cosine(it: int, total: int) -> float:
@@ -242,10 +293,13 @@ def _cosine(it: int, total: int) -> float:
 
 
 def _converged(history: list[float]) -> bool:
+    """The objective varied by < CONVERGENCE_RTOL (relative) over the last window."""
     if len(history) <= CONVERGENCE_WINDOW:
         return False
-    window = history[-CONVERGENCE_WINDOW - 1:]
-    return max(window) - min(window) < CONVERGENCE_RTOL * max(abs(window[-1]), 1e-12)
+    window = np.asarray(history[-CONVERGENCE_WINDOW - 1:])
+    if not np.all(np.isfinite(window)):
+        return False
+    return bool(window.max() - window.min() <= CONVERGENCE_RTOL * max(window.min(), 1e-12))
 
 
 def result_of(problem: ObjectProblem, x: GdState, status: str, cost: float,

@@ -9,6 +9,7 @@ curves (Fig. 5).
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import tempfile
@@ -171,7 +172,7 @@ def format_profile(name: str, summary: dict) -> str:
 
 
 def _pct(x: float | None) -> str:
-    return "-" if x is None or x != x else f"{100 * x:.1f}"
+    return "-" if x is None or math.isnan(x) else f"{100 * x:.1f}"
 
 
 def target_checks(summary: dict) -> list[str]:
@@ -200,9 +201,9 @@ def format_report(report: dict) -> str:
     lines = ["# vid2cad-fg bench", "",
              f"Command: `{report.get('command', '')}`  ",
              f"Machine: {report.get('machine', '')}  ",
-             f"{s['videos_per_profile']} simulated videos per profile, {s['frames']} frames "
+             (f"{s['videos_per_profile']} simulated videos per profile, {s['frames']} frames "
              f"each, seeds from {s['seed']}; accuracy in % (Scan2CAD 20 cm / 20 deg / 20 %), "
-             "ODAM F1 at 3D IoU 0.25 / 0.5, total solve time over the videos.", ""]
+             "ODAM F1 at 3D IoU 0.25 / 0.5, total solve time over the videos."), ""]
     rows = next(iter(report["profiles"].values()), {})
     lines += [f"- **{rid}**: {r['label']}" for rid, r in rows.items()] + [""]
     for name, summary in report["profiles"].items():
@@ -235,6 +236,6 @@ def _no_nan(value):
         return {k: _no_nan(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_no_nan(v) for v in value]
-    if isinstance(value, float) and value != value:
+    if isinstance(value, float) and math.isnan(value):
         return None
     return value

@@ -4,12 +4,17 @@ A tracked object is static in the world; only the camera moves. So the predictio
 frame is the reprojection of the track's 3D centre with that frame's camera:
 
 * ``triangulated``: once the track's centre rays (:func:`centre_rays`) have enough baseline and
-  parallax (the solver's own degeneracy test, :func:`geometry_status`), their robust
-  intersection (:func:`triangulate`) -- the running 3D centre of the track;
+  parallax (the solver's degeneracy test, :func:`geometry_status`, at
+  :data:`MIN_PARALLAX_DEG`), their robust intersection (:func:`triangulate`) -- the running
+  3D centre of the track -- if it lies in front of the cameras and reprojects onto the
+  track's centres within :data:`MAX_CENTRE_ERROR`;
 * ``ray``: before that, a point on the newest detection's centre ray at a single-view depth
   (object size over box size when the detection predicts a scale, else
   :data:`DEFAULT_DEPTH`). Under a pure camera rotation this is exact at any depth;
-* ``2d``: the newest box as it is (no 3D, or a ``ray`` point behind the new camera).
+* ``2d``: the newest box as it is (``use_3d`` off).
+
+A point less than ``min_depth`` in front of the new camera cannot be seen there: no prediction,
+so the track is not linked in that frame (under a pure rotation this holds at any depth).
 
 The box is the newest box moved to the predicted centre and scaled by the depth ratio
 ``z_last / z_new`` about it.
@@ -33,6 +38,16 @@ MAX_RAYS = 64             # a track's centre is triangulated from at most this m
 RAY_PREDICTION = True     # before triangulation, predict along the newest ray (else 2D)
 DEFAULT_DEPTH = 2.0       # metres: single-view depth of a detection without a scale
 BOX_DIAG_RATIO = 0.9      # projected box diagonal / (f * 3D diagonal / depth) of a box
+MIN_PARALLAX_DEG = 5.0    # a track is triangulated once its rays spread this much (or the
+                          #   solver's degenerate.min_parallax_deg if larger): depth error is
+                          #   about centre noise / parallax, so 2 degrees is too few for ~1
+                          #   degree of detector noise
+FAR = 1.0e4               # metres: the "point at infinity" of :func:`static_error`
+STATIC_QUANTILE = 0.75    # :func:`reprojection_error` is this quantile of a track's errors
+MAX_CENTRE_ERROR = 0.15   # a triangulated centre is used for prediction only if its
+                          #   reprojection error (box diagonals) is at most this
+MIN_BOX_DIAG = 0.05       # reprojection errors are over box diagonals of at least this
+                          #   fraction of the image diagonal
 
 
 @dataclass(frozen=True)
@@ -49,23 +64,65 @@ class Prediction:
 
 
 def track_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: float,
-                 min_depth: float) -> np.ndarray | None:
+                 min_depth: float, max_error: float = np.inf) -> np.ndarray | None:
     """(3,) robust intersection of the centre rays of a track, or None.
 
-    None when the rays are degenerate (one frame, static camera, collinear views) or the point
-    is not at least ``min_depth`` in front of every camera that saw it. At most
-    :data:`MAX_RAYS` rays, evenly spaced over the track, are used.
+    None when the rays are degenerate (one frame, camera centres within ``min_baseline``, all
+    rays within ``min_parallax_deg``), when the point is not at least ``min_depth`` in front
+    of every camera that saw it, or when its :func:`reprojection_error` exceeds ``max_error``
+    (noisy rays of little parallax meet near the cameras, where metric ray distances are
+    small but reprojection errors are not). At most :data:`MAX_RAYS` rays, evenly spaced over
+    the track, are used.
     """
     idx = np.unique(np.linspace(0, len(obs) - 1, min(len(obs), MAX_RAYS)).round().astype(int))
-    cams = [obs[i][1] for i in idx]
-    T_cw = np.stack([c.world_to_camera for c in cams])
-    K = np.stack([c.K for c in cams])
-    origins, dirs = centre_rays(K, T_cw, np.stack([obs[i][2].center for i in idx]))
+    sub = [obs[i] for i in idx]
+    cams, centres = [c for _, c, _ in sub], np.stack([d.center for _, _, d in sub])
+    origins, dirs = _rays(cams, centres)
     if geometry_status(origins, dirs, min_baseline, min_parallax_deg) is not None:
         return None
     X = triangulate(origins, dirs)
-    depth = T_cw[:, 2, :3] @ X + T_cw[:, 2, 3]
-    return X if bool(np.all(depth > min_depth)) else None
+    if not all(camera_depth(c, X) > min_depth for c in cams):
+        return None
+    return X if reprojection_error(sub, X) <= max_error else None
+
+
+def static_error(obs: list[Observation], min_baseline: float, min_depth: float) -> float:
+    """How far a track is from one static 3D point: the :func:`reprojection_error` of the
+    better of two candidates, the triangulated centre and a point at infinity along the mean
+    centre ray (which explains any track with too little parallax to place it).
+    """
+    cams = [c for _, c, _ in obs]
+    origins, dirs = _rays(cams, np.stack([d.center for _, _, d in obs]))
+    mean_dir = dirs.sum(0) / max(np.linalg.norm(dirs.sum(0)), 1e-12)
+    candidates = [origins.mean(0) + FAR * mean_dir]
+    X = track_centre(obs, min_baseline, 0.0, min_depth)
+    if X is not None:
+        candidates.append(X)
+    return min(reprojection_error(obs, Y) for Y in candidates)
+
+
+def reprojection_error(obs: list[Observation], X: np.ndarray) -> float:
+    """The :data:`STATIC_QUANTILE` quantile, over a track's N observations, of the distance of
+    each detected centre from the world point ``X`` (3,) projected into its camera, in units
+    of the detection's box diagonal (detector errors grow with the object's image size; at
+    least :data:`MIN_BOX_DIAG` of the image diagonal); ``inf`` if ``X`` is behind a camera.
+    The quantile tolerates a few wrong links in a long track, not in a short one."""
+    cams = [c for _, c, _ in obs]
+    T_cw = np.stack([c.world_to_camera for c in cams])
+    P = T_cw[:, :3, :3] @ X + T_cw[:, :3, 3]                        # (N, 3) camera frame
+    if not np.all(P[:, 2] > 0):
+        return float("inf")
+    q = np.einsum("nij,nj->ni", np.stack([c.K for c in cams]), P)
+    centres = np.stack([d.center for _, _, d in obs])
+    image = np.array([np.hypot(c.width, c.height) for c in cams])
+    box = np.array([np.linalg.norm(d.box[2:] - d.box[:2]) for _, _, d in obs])
+    err = np.linalg.norm(q[:, :2] / q[:, 2:] - centres, axis=1)
+    return float(np.quantile(err / np.maximum(box, MIN_BOX_DIAG * image), STATIC_QUANTILE))
+
+
+def _rays(cams: list[Camera], centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return centre_rays(np.stack([c.K for c in cams]),
+                       np.stack([c.world_to_camera for c in cams]), centres)
 
 
 def single_view_point(camera: Camera, det: Detection) -> np.ndarray:
@@ -101,8 +158,8 @@ def predict(last: Observation, centre: np.ndarray | None, camera: Camera, use_3d
     centre : (3,) its triangulated world centre, or None.
     camera : the new frame's camera.
     use_3d : reproject 3D points (else always the newest box).
-    min_depth : metres; a triangulated centre nearer than this to the new camera (or behind
-        it) is not visible, so the track cannot be matched (None).
+    min_depth : metres; a 3D point nearer than this to the new camera (or behind it) is not
+        visible, so the track cannot be matched (None).
     """
     _, last_cam, det = last
     flat = Prediction(np.asarray(det.box, float), np.asarray(det.center, float), "2d")
@@ -113,8 +170,8 @@ def predict(last: Observation, centre: np.ndarray | None, camera: Camera, use_3d
         X = single_view_point(last_cam, det)
     if X is None:
         return flat
-    z_new, z_last = camera_depth(camera, X), camera_depth(last_cam, X)
-    if z_new <= min_depth or z_last <= min_depth:
-        return None if kind == "triangulated" else flat
+    z_new, z_last = camera_depth(camera, X), max(camera_depth(last_cam, X), min_depth)
+    if z_new <= min_depth:
+        return None
     c = project_points(camera.K, camera.world_to_camera, X[None])[0]
     return Prediction(scale_about(det.box, det.center, z_last / z_new, c), c, kind)

@@ -8,38 +8,56 @@ assigned to tracks one-to-one by :func:`scipy.optimize.linear_sum_assignment`.
 Gate (a link is allowed only if both hold):
   * same class: the detection's class is the track's score-weighted majority class;
   * overlap or proximity: IoU(predicted box, box) >= ``min_iou`` OR the centre distance,
-    over the image diagonal, <= ``max_centre_dist``. Either is evidence on its own: IoU
-    survives large shifts of near (big) objects, the distance survives the small shifts that
-    already empty the overlap of far (small) objects.
-Cost of an allowed link: ``(1 - IoU) + d / max_centre_dist`` -- both terms are about 1 at the
-edge of the gate, so neither dominates.
+    over the image diagonal, <= ``max_centre_dist`` (half that for a prediction from a
+    triangulated centre, which is accurate). Either is evidence on its own: IoU survives
+    large shifts of near (big) objects, the distance survives the small shifts that already
+    empty the overlap of far (small) objects.
+Cost of an allowed link: ``(1 - IoU) + min(d / max_centre_dist, 1)``, in [0, 2] -- both terms
+are 1 at the edge of the gate, so neither dominates. Each track and each detection may also stay
+unlinked at cost 1 (:func:`assign`), so the assignment never trades one good link for two poor
+ones just to link more detections.
 
 Unmatched detections start tracks; a track unmatched for more than ``max_gap`` consecutive
 frames (positions in the frame list, not differences of ``index``) ends. Tracks shorter than
-``min_length`` or with a mean score below ``min_mean_score`` are dropped at the end. Input
-``track_id`` values are never read; the result depends only on the input order.
+``min_length`` (or than the video, if it is shorter) or with a mean score below
+``min_mean_score`` are dropped at the end, and with
+``use_3d`` so are tracks that no static 3D point explains (:func:`keep`). Input ``track_id``
+values are never read; the result depends only on the input order.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..io.types import Camera, Detection, DetectionSet
+from . import motion
 from .boxes import iou_matrix
-from .motion import Prediction, predict, track_centre
+from .motion import MIN_PARALLAX_DEG, Prediction, predict, static_error, track_centre
 
 Observation = tuple[int, Camera, Detection]
 
 GATED = 1e6               # cost of a forbidden link inside the assignment problem
+UNLINKED = 1.0            # cost of leaving a track or a detection unlinked in a frame
+REFIT_ALL = 16            # a track's 3D centre is refitted on each of its first detections,
+REFIT_EVERY = 8           #   then every this many (triangulation is the tracker's main cost)
+TRIANGULATED_REACH = 0.5  # a triangulated prediction is accurate: its distance gate is this
+                          #   fraction of max_centre_dist (the IoU gate is unchanged)
+MAX_STATIC_ERROR = 0.3    # with use_3d, tracks whose centres stray further from one static
+                          #   3D point (in box diagonals, 3/4 of them) are dropped;
+                          #   None: keep every track
 
 
 @dataclass(frozen=True)
 class TrackParams:
-    """The ``track`` config section plus the degeneracy thresholds the 3D prediction uses."""
+    """The ``track`` config section plus the degeneracy thresholds the 3D prediction uses.
+
+    ``min_parallax_deg`` is the larger of ``degenerate.min_parallax_deg`` and
+    :data:`~.motion.MIN_PARALLAX_DEG`.
+    """
 
     score_threshold: float = 0.2
     min_iou: float = 0.2
@@ -49,7 +67,7 @@ class TrackParams:
     min_mean_score: float = 0.3
     use_3d: bool = True
     min_baseline: float = 0.02
-    min_parallax_deg: float = 2.0
+    min_parallax_deg: float = MIN_PARALLAX_DEG
     min_depth: float = 0.1
 
     @classmethod
@@ -59,13 +77,15 @@ class TrackParams:
         keys = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "min_length",
                 "min_mean_score", "use_3d")
         kw = {k: t[k] for k in keys if k in t}
-        kw.update({k: d[k] for k in ("min_baseline", "min_parallax_deg") if k in d})
+        if "min_baseline" in d:
+            kw["min_baseline"] = d["min_baseline"]
+        kw["min_parallax_deg"] = max(d.get("min_parallax_deg", 0.0), MIN_PARALLAX_DEG)
         if "min_depth" in cfg.get("solver", {}):
             kw["min_depth"] = cfg["solver"]["min_depth"]
         return cls(**kw)
 
 
-@dataclass
+@dataclass(eq=False)
 class Track:
     """A growing track: its observations, class votes and running 3D centre."""
 
@@ -85,13 +105,17 @@ class Track:
         return float(np.mean([d.score for _, _, d in self.obs]))
 
     def add(self, obs: Observation, pos: int, p: TrackParams) -> None:
-        """Append an observation seen at frame-list position ``pos``; update the 3D centre."""
+        """Append an observation seen at frame-list position ``pos``; update the 3D centre
+        (on each of the first :data:`REFIT_ALL` detections, then on every
+        :data:`REFIT_EVERY`-th once it has one)."""
         self.obs.append(obs)
         self.last = pos
         self.votes[obs[2].cls] += obs[2].score
-        if p.use_3d and len(self.obs) >= 2:
+        n = len(self.obs)
+        refit = self.centre is None or n <= REFIT_ALL or n % REFIT_EVERY == 0
+        if p.use_3d and n >= 2 and refit:
             self.centre = track_centre(self.obs, p.min_baseline, p.min_parallax_deg,
-                                       p.min_depth)
+                                       p.min_depth, motion.MAX_CENTRE_ERROR)
 
 
 def track_detections(detections: DetectionSet, cfg: dict) -> list[list[Observation]]:
@@ -121,8 +145,19 @@ def track_detections(detections: DetectionSet, cfg: dict) -> list[list[Observati
             else:
                 tracks.append(Track([], pos))
                 tracks[-1].add(obs, pos, p)
-    return [t.obs for t in tracks
-            if len(t.obs) >= p.min_length and t.mean_score >= p.min_mean_score]
+    p = replace(p, min_length=min(p.min_length, len(detections.frames)))
+    return [t.obs for t in tracks if keep(t, p)]
+
+
+def keep(track: Track, p: TrackParams) -> bool:
+    """Whether a finished track is kept: long enough, confident enough, and (with ``use_3d``)
+    consistent with a static object -- its centres reproject within :data:`MAX_STATIC_ERROR`
+    of one 3D point (:func:`~.motion.static_error`)."""
+    if len(track.obs) < p.min_length or track.mean_score < p.min_mean_score:
+        return False
+    if not p.use_3d or MAX_STATIC_ERROR is None:
+        return True
+    return static_error(track.obs, p.min_baseline, p.min_depth) <= MAX_STATIC_ERROR
 
 
 def link(tracks: list[Track], dets: list[Detection], camera: Camera,
@@ -133,8 +168,26 @@ def link(tracks: list[Track], dets: list[Detection], camera: Camera,
     preds = [predict(t.obs[-1], t.centre, camera, p.use_3d, p.min_depth) for t in tracks]
     cost, ok = link_cost(preds, dets, camera, p.min_iou, p.max_centre_dist)
     ok &= np.array([[t.cls == d.cls for d in dets] for t in tracks])
-    rows, cols = linear_sum_assignment(np.where(ok, cost, GATED))
+    rows, cols = assign(np.where(ok, cost, GATED))
     return {int(c): tracks[r] for r, c in zip(rows, cols) if ok[r, c]}
+
+
+def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-cost partial assignment of a (T, D) cost matrix: (rows, cols) of the links.
+
+    Every row and column may also stay unlinked at cost :data:`UNLINKED`, so a link costing
+    more than ``2 * UNLINKED`` is never made, and one good link is never traded for two poor
+    ones just to link more (which a plain square assignment with large gated costs does).
+    """
+    T, D = cost.shape
+    full = np.full((T + D, D + T), GATED)
+    full[:T, :D] = cost
+    full[:T, D:][np.diag_indices(T)] = UNLINKED
+    full[T:, :D][np.diag_indices(D)] = UNLINKED
+    full[T:, D:] = 0.0
+    rows, cols = linear_sum_assignment(full)
+    real = (rows < T) & (cols < D)
+    return rows[real], cols[real]
 
 
 def link_cost(preds: list[Prediction | None], dets: list[Detection], camera: Camera,
@@ -148,8 +201,10 @@ def link_cost(preds: list[Prediction | None], dets: list[Detection], camera: Cam
 
     Returns
     -------
-    cost : (T, D) ``(1 - IoU) + d / max_centre_dist``, ``d`` the centre distance over the
-        image diagonal. ok : (T, D) bool, ``IoU >= min_iou or d <= max_centre_dist``.
+    cost : (T, D) ``(1 - IoU) + min(d / max_centre_dist, 1)`` in [0, 2], ``d`` the centre
+        distance over the image diagonal. ok : (T, D) bool, ``IoU >= min_iou or d <= reach``
+        with ``reach = max_centre_dist``, times :data:`TRIANGULATED_REACH` for a
+        triangulated prediction.
     """
     seen = np.array([q is not None for q in preds])
     boxes = np.stack([q.box if q is not None else np.zeros(4) for q in preds])
@@ -158,5 +213,8 @@ def link_cost(preds: list[Prediction | None], dets: list[Detection], camera: Cam
     diag = float(np.hypot(camera.width, camera.height))
     dist = np.linalg.norm(centres[:, None] - np.stack([d.center for d in dets])[None], axis=2)
     dist = dist / diag
-    ok = ((iou >= min_iou) | (dist <= max_centre_dist)) & seen[:, None]
-    return (1.0 - iou) + dist / max(max_centre_dist, 1e-9), ok
+    reach = np.array([max_centre_dist * (TRIANGULATED_REACH if q is not None
+                                         and q.kind == "triangulated" else 1.0)
+                      for q in preds])
+    ok = ((iou >= min_iou) | (dist <= reach[:, None])) & seen[:, None]
+    return (1.0 - iou) + np.minimum(dist / max(max_centre_dist, 1e-9), 1.0), ok

@@ -1,0 +1,321 @@
+"""track_detections on a camera moving past static 3D boxes (noise-free projections)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vid2cad_fg.io.types import Detection, DetectionSet, Frame
+from vid2cad_fg.track import motion, tracker
+from vid2cad_fg.track.boxes import iou_matrix, scale_about
+from vid2cad_fg.track.motion import predict, single_view_point, track_centre
+from vid2cad_fg.track.tracker import Track, TrackParams, track_detections
+
+from . import Obj, camera_at, config, errors, labels, make_video, observe, project, sideways
+
+ALL = {"min_length": 1, "min_mean_score": 0.0}      # keep every track, for counting fragments
+
+
+def three_objects() -> list[Obj]:
+    """Three objects that stay in view of :func:`sideways` cameras for the first metre."""
+    return [Obj("chair", np.array([-0.3, 0.3, 3.0])),
+            Obj("table", np.array([0.5, -0.2, 4.0]), s=np.full(3, 1.2)),
+            Obj("chair", np.array([1.0, 0.2, 2.5]))]
+
+
+def crossing() -> list[Obj]:
+    """A near and a far chair whose boxes coincide when the camera is at x = 1.5."""
+    return [Obj("chair", np.array([1.5, 0.0, 2.0]), s=np.full(3, 0.6)),
+            Obj("chair", np.array([1.5, 0.05, 6.0]), s=np.full(3, 1.8))]
+
+
+def ring(n: int = 12, radius: float = 3.0) -> list[Obj]:
+    """``n`` chairs 15 degrees apart on a circle around the first camera."""
+    a = np.radians(15.0) * np.arange(n)
+    return [Obj("chair", np.array([radius * np.sin(x), 0.3 * (k % 2 - 0.5), radius * np.cos(x)]),
+                s=np.full(3, 0.7)) for k, x in enumerate(a)]
+
+
+def pure(tracks, truth) -> bool:
+    return all(len(set(lab)) == 1 for lab in labels(tracks, truth))
+
+
+# --- the tracker ------------------------------------------------------------------------------
+
+def test_one_track_per_object_in_frame_order():
+    ds, truth = make_video(three_objects(), sideways(20, 0.05))
+    tracks = track_detections(ds, config())
+    assert sorted(lab[0] for lab in labels(tracks, truth)) == [0, 1, 2]
+    assert pure(tracks, truth)
+    assert sum(len(t) for t in tracks) == len(truth)
+    for t in tracks:
+        assert [f for f, _, _ in t] == sorted(f for f, _, _ in t)
+        assert all(cam is ds.frames[f].camera for f, cam, _ in t)
+
+
+def test_crossing_objects_stay_two_tracks():
+    ds, truth = make_video(crossing(), sideways(15, 0.2))
+    tracks = track_detections(ds, config())
+    assert len(tracks) == 2 and pure(tracks, truth)
+    assert sorted(len(t) for t in tracks) == sorted(
+        sum(truth[id(d)] == j for f in ds.frames for d in f.detections) for j in (0, 1))
+    # the 2D prediction (last box) swaps them where their boxes coincide
+    flat = track_detections(ds, config(use_3d=False))
+    assert errors(flat, truth)[1] > 0
+
+
+def test_gap_of_three_frames_is_bridged():
+    drop = {(i, 0) for i in (8, 9, 10)}
+    ds, truth = make_video(three_objects(), sideways(20, 0.05), drop=drop)
+    tracks = track_detections(ds, config(max_gap=3))
+    assert len(tracks) == 3 and pure(tracks, truth)
+    first = next(t for t, lab in zip(tracks, labels(tracks, truth)) if lab[0] == 0)
+    assert [f for f, _, _ in first] == [i for i in range(20) if i not in (8, 9, 10)]
+
+
+def test_gap_longer_than_max_gap_splits():
+    drop = {(i, 0) for i in range(8, 12)}
+    ds, truth = make_video(three_objects(), sideways(20, 0.05), drop=drop)
+    assert errors(track_detections(ds, config(max_gap=3)), truth) == (1, 0, 0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_false_positives_do_not_corrupt_tracks(seed):
+    """3 random boxes of random classes per frame: every true detection in its own track."""
+    rng = np.random.default_rng(seed)
+    extra = {i: [random_detection(rng) for _ in range(3)] for i in range(20)}
+    ds, truth = make_video(three_objects(), sideways(20, 0.05), extra=extra)
+    tracks = track_detections(ds, config())
+    real = [t for t, lab in zip(tracks, labels(tracks, truth)) if -1 not in lab]
+    assert len(real) == 3 and errors(real, truth) == (0, 0, 0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_false_positives_are_filtered(seed):
+    """1 random box per frame: no track of false positives survives (too short, or no static
+    3D point explains it); without the static check some do."""
+    rng = np.random.default_rng(seed)
+    extra = {i: [random_detection(rng)] for i in range(20)}
+    ds, truth = make_video(three_objects(), sideways(20, 0.05), extra=extra)
+    tracks = track_detections(ds, config())
+    assert len(tracks) == 3 and errors(tracks, truth) == (0, 0, 0)
+
+
+def test_static_check_filters_false_positive_tracks(monkeypatch):
+    """3 random boxes per frame link into tracks of 3+; the static-object check drops them."""
+    rng = np.random.default_rng(0)
+    extra = {i: [random_detection(rng) for _ in range(3)] for i in range(20)}
+    ds, _ = make_video(three_objects(), sideways(20, 0.05), extra=extra)
+    assert len(track_detections(ds, config())) == 3
+    monkeypatch.setattr(tracker, "MAX_STATIC_ERROR", None)
+    assert len(track_detections(ds, config())) == 3 + 8
+
+
+def random_detection(rng: np.random.Generator) -> Detection:
+    x, y = rng.uniform([0, 0], [600, 440])
+    w, h = rng.uniform(20, 120, size=2)
+    box = np.array([x - w / 2, y - h / 2, x + w / 2, y + h / 2])
+    return Detection(cls=str(rng.choice(["chair", "table", "sofa"])),
+                     score=float(rng.uniform(0.2, 0.6)), box=box, center=np.array([x, y]))
+
+
+def test_object_leaving_the_view_gives_two_fragments():
+    """The camera goes 3 m right and back: the chair at x = 0 is out of view for 11 frames."""
+    cams = [camera_at([0.2 * min(i, 30 - i), 0.0, 0.0]) for i in range(31)]
+    obj = [Obj("chair", np.array([0.0, 0.0, 3.0]))]
+    ds, truth = make_video(obj, cams)
+    tracks = track_detections(ds, config())
+    assert len(tracks) == 2 and pure(tracks, truth)
+    assert tracks[0][-1][0] < 15 < tracks[1][0][0]
+
+
+def test_classes_at_the_same_place_are_not_mixed():
+    objs = [Obj("chair", np.array([1.0, 0.0, 3.0]), s=np.full(3, 0.6)),
+            Obj("table", np.array([1.0, 0.05, 3.0]), s=np.full(3, 0.8), score=0.7)]
+    ds, truth = make_video(objs, sideways(20, 0.05))
+    tracks = track_detections(ds, config())
+    assert len(tracks) == 2 and pure(tracks, truth)
+    assert {t[0][2].cls for t in tracks} == {"chair", "table"}
+
+
+@pytest.mark.parametrize("yaw_deg, step", [(6.0, 0.05), (10.0, 0.05), (10.0, 0.0)])
+def test_3d_prediction_beats_2d_on_a_fast_pan(yaw_deg, step, monkeypatch):
+    """A row of chairs 15 deg apart, the camera turning ``yaw_deg`` and moving ``step`` m per
+    frame. Metric: (fragments, ID switches, missed detections) with every track kept. The
+    last box (2D) slides from chair to chair; the reprojected 3D centre keeps one track per
+    chair. Without the single-view ray prediction, a track links like 2D until its rays have
+    5 degrees of parallax (never, for a pure pan) and the static-object check drops it."""
+    ds, truth = make_video(ring(), sideways(int(160 / yaw_deg), step, np.radians(yaw_deg)))
+    flat = errors(track_detections(ds, config(use_3d=False, **ALL)), truth)
+    deep = errors(track_detections(ds, config(use_3d=True, **ALL)), truth)
+    assert deep == (0, 0, 0)
+    assert min(flat[:2]) >= 10 and flat[2] == 0
+    monkeypatch.setattr(motion, "RAY_PREDICTION", False)
+    tri_only = errors(track_detections(ds, config(use_3d=True, **ALL)), truth)
+    assert tri_only[2] > 0
+
+
+@pytest.mark.parametrize("noise", [2.0, 8.0, 12.0, 16.0])
+def test_noisy_detections(noise):
+    """Box and centre noise (px, 640 x 480 images) neither splits nor drops real tracks."""
+    rng = np.random.default_rng(1)
+    extra = {i: [random_detection(rng)] for i in range(20)}
+    ds, truth = make_video(three_objects(), sideways(20, 0.05), extra=extra, noise=noise)
+    tracks = track_detections(ds, config())
+    assert errors(tracks, truth) == (0, 0, 0) and len(tracks) == 3
+
+
+def test_noisy_low_parallax_triangulation_is_not_trusted(monkeypatch):
+    """Noisy rays of a few degrees parallax can meet near the cameras; such a centre
+    reprojects badly and is not used for prediction, else the track breaks."""
+    rng = np.random.default_rng(1)
+    extra = {i: [random_detection(rng)] for i in range(20)}
+    ds, truth = make_video(three_objects(), sideways(20, 0.05), extra=extra, noise=16.0)
+    assert errors(track_detections(ds, config()), truth) == (0, 0, 0)
+    monkeypatch.setattr(motion, "MAX_CENTRE_ERROR", np.inf)
+    assert errors(track_detections(ds, config()), truth) != (0, 0, 0)
+
+
+def test_track_inconsistent_with_a_static_point_is_dropped(monkeypatch):
+    """A box that moves with the camera (a reflection, a screen) is no static object."""
+    box, c = np.array([280.0, 200.0, 360.0, 280.0]), np.array([320.0, 240.0])
+    shift = np.array([20.0, 0.0])
+    ds = DetectionSet(frames=[Frame(index=i, camera=cam, detections=[
+        Detection(cls="chair", score=0.9, box=box + np.tile(i * shift, 2), center=c + i * shift)])
+        for i, cam in enumerate(sideways(10, 0.1))])
+    assert track_detections(ds, config()) == []
+    assert len(track_detections(ds, config(use_3d=False))) == 1
+    monkeypatch.setattr(tracker, "MAX_STATIC_ERROR", None)
+    assert len(track_detections(ds, config())) == 1
+
+
+def test_score_threshold_and_mean_score():
+    objs = three_objects()
+    objs[0].score, objs[1].score = 0.1, 0.25
+    ds, truth = make_video(objs, sideways(20, 0.05))
+    tracks = track_detections(ds, config(score_threshold=0.2, min_mean_score=0.3))
+    assert [lab[0] for lab in labels(tracks, truth)] == [2]
+    tracks = track_detections(ds, config(score_threshold=0.2, min_mean_score=0.2))
+    assert sorted(lab[0] for lab in labels(tracks, truth)) == [1, 2]
+
+
+def test_min_length():
+    ds, _ = make_video(three_objects(), sideways(6, 0.05), drop={(i, 0) for i in range(2)})
+    assert len(track_detections(ds, config(min_length=4))) == 3
+    assert len(track_detections(ds, config(min_length=5))) == 2
+    # a video shorter than min_length keeps its full-length tracks
+    assert len(track_detections(ds, config(min_length=50))) == 2
+    ds.frames = ds.frames[:1]
+    assert len(track_detections(ds, config(min_length=3))) == 2
+
+
+def test_track_ids_are_ignored_and_result_is_deterministic():
+    ds, truth = make_video(crossing(), sideways(15, 0.2))
+    ref = labels(track_detections(ds, config()), truth)
+    for k, det in enumerate(d for f in ds.frames for d in f.detections):
+        det.track_id = k % 2
+    assert labels(track_detections(ds, config()), truth) == ref
+    assert labels(track_detections(ds, config()), truth) == ref
+
+
+def test_gap_counts_frames_not_index_values():
+    ds, _ = make_video(three_objects(), sideways(12, 0.05))
+    for k, frame in enumerate(ds.frames):
+        frame.index = 100 * k
+    tracks = track_detections(ds, config(max_gap=0))
+    assert len(tracks) == 3 and [f for f, _, _ in tracks[0]] == [100 * k for k in range(12)]
+
+
+def test_empty_inputs():
+    assert track_detections(DetectionSet(frames=[]), config()) == []
+    cams = sideways(3, 0.1)
+    ds = DetectionSet(frames=[Frame(index=i, camera=c) for i, c in enumerate(cams)])
+    assert track_detections(ds, config()) == []
+
+
+def test_partial_config_uses_defaults():
+    ds, _ = make_video(three_objects(), sideways(10, 0.05))
+    assert len(track_detections(ds, {"track": {"min_length": 2}})) == 3
+    assert TrackParams.from_config({}) == TrackParams()
+
+
+# --- motion model -----------------------------------------------------------------------------
+
+def test_triangulated_prediction_is_exact_on_noise_free_data():
+    obj = Obj("chair", np.array([0.4, 0.1, 3.0]))
+    cams = sideways(4, 0.1, np.radians(3.0))
+    obs = [(i, c, observe(c, obj)) for i, c in enumerate(cams[:3])]
+    X = track_centre(obs, 0.02, 2.0, 0.1)
+    assert np.allclose(X, obj.t, atol=1e-9)
+    pred = predict(obs[-1], X, cams[3], True, 0.1)
+    truth = observe(cams[3], obj)
+    assert pred.kind == "triangulated"
+    assert np.allclose(pred.centre, truth.center, atol=1e-6)
+    assert np.abs(pred.box - truth.box).max() < 2.0     # weak perspective for the box
+
+
+def test_track_centre_needs_parallax():
+    obj = Obj("chair", np.array([0.4, 0.1, 3.0]))
+    cams = [camera_at([0.0, 0.0, 0.0], np.radians(a)) for a in (0.0, 5.0)]   # rotation only
+    obs = [(i, c, observe(c, obj)) for i, c in enumerate(cams)]
+    assert track_centre(obs, 0.02, 2.0, 0.1) is None
+    assert track_centre(obs[:1], 0.02, 2.0, 0.1) is None
+
+
+def test_ray_prediction_is_exact_for_a_rotating_camera():
+    obj = Obj("chair", np.array([0.4, 0.1, 3.0]))
+    cams = [camera_at([0.0, 0.0, 0.0], np.radians(a)) for a in (0.0, 12.0)]
+    pred = predict((0, cams[0], observe(cams[0], obj)), None, cams[1], True, 0.1)
+    assert pred.kind == "ray"
+    assert np.allclose(pred.centre, observe(cams[1], obj).center, atol=1e-6)
+
+
+def test_single_view_depth_from_box_size():
+    obj = Obj("chair", np.array([0.0, 0.0, 3.0]))
+    cam = camera_at([0.0, 0.0, 0.0])
+    X = single_view_point(cam, observe(cam, obj))
+    assert abs(X[2] - 3.0) < 0.3 and np.allclose(X[:2], 0.0, atol=1e-9)
+
+
+def test_prediction_behind_the_camera_is_not_visible():
+    obj = Obj("chair", np.array([0.0, 0.0, 3.0]))
+    cam0 = camera_at([0.0, 0.0, 0.0])
+    behind = camera_at([0.0, 0.0, 0.0], np.pi)
+    det = observe(cam0, obj)
+    assert predict((0, cam0, det), obj.t, behind, True, 0.1) is None
+    assert predict((0, cam0, det), None, behind, True, 0.1) is None
+    assert predict((0, cam0, det), obj.t, behind, False, 0.1).kind == "2d"
+
+
+def test_majority_class_is_score_weighted():
+    cam = camera_at([0.0, 0.0, 0.0])
+    box, c = np.array([0.0, 0.0, 10.0, 10.0]), np.array([5.0, 5.0])
+    t = Track([], 0)
+    p = TrackParams(use_3d=False)
+    for cls, score in [("chair", 0.4), ("sofa", 0.9), ("chair", 0.4)]:
+        t.add((0, cam, Detection(cls=cls, score=score, box=box, center=c)), 0, p)
+    assert t.cls == "sofa"
+    t.add((0, cam, Detection(cls="chair", score=0.2, box=box, center=c)), 0, p)
+    assert t.cls == "chair"
+
+
+# --- boxes ------------------------------------------------------------------------------------
+
+def test_iou_matrix():
+    a = np.array([[0, 0, 10, 10], [0, 0, 0, 0]], float)
+    b = np.array([[5, 0, 15, 10], [0, 0, 10, 10], [20, 20, 30, 30]], float)
+    assert np.allclose(iou_matrix(a, b), [[1 / 3, 1, 0], [0, 0, 0]])
+    assert iou_matrix(np.zeros((0, 4)), b).shape == (0, 3)
+
+
+def test_scale_about():
+    box = np.array([0.0, 0.0, 4.0, 2.0])
+    out = scale_about(box, np.array([2.0, 1.0]), 0.5, np.array([10.0, 10.0]))
+    assert np.allclose(out, [9.0, 9.5, 11.0, 10.5])
+
+
+def test_project_helper_matches_observe():
+    obj = Obj("chair", np.array([0.3, 0.0, 2.0]))
+    cam = camera_at([0.1, 0.0, 0.0], 0.1)
+    (c,), (z,) = project(cam, obj.t[None])
+    assert np.allclose(observe(cam, obj).center, c) and z > 0

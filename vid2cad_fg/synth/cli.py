@@ -1,0 +1,98 @@
+"""``vid2cad-fg synth``: write a synthetic video (detections.json, scene.json, CAD files).
+
+Every option is checked here and a bad one raises :class:`~vid2cad_fg.errors.Vid2CadError`
+with a one-line message (the command line prints it), so values are read as strings rather
+than through argparse types.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..errors import OutputError, Vid2CadError
+from .noise import PROFILES
+
+BOX_KINDS = ("amodal", "modal")
+INTRINSICS = ("scannet", "vga")      # the presets of vid2cad_fg.synth.camera.INTRINSICS
+
+DEFAULT_PROFILE = "medium"
+LIMITS = {"seed": (0, 2**32 - 1), "objects": (1, 50), "frames": (1, 2000)}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``synth`` to ``parser``."""
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--seed", default="0", help="random seed (0 - 4294967295; default 0)")
+    parser.add_argument("--profile", default=DEFAULT_PROFILE,
+                        help=f"detector noise: {', '.join(PROFILES)} (default {DEFAULT_PROFILE})")
+    parser.add_argument("--objects", default="8",
+                        help="objects in a procedural room (1-50; default 8; ignored with "
+                             "--layout)")
+    parser.add_argument("--frames", default="40", help="frames of the video (1-2000; default 40)")
+    parser.add_argument("--intrinsics", default="scannet",
+                        help=f"camera: {' or '.join(INTRINSICS)} (default scannet)")
+    parser.add_argument("--boxes", default="amodal",
+                        help="box kind: amodal (whole object) or modal (visible part)")
+    parser.add_argument("--cad-index", dest="cad_index", type=Path,
+                        help="vid2cad-cad-index JSON: use its models (by absolute path)")
+    parser.add_argument("--layout", type=Path,
+                        help="Scan2CAD annotation entry: its objects and poses as the room")
+
+
+def _int(args: argparse.Namespace, name: str) -> int:
+    lo, hi = LIMITS[name]
+    text = str(getattr(args, name))
+    try:
+        value = int(text)
+    except ValueError:
+        raise Vid2CadError(f"--{name} must be an integer in {lo}-{hi}, got {text!r}") from None
+    if not lo <= value <= hi:
+        raise Vid2CadError(f"--{name} must be in {lo}-{hi}, got {value}")
+    return value
+
+
+def _choice(args: argparse.Namespace, name: str, options) -> str:
+    value = getattr(args, name)
+    if value not in options:
+        raise Vid2CadError(f"--{name} must be one of {', '.join(options)}, got {value!r}")
+    return value
+
+
+def _file(path: Path | None, option: str) -> Path | None:
+    if path is not None and not Path(path).is_file():
+        raise Vid2CadError(f"{option} {path}: no such file")
+    return path
+
+
+def options(args: argparse.Namespace) -> dict:
+    """The checked keyword arguments of :func:`vid2cad_fg.synth.video.generate`."""
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise Vid2CadError(f"--out {out}: exists and is not a folder")
+    return {"out_dir": out, "seed": _int(args, "seed"), "n_objects": _int(args, "objects"),
+            "n_frames": _int(args, "frames"), "profile": _choice(args, "profile", PROFILES),
+            "intrinsics": _choice(args, "intrinsics", INTRINSICS),
+            "box_kind": _choice(args, "boxes", BOX_KINDS),
+            "cad_index": _file(args.cad_index, "--cad-index"),
+            "layout": _file(args.layout, "--layout")}
+
+
+def run(args: argparse.Namespace) -> int:
+    """Generate the video, write ``detections.json`` and ``scene.json`` atomically into
+    ``--out`` (the CAD models into ``--out/cads``), print one line; returns 0."""
+    from ..io import write_json_atomic
+    from .video import generate
+
+    kwargs = options(args)
+    out = kwargs["out_dir"]
+    try:
+        video = generate(**kwargs)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write: {exc.strerror or exc}") from None
+    det = write_json_atomic(out / "detections.json", video.detections)
+    scene = write_json_atomic(out / "scene.json", video.scene)
+    n_det = sum(len(f["detections"]) for f in video.detections["frames"])
+    print(f"wrote {det} ({len(video.detections['frames'])} frames, {n_det} detections, "
+          f"profile {kwargs['profile']}) and {scene} ({len(video.objects)} objects)")
+    return 0

@@ -1,0 +1,261 @@
+"""Per-frame network errors: noise profiles and the detector model that applies them.
+
+A profile imitates a single-image CAD detector (Mask2CAD / ROCA on ScanNet): box and centre
+jitter that grows when the object is truncated or occluded; rotation noise with a per-object
+bias, plus 90 / 180 degree flips about the CAD up axis that persist over runs of frames (a
+Markov chain per object); scale noise with a per-object bias; confusion with a plausible other
+class; misses (more likely when occluded, truncated or small) and objects that are rarely
+detected at all; false positives (random or ghost boxes, random class, no ``track_id``);
+shape codes near the true model's (sometimes nearer another model), and the retrieved
+``cad_id`` that follows from them. Scores are lower for occluded, truncated and false boxes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from ..errors import Vid2CadError
+from ..geometry import rot_y
+
+
+@dataclass(frozen=True)
+class NoiseProfile:
+    """Detector error model; every field defaults to "no error".
+
+    Attributes:
+        box_px, centre_px: Gaussian jitter of box sides and centres, pixels.
+        rot_deg: rotation noise (isotropic axis-angle std), degrees.
+        scale_rel: multiplicative per-axis scale noise (std of the log).
+        flip_rate: stationary fraction of frames whose rotation is flipped about the CAD up.
+        box_outlier_rate: fraction of frames whose box is displaced by 40-80 px (at 640 px
+            width; proportionally more at higher resolution).
+        scale_outlier_rate: fraction of frames whose scale is off by a factor 1.5-2.
+        box_rel, centre_rel: extra jitter std as a fraction of the box width / height.
+        yaw_deg: extra rotation noise about the CAD up axis (std, degrees).
+        rot_bias_deg: std of a per-object constant yaw error, degrees.
+        difficulty_gain: every jitter std is multiplied by
+            ``1 + gain * (occlusion + truncation)``.
+        flip_persistence: 0 = flips independent per frame; towards 1 = long runs (a Markov
+            chain with mean flipped run ``1 / ((1 - flip_rate)(1 - persistence))`` frames).
+        flip90_share: share of flips by +-90 degrees (the rest are 180 degrees).
+        scale_bias_rel: std of the log of a per-object constant scale error.
+        confusion_rate: probability per detection of reporting a plausible other class.
+        miss_rate: base probability of missing a visible object in a frame.
+        miss_occlusion, miss_truncation, miss_small: added miss probability per unit of
+            occlusion, truncation and smallness (1 for a box of 1 % of the image width).
+        rare_rate: fraction of objects the detector rarely fires on.
+        rare_keep: detection probability factor of those.
+        fp_rate: false positives per frame (Poisson mean).
+        code_sigma: std per dimension of the predicted shape code.
+        score_sigma: std of the score noise.
+        min_visible: smallest visible fraction of an object that can be detected.
+        min_box: smallest side of the visible box that can be detected, fraction of the
+            image width.
+    """
+
+    box_px: float = 0.0
+    centre_px: float = 0.0
+    rot_deg: float = 0.0
+    scale_rel: float = 0.0
+    flip_rate: float = 0.0
+    box_outlier_rate: float = 0.0
+    scale_outlier_rate: float = 0.0
+    box_rel: float = 0.0
+    centre_rel: float = 0.0
+    yaw_deg: float = 0.0
+    rot_bias_deg: float = 0.0
+    difficulty_gain: float = 0.0
+    flip_persistence: float = 0.0
+    flip90_share: float = 0.0
+    scale_bias_rel: float = 0.0
+    confusion_rate: float = 0.0
+    miss_rate: float = 0.0
+    miss_occlusion: float = 0.0
+    miss_truncation: float = 0.0
+    miss_small: float = 0.0
+    rare_rate: float = 0.0
+    rare_keep: float = 0.25
+    fp_rate: float = 0.0
+    code_sigma: float = 0.0
+    score_sigma: float = 0.0
+    min_visible: float = 0.15
+    min_box: float = 0.012
+
+    def to_json(self) -> dict:
+        """Every field by name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+LOW = NoiseProfile(box_rel=0.02, centre_rel=0.01, rot_deg=2.0, yaw_deg=4.0, rot_bias_deg=2.0,
+                   difficulty_gain=1.0, flip_rate=0.05, flip_persistence=0.5,
+                   flip90_share=0.3, scale_rel=0.05, scale_bias_rel=0.05, confusion_rate=0.02,
+                   miss_rate=0.02, miss_occlusion=0.2, miss_truncation=0.1, miss_small=0.05,
+                   fp_rate=0.03, code_sigma=0.03, score_sigma=0.05)
+MEDIUM = replace(LOW, box_rel=0.04, centre_rel=0.02, rot_deg=3.0, yaw_deg=6.0,
+                 rot_bias_deg=3.0, difficulty_gain=1.0, flip_rate=0.12, flip_persistence=0.6,
+                 scale_rel=0.10, scale_bias_rel=0.08, confusion_rate=0.05, miss_rate=0.03,
+                 miss_occlusion=0.25, miss_truncation=0.1, miss_small=0.08, rare_rate=0.04,
+                 fp_rate=0.12, code_sigma=0.06, score_sigma=0.08, box_outlier_rate=0.01,
+                 scale_outlier_rate=0.01)
+HIGH = replace(MEDIUM, box_rel=0.07, centre_rel=0.04, rot_deg=4.0, yaw_deg=10.0,
+               rot_bias_deg=5.0, difficulty_gain=1.2, flip_rate=0.25, flip_persistence=0.67,
+               flip90_share=0.35, scale_rel=0.15, scale_bias_rel=0.15, confusion_rate=0.10,
+               miss_rate=0.05, miss_occlusion=0.35, miss_truncation=0.15, miss_small=0.1,
+               rare_rate=0.06, rare_keep=0.2, fp_rate=0.35, code_sigma=0.10, score_sigma=0.10,
+               box_outlier_rate=0.03, scale_outlier_rate=0.03, min_visible=0.2)
+
+PROFILES: dict[str, NoiseProfile] = {
+    "clean": NoiseProfile(),
+    "low": LOW,
+    "medium": MEDIUM,
+    "high": HIGH,
+    "noisy": NoiseProfile(box_px=4.0, centre_px=3.0, rot_deg=5.0, scale_rel=0.05),
+    "outliers": NoiseProfile(box_px=1.0, centre_px=1.0, rot_deg=1.0, scale_rel=0.01,
+                             flip_rate=0.2 / 3, box_outlier_rate=0.2 / 3,
+                             scale_outlier_rate=0.2 / 3),
+}
+"""Named profiles. ``clean``: exact, every visible object detected, no false positives.
+``low`` / ``medium`` / ``high``: increasingly realistic detector errors (``high`` is Mask2CAD
+on ScanNet). ``noisy`` and ``outliers``: Gaussian jitter only / 20 % outlier frames, kept from
+the first simulator for the solver tests."""
+
+CONFUSABLE = {
+    "chair": ("sofa", "table"), "table": ("cabinet", "nightstand", "chair"),
+    "cabinet": ("bookshelf", "nightstand", "table"), "bookshelf": ("cabinet",),
+    "sofa": ("chair", "bed"), "bed": ("sofa",), "display": ("cabinet", "table"),
+    "trashbin": ("cabinet", "plant"), "bathtub": ("cabinet", "sofa"),
+    "nightstand": ("cabinet", "table"), "lamp": ("plant",), "plant": ("lamp", "trashbin"),
+}
+"""class -> classes a detector plausibly reports instead."""
+
+
+def get_profile(profile: str | NoiseProfile) -> NoiseProfile:
+    """A profile by name, or the profile itself."""
+    if isinstance(profile, NoiseProfile):
+        return profile
+    if profile not in PROFILES:
+        raise Vid2CadError(f"unknown noise profile {profile!r}; expected one of "
+                           f"{', '.join(PROFILES)}")
+    return PROFILES[profile]
+
+
+@dataclass
+class ObjectNoise:
+    """The persistent part of the errors on one object.
+
+    Attributes:
+        yaw_bias: constant yaw error, radians; scale_bias: (3,) constant log-scale error.
+        rare: whether the detector rarely fires on it; confuser: the class it is mistaken for.
+        flip: current flip state (0: none, 1: +90, 2: 180, 3: -90 degrees about up).
+    """
+
+    yaw_bias: float
+    scale_bias: np.ndarray
+    rare: bool
+    confuser: str
+    flip: int = 0
+
+
+def init_object_noise(rng: np.random.Generator, p: NoiseProfile, cls: str,
+                      classes: list[str]) -> ObjectNoise:
+    """Draw the persistent errors of one object of class ``cls``."""
+    yaw = np.deg2rad(p.rot_bias_deg) * rng.standard_normal()
+    common = rng.normal(0, p.scale_bias_rel)
+    bias = common + rng.normal(0, p.scale_bias_rel / 2, 3)
+    options = [c for c in CONFUSABLE.get(cls, ()) if c in classes and c != cls]
+    options = options or [c for c in classes if c != cls] or [cls]
+    state = ObjectNoise(float(yaw), bias, bool(rng.random() < p.rare_rate),
+                        options[int(rng.integers(len(options)))])
+    state.flip = _new_flip(rng, p) if rng.random() < p.flip_rate else 0
+    return state
+
+
+def _new_flip(rng: np.random.Generator, p: NoiseProfile) -> int:
+    if rng.random() < p.flip90_share:
+        return int(rng.choice([1, 3]))
+    return 2
+
+
+def step_flip(rng: np.random.Generator, p: NoiseProfile, state: ObjectNoise) -> None:
+    """Advance the flip Markov chain by one frame (stationary flipped fraction flip_rate)."""
+    f, rho = p.flip_rate, p.flip_persistence
+    if state.flip == 0:
+        if rng.random() < f * (1 - rho):
+            state.flip = _new_flip(rng, p)
+    elif rng.random() < (1 - f) * (1 - rho):
+        state.flip = 0
+
+
+def small_rotation(rng: np.random.Generator, deg: float) -> np.ndarray:
+    """(3, 3) rotation by a Gaussian axis-angle vector of std ``deg`` degrees per axis."""
+    w = np.deg2rad(deg) * rng.standard_normal(3)
+    theta = np.linalg.norm(w)
+    if theta < 1e-12:
+        return np.eye(3)
+    k = w / theta
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * Kx @ Kx
+
+
+def detect_probability(p: NoiseProfile, occlusion: float, truncation: float,
+                       side: float, width: int, state: ObjectNoise) -> float:
+    """Probability of detecting a visible object (side: smallest visible box side, px)."""
+    small = float(np.clip(1.0 - (side / width - 0.01) / 0.09, 0.0, 1.0))
+    miss = p.miss_rate + p.miss_occlusion * occlusion + p.miss_truncation * truncation + \
+        p.miss_small * small
+    keep = 1.0 - float(np.clip(miss, 0.0, 0.95))
+    return keep * (p.rare_keep if state.rare else 1.0)
+
+
+def jitter_box(rng: np.random.Generator, p: NoiseProfile, box: np.ndarray, gain: float,
+               width: int) -> np.ndarray:
+    """(4,) ``box`` with side noise (std grows with ``gain``) and occasional displacement."""
+    w, h = box[2] - box[0], box[3] - box[1]
+    sigma = np.array([w, h, w, h]) * p.box_rel * gain + p.box_px
+    out = box + rng.standard_normal(4) * sigma
+    if rng.random() < p.box_outlier_rate:
+        out = out + rng.choice([-1, 1], 2).repeat(2)[[0, 2, 1, 3]] * \
+            rng.uniform(40, 80) * width / 640
+    if out[2] - out[0] < 2 or out[3] - out[1] < 2:
+        return box.copy()
+    return out
+
+
+def jitter_centre(rng: np.random.Generator, p: NoiseProfile, centre: np.ndarray,
+                  box: np.ndarray, gain: float) -> np.ndarray:
+    """(2,) centre with noise proportional to the box size."""
+    size = np.array([box[2] - box[0], box[3] - box[1]])
+    return centre + rng.standard_normal(2) * (size * p.centre_rel * gain + p.centre_px)
+
+
+def predict_rotation(rng: np.random.Generator, p: NoiseProfile, R_cam: np.ndarray,
+                     gain: float, state: ObjectNoise) -> np.ndarray:
+    """(3, 3) predicted CAD -> camera rotation from the true one: bias, yaw noise and the
+    current flip about the CAD up axis (right-multiplied), then isotropic noise."""
+    yaw = state.yaw_bias + np.deg2rad(p.yaw_deg) * gain * rng.standard_normal()
+    R = R_cam @ rot_y(yaw + state.flip * np.pi / 2)
+    return R @ small_rotation(rng, p.rot_deg * gain)
+
+
+def predict_scale(rng: np.random.Generator, p: NoiseProfile, s: np.ndarray,
+                  state: ObjectNoise) -> np.ndarray:
+    """(3,) predicted scale: bias, log-normal noise and occasional 1.5-2x outliers."""
+    out = s * np.exp(state.scale_bias + rng.normal(0, p.scale_rel, 3))
+    if rng.random() < p.scale_outlier_rate:
+        out = out * rng.uniform(1.5, 2.0)
+    return out
+
+
+def true_score(rng: np.random.Generator, p: NoiseProfile, occlusion: float,
+               truncation: float, side: float, width: int, confused: bool) -> float:
+    """Score of a true detection: high, lower when occluded / truncated / small / confused."""
+    small = float(np.clip(1.0 - (side / width - 0.01) / 0.09, 0.0, 1.0))
+    s = 0.95 - 0.35 * occlusion - 0.25 * truncation - 0.15 * small - 0.1 * confused
+    return float(np.clip(s + p.score_sigma * rng.standard_normal(), 0.05, 0.99))
+
+
+def false_score(rng: np.random.Generator) -> float:
+    """Score of a false positive (mean about 0.25)."""
+    return float(0.05 + 0.6 * rng.beta(2.0, 4.0))
