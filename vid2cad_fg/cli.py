@@ -26,7 +26,97 @@ def build_parser() -> argparse.ArgumentParser:
     _add_eval(sub)
     _add_synth(sub)
     _add_bench(sub)
+    _add_detect(sub)
+    _add_run(sub)
     return parser
+
+
+def _add_video_input(p) -> None:
+    p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
+    p.add_argument("--model", type=Path, help="ONNX detector (default: models/"
+                                              "default_detector.onnx)")
+    p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model "
+                                              "(not needed for a ScanNet folder)")
+    p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
+    p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
+    p.add_argument("--every", type=int, help="take every k-th frame instead")
+    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (repeatable)")
+
+
+def _add_detect(sub) -> None:
+    p = sub.add_parser("detect", help="run the ONNX detector on a posed video")
+    _add_video_input(p)
+    p.add_argument("-o", "--output", type=Path, default=Path("detections.json"),
+                   help="detections.json to write (default: ./detections.json)")
+    p.set_defaults(func=cmd_detect)
+
+
+def _add_run(sub) -> None:
+    p = sub.add_parser("run", help="detect, solve, and evaluate when ground truth is given")
+    _add_video_input(p)
+    p.add_argument("-o", "--output", type=Path, default=Path("vid2cad_out"),
+                   help="output folder (default: ./vid2cad_out)")
+    p.add_argument("--gt", type=Path, help="scene.json ground truth: also evaluate")
+    p.set_defaults(func=cmd_run)
+
+
+def _video_config(args: argparse.Namespace) -> dict:
+    from .config import load_config
+
+    overrides = list(args.overrides)
+    for key, value in (("frames", args.frames), ("every", args.every)):
+        if value is not None:
+            if not 0 <= value <= 100_000:
+                raise _usage(f"--{key} must be in 0-100000, got {value}")
+            overrides.append(f"input.{key}={value}")
+    return load_config(args.config, overrides)
+
+
+def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
+    from .detect.video import detect_video
+    from .io import write_json_atomic
+
+    doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,
+                       intrinsics=args.intrinsics, progress=sys.stderr.isatty())
+    _relocate_images(doc, args.input, output.parent)
+    return write_json_atomic(output, doc)
+
+
+def _relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
+    """Image names are relative to the input folder; make them right from ``out_dir``."""
+    if not source.is_dir():
+        return
+    for frame in doc["frames"]:
+        if "image" in frame and not Path(frame["image"]).is_absolute():
+            frame["image"] = os.path.relpath(source / frame["image"], out_dir.resolve())
+
+
+def cmd_detect(args: argparse.Namespace) -> int:
+    """Detect objects in every selected frame; write detections.json."""
+    path = _detect(args, _video_config(args), args.output)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """detect -> solve -> (eval): OUTDIR/detections.json, alignments.json, [eval.json]."""
+    from .eval import evaluate
+    from .io import load_detections, load_scene, write_json_atomic
+    from .pipeline import solve
+
+    cfg = _video_config(args)
+    gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
+    det_path = _detect(args, cfg, args.output / "detections.json")
+    result = solve(load_detections(det_path), cfg, progress=sys.stderr.isatty())
+    al_path = write_json_atomic(args.output / "alignments.json", result.to_json())
+    _print_summary(result.objects, al_path, result.seconds)
+    if gt is not None:
+        ev = evaluate(gt, load_scene(al_path))
+        print(ev.format_table())
+        write_json_atomic(args.output / "eval.json", ev.to_json())
+    return 0
 
 
 def _add_solve(sub) -> None:

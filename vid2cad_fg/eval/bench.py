@@ -40,14 +40,18 @@ class Row:
     config: dict
 
 
+TUNED = {"weights": {"t": 5.0, "R": 1.0, "sb": 10.0}}   # configs/tuned.yaml
+
 ROWS = (
     Row("F", "full automatic: tracker, mv + pred scale, symmetry", AUTO),
+    Row("F-tuned", "F with the weights of configs/tuned.yaml", {**AUTO, **TUNED}),
     Row("a1", "given assoc., box term only for scale",
         {**GIVEN, "solver": {"use_scale_prior": False, "use_symmetry": False}}),
     Row("a2", "given assoc., scale prior only",
         {**GIVEN, "solver": {"use_box_term": False, "use_symmetry": False}}),
     Row("a3", "given assoc., both", {**GIVEN, "solver": {"use_symmetry": False}}),
     Row("a4", "given assoc., both + symmetry", GIVEN),
+    Row("a4-tuned", "a4 with the weights of configs/tuned.yaml", {**GIVEN, **TUNED}),
     Row("b2", "single frame, class-average depth and scale, given assoc.",
         {**GIVEN, "solver": {"method": "single-frame-avg"}}),
     Row("b4", "single frame, pred. scale, depth from box, given assoc.",
@@ -189,6 +193,15 @@ def target_checks(summary: dict) -> list[str]:
         gap = 100 * (summary["a4"]["class_average"] - summary["F"]["class_average"])
         out.append(f"a4 - F (given vs automatic association): {gap:.1f} points "
                    "(target <= 5; the paper 6.9)")
+    if get("F-tuned") and get("paper-gd"):
+        gap = 100 * (summary["F-tuned"]["class_average"] - summary["paper-gd"]["class_average"])
+        out.append(f"F-tuned - paper-gd (same tracker): {gap:+.1f} points (target >= +5)")
+    if get("F-tuned") and get("b5"):
+        ratio = summary["F-tuned"]["class_average"] / max(summary["b5"]["class_average"], 1e-9)
+        out.append(f"F-tuned / b5 class average: {ratio:.2f}x (target >= 3x)")
+    if get("F-tuned") and get("a4-tuned"):
+        gap = 100 * (summary["a4-tuned"]["class_average"] - summary["F-tuned"]["class_average"])
+        out.append(f"a4-tuned - F-tuned: {gap:.1f} points (target <= 5)")
     if get("F") and get("paper-gd"):
         speed = summary["paper-gd"]["seconds"] / max(summary["F"]["seconds"], 1e-9)
         out.append(f"paper-gd / F time: {speed:.1f}x (target fg >= 20x faster)")

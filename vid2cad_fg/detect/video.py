@@ -1,0 +1,67 @@
+"""Run the ONNX detector over a posed video: the ``detect`` half of ``vid2cad-fg run``."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ..errors import ConfigError
+from ..io.video import VideoFrame, open_video
+from .runner import Detector, detections_frames
+
+DEFAULT_MODEL = "default_detector.onnx"
+CHUNK = 8   # frames decoded and detected at a time (bounded memory, steady progress)
+
+
+def default_model_path() -> Path:
+    """``models/default_detector.onnx``: the source tree's, else the installed copy."""
+    source = Path(__file__).resolve().parents[2] / "models" / DEFAULT_MODEL
+    if source.is_file():
+        return source
+    installed = Path(str(resources.files("vid2cad_fg.models").joinpath(DEFAULT_MODEL)))
+    if installed.is_file():
+        return installed
+    raise ConfigError(f"no default detector found ({source}); pass --model FILE")
+
+
+def detect_video(source: str | Path, cfg: dict, model: str | Path | None = None,
+                 poses: str | Path | None = None, intrinsics: str | None = None,
+                 cad_models: list[dict] | None = None, progress: bool = False) -> dict:
+    """A detections.json document for the frames of ``source`` selected by ``cfg["input"]``.
+
+    Args:
+        source: a ScanNet scene folder, an image folder or a video file (see
+            :func:`vid2cad_fg.io.video.open_video`).
+        model: an ONNX model following docs/onnx_contract.md (default: the shipped one).
+        cad_models: ``cad_models`` entries to embed (default: the model's CAD code table).
+    """
+    model = model or cfg["detect"]["model"] or default_model_path()
+    detector = Detector.from_config(cfg["detect"], model_path=model)
+    frames = open_video(source, poses=poses, intrinsics=intrinsics,
+                        frames=cfg["input"]["frames"], every=cfg["input"]["every"])
+    out = []
+    bar = tqdm(total=len(frames), desc="detect", unit="frame", disable=not progress,
+               leave=False)
+    for start in range(0, len(frames), CHUNK):
+        chunk = frames[start:start + CHUNK]
+        out += detections_frames(detector, [_record(f, Path(source)) for f in chunk])
+        bar.update(len(chunk))
+    bar.close()
+    doc = {"format": "vid2cad-detections", "version": 1, "scene": Path(source).stem,
+           "boxes": detector.box_kind, "frames": out}
+    models = detector.cad_models() if cad_models is None else cad_models
+    if models:
+        doc["cad_models"] = models
+    return doc
+
+
+def _record(frame: VideoFrame, root: Path) -> dict:
+    rec = {"index": frame.index, "image": frame.load(), "K": frame.K,
+           "camera_to_world": frame.camera_to_world, "time": frame.time}
+    if frame.image_path is not None:
+        path = Path(frame.image_path)
+        rec["image_name"] = str(path.relative_to(root)) if root.is_dir() and \
+            path.is_relative_to(root) else str(path)
+    return rec
