@@ -27,11 +27,16 @@ solver:
                              #   costs more than it saves on small videos)
   covariance: false          # also report marginal covariances of (R, t, s)
 
-weights:                     # the paper's a_* (Sec. 5, grid-searched on Scan2CAD train)
-  t: 20.0                    # a_t, translation term (metres)
-  kappa: 3.0                 # a_kappa, centre term (image units)
-  R: 0.1                     # a_R, rotation term (Frobenius norm)
-  sb: 3.0                    # a_sb, box term (image units, per side)
+weights:                     # term weights. The paper's (Sec. 4, grid-searched on Scan2CAD train)
+                             # are a_t=20, a_kappa=3, a_R=0.1, a_sb=3: configs/paper.yaml restores
+                             # them. The defaults below were grid-searched on 30 simulated videos
+                             # of the `high` profile (seeds 100-129, disjoint from the bench's):
+                             # class average 49.7 % -> 62.6 % there; benchmarks/bench.md compares
+                             # both on every profile (rows F / F-paper, a4 / a4-paper).
+  t: 5.0                     # a_t, translation term (metres); paper 20
+  kappa: 3.0                 # a_kappa, centre term (image units); paper 3
+  R: 1.0                     # a_R, rotation term (Frobenius norm); paper 0.1
+  sb: 10.0                   # a_sb, box term (image units, per side); paper 3
   s: 1.0                     # a_s, scale prior (scale units); the paper gives no value
 
 robust:                      # Huber thresholds, in the units of each term; a small threshold

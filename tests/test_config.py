@@ -8,9 +8,12 @@ from vid2cad_fg.config import default_config, load_config, merge, parse_override
 from vid2cad_fg.errors import ConfigError
 
 
-def test_defaults_hold_the_paper_weights():
-    w = default_config()["weights"]
+def test_paper_config_restores_the_paper_weights():
+    from vid2cad_fg.config import default_config_path
+
+    w = load_config(default_config_path().parent / "paper.yaml")["weights"]
     assert (w["t"], w["kappa"], w["R"], w["sb"]) == (20.0, 3.0, 0.1, 3.0)
+    assert default_config()["weights"]["R"] != 0.1      # the defaults are the measured ones
 
 
 def test_precedence_file_then_overrides(tmp_path):

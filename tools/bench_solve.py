@@ -32,17 +32,17 @@ from vid2cad_fg.synth.video import synth_video
 
 
 def make_video(folder: Path, n_objects: int, n_frames: int, seed: int = 0):
-    """Write a noisy synthetic video into ``folder``; returns (path, DetectionSet)."""
+    """Write a `medium`-profile simulated video into ``folder``; returns (path, DetectionSet)."""
     folder.mkdir(parents=True, exist_ok=True)
     det, _ = synth_video(folder, seed=seed, n_objects=n_objects, n_frames=n_frames,
-                         profile="noisy")
+                         profile="medium")
     path = write_json_atomic(folder / "detections.json", det)
     return path, parse_detections(det, file=str(path), base_dir=folder)
 
 
-def in_process(ds, repeats: int, **solver) -> dict:
+def in_process(ds, repeats: int, association: str = "given", **solver) -> dict:
     """Median and best wall time of ``solve`` (data already loaded, CAD cache warm)."""
-    cfg = merge(default_config(), {"solver": solver})
+    cfg = merge(default_config(), {"solver": solver, "association": {"mode": association}})
     solve(ds, cfg)                                            # warm the CAD cache
     times = []
     for _ in range(repeats):
@@ -56,7 +56,8 @@ def in_process(ds, repeats: int, **solver) -> dict:
 
 def whole_process(path: Path, out: Path) -> dict:
     """Wall time and peak RSS of one ``python -m vid2cad_fg solve`` process."""
-    cmd = [sys.executable, "-m", "vid2cad_fg", "solve", str(path), "-o", str(out), "--quiet"]
+    cmd = [sys.executable, "-m", "vid2cad_fg", "solve", str(path), "-o", str(out), "--quiet",
+           "--association", "given"]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=ROOT)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -90,6 +91,7 @@ def main() -> int:
             path, ds = make_video(tmp / f"v{n_obj}", n_obj, 40)
             row = {"objects": n_obj, "frames": 40, "in_process": in_process(ds, repeats),
                    "in_process_serial": in_process(ds, repeats, workers=1),
+                   "in_process_auto": in_process(ds, repeats, association="auto"),
                    "process": whole_process(path, tmp / f"v{n_obj}" / "out.json")}
             report["videos"].append(row)
         report["per_object"] = per_object(tmp, [10, 40, 160, 640], repeats)

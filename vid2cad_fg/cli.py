@@ -163,7 +163,7 @@ def _add_bench(sub) -> None:
                    help="comma-separated noise profiles (default: low,medium,high)")
     p.add_argument("--videos", type=int, default=8, help="videos per profile (1-1000)")
     p.add_argument("--frames", type=int, default=40, help="frames per video (the paper's 40)")
-    p.add_argument("--objects", type=int, help="objects per video (default: the simulator's)")
+    p.add_argument("--objects", type=int, default=8, help="objects per video (default 8)")
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--rows", help="comma-separated subset of rows, e.g. F,b5,paper-gd")
     p.add_argument("--out", type=Path, default=Path("benchmarks"),
@@ -190,8 +190,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
                        progress=sys.stderr.isatty())
-    report["command"] = "vid2cad-fg " + " ".join(sys.argv[2:] if sys.argv[1:2] == ["bench"]
-                                                 else sys.argv[1:])
+    report["command"] = "vid2cad-fg bench " + " ".join(sys.argv[2:])
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
                          f"{time.perf_counter() - start:.0f} s wall")

@@ -40,18 +40,18 @@ class Row:
     config: dict
 
 
-TUNED = {"weights": {"t": 5.0, "R": 1.0, "sb": 10.0}}   # configs/tuned.yaml
+PAPER = {"weights": {"t": 20.0, "kappa": 3.0, "R": 0.1, "sb": 3.0}}   # configs/paper.yaml
 
 ROWS = (
     Row("F", "full automatic: tracker, mv + pred scale, symmetry", AUTO),
-    Row("F-tuned", "F with the weights of configs/tuned.yaml", {**AUTO, **TUNED}),
+    Row("F-paper", "F with the paper's weights (configs/paper.yaml)", {**AUTO, **PAPER}),
     Row("a1", "given assoc., box term only for scale",
         {**GIVEN, "solver": {"use_scale_prior": False, "use_symmetry": False}}),
     Row("a2", "given assoc., scale prior only",
         {**GIVEN, "solver": {"use_box_term": False, "use_symmetry": False}}),
     Row("a3", "given assoc., both", {**GIVEN, "solver": {"use_symmetry": False}}),
     Row("a4", "given assoc., both + symmetry", GIVEN),
-    Row("a4-tuned", "a4 with the weights of configs/tuned.yaml", {**GIVEN, **TUNED}),
+    Row("a4-paper", "a4 with the paper's weights (configs/paper.yaml)", {**GIVEN, **PAPER}),
     Row("b2", "single frame, class-average depth and scale, given assoc.",
         {**GIVEN, "solver": {"method": "single-frame-avg"}}),
     Row("b4", "single frame, pred. scale, depth from box, given assoc.",
@@ -179,32 +179,32 @@ def _pct(x: float | None) -> str:
     return "-" if x is None or math.isnan(x) else f"{100 * x:.1f}"
 
 
+# (what, row a, row b, kind): "ratio" a / b class average, "gap" a - b points, "speed" b / a
+TARGETS = (
+    ("F / b5 class average (target >= 3x; the paper 2.6x)", "F", "b5", "ratio"),
+    ("F - paper-gd, same tracker (target >= +5 points)", "F", "paper-gd", "gap"),
+    ("a4 - F, given vs automatic association (target <= 5 points; the paper 6.9)",
+     "a4", "F", "gap"),
+    ("a4 - paper-gd-given, same input (the core issue: >= 0)", "a4", "paper-gd-given", "gap"),
+    ("F-paper - paper-gd, the same weights (>= 0 wanted)", "F-paper", "paper-gd", "gap"),
+    ("paper-gd time / F time (target >= 20x)", "F", "paper-gd", "speed"),
+)
+
+
 def target_checks(summary: dict) -> list[str]:
     """The issue's targets, measured on this profile (only for rows that ran)."""
     out = []
-    get = summary.get
-    if get("F") and get("b5"):
-        ratio = summary["F"]["class_average"] / max(summary["b5"]["class_average"], 1e-9)
-        out.append(f"F / b5 class average: {ratio:.2f}x (target >= 3x; the paper 2.6x)")
-    if get("F") and get("paper-gd"):
-        gap = 100 * (summary["F"]["class_average"] - summary["paper-gd"]["class_average"])
-        out.append(f"F - paper-gd (same tracker): {gap:+.1f} points (target >= +5)")
-    if get("F") and get("a4"):
-        gap = 100 * (summary["a4"]["class_average"] - summary["F"]["class_average"])
-        out.append(f"a4 - F (given vs automatic association): {gap:.1f} points "
-                   "(target <= 5; the paper 6.9)")
-    if get("F-tuned") and get("paper-gd"):
-        gap = 100 * (summary["F-tuned"]["class_average"] - summary["paper-gd"]["class_average"])
-        out.append(f"F-tuned - paper-gd (same tracker): {gap:+.1f} points (target >= +5)")
-    if get("F-tuned") and get("b5"):
-        ratio = summary["F-tuned"]["class_average"] / max(summary["b5"]["class_average"], 1e-9)
-        out.append(f"F-tuned / b5 class average: {ratio:.2f}x (target >= 3x)")
-    if get("F-tuned") and get("a4-tuned"):
-        gap = 100 * (summary["a4-tuned"]["class_average"] - summary["F-tuned"]["class_average"])
-        out.append(f"a4-tuned - F-tuned: {gap:.1f} points (target <= 5)")
-    if get("F") and get("paper-gd"):
-        speed = summary["paper-gd"]["seconds"] / max(summary["F"]["seconds"], 1e-9)
-        out.append(f"paper-gd / F time: {speed:.1f}x (target fg >= 20x faster)")
+    for what, a, b, kind in TARGETS:
+        if a not in summary or b not in summary:
+            continue
+        ra, rb = summary[a], summary[b]
+        if kind == "ratio":
+            value = f"{ra['class_average'] / max(rb['class_average'], 1e-9):.2f}x"
+        elif kind == "gap":
+            value = f"{100 * (ra['class_average'] - rb['class_average']):+.1f} points"
+        else:
+            value = f"{rb['seconds'] / max(ra['seconds'], 1e-9):.1f}x"
+        out.append(f"{what}: {value}")
     return out
 
 
