@@ -8,7 +8,10 @@ beta_i = min_depth + exp(u_i) > min_depth (the hard bound beta_i > 0.1 m):
 back-projected point by ``beta / f`` metres, so while ``a_t * beta / f < a_kappa`` (any depth
 below ~175 m at the paper's weights and f ~ 1170 px) the optimum keeps ``kappa_i = c_i`` and the
 term is ``a_t`` times the distance of ``t`` to the ray through ``c_i``; beta_i is the foot of the
-perpendicular, clamped to ``min_depth``. One stacked factor instead of 2N variables.
+perpendicular, clamped to ``min_depth``. One stacked factor instead of 2N variables. This is the
+exact elimination only with kappa in pixels: with ``solver.image_units: normalized`` one unit of
+kappa is a whole image width and the paper's optimum moves kappa_i onto the projection of t
+instead, so there ``ray`` is a (benchmarked) departure, not a rewrite.
 ``reprojection``: the image-space alternative the paper argues against, with GTSAM's built-in
 ``TriangulationFactorCal3_S2`` per frame.
 """
