@@ -16,7 +16,8 @@ solver:
                              #   detection-API convention the paper's weights were tuned in) or
                              #   kept in pixels
   max_iterations: 100        # Levenberg-Marquardt iteration cap -> status max-iterations
-  relative_error_tol: 1.0e-5 # LM stops when the relative cost decrease is below this
+  relative_error_tol: 1.0e-4 # LM stops when the relative cost decrease is below this (1e-5
+                             #   and 1e-4 gave the same bench accuracy; 1e-4 is 30 % faster)
   absolute_error_tol: 1.0e-9 # ... or the absolute decrease is below this
   lambda_initial: 1.0e-3     # LM initial damping
   min_depth: 0.1             # metres: the paper's hard bound beta_i > 0.1 m

@@ -112,12 +112,14 @@ def machine() -> dict:
 
 def markdown(r: dict) -> str:
     lines = [f"# bench_solve\n\nCommand: `{r['command']}`  ", f"Machine: {r['machine']}\n",
-             ("| objects x frames | detections | solve in-process (median) | serial | "
-             "whole process | peak RSS |"), "|---|---|---|---|---|---|"]
+             "Given association (track_id) except the `auto` column (tracker + merging).\n",
+             ("| objects x frames | detections | solve in-process (median) | serial | auto | "
+              "whole process | peak RSS |"), "|---|---|---|---|---|---|---|"]
     for v in r["videos"]:
         ip, ser, pr = v["in_process"], v["in_process_serial"], v["process"]
         lines.append(f"| {v['objects']} x {v['frames']} | {ip['detections']} | "
-                     f"{ip['median_s']:.3f} s | {ser['median_s']:.3f} s | {pr['wall_s']:.2f} s | "
+                     f"{ip['median_s']:.3f} s | {ser['median_s']:.3f} s | "
+                     f"{v['in_process_auto']['median_s']:.3f} s | {pr['wall_s']:.2f} s | "
                      f"{pr['peak_rss_mb']:.0f} MB |")
     lines += ["", "| frames (1 object) | detections | time | per detection |", "|---|---|---|---|"]
     for p in r["per_object"]:
