@@ -40,6 +40,9 @@ def _add_video_input(p) -> None:
     p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
     p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
     p.add_argument("--every", type=int, help="take every k-th frame instead")
+    p.add_argument("--cads", type=Path, help="JSON list of cad_models entries (FORMATS.md; "
+                                             "paths relative to it) for CAD retrieval; "
+                                             "default: INPUT/cad_models.json if present")
     p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key (repeatable)")
@@ -79,9 +82,34 @@ def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
     from .io import write_json_atomic
 
     doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,
-                       intrinsics=args.intrinsics, progress=sys.stderr.isatty())
+                       intrinsics=args.intrinsics, cad_models=_cad_models(args, output.parent),
+                       progress=sys.stderr.isatty())
     _relocate_images(doc, args.input, output.parent)
     return write_json_atomic(output, doc)
+
+
+def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
+    """``cad_models`` entries from --cads (or INPUT/cad_models.json), paths made right from
+    ``out_dir``; None when there is no such file (the model's own table is used)."""
+    from .errors import InputError
+    from .io import read_json
+
+    path = args.cads
+    if path is None and args.input.is_dir() and (args.input / "cad_models.json").is_file():
+        path = args.input / "cad_models.json"
+    if path is None:
+        return None
+    entries = read_json(path)
+    if not isinstance(entries, list):
+        raise InputError(path, "$", "a list of cad_models entries")
+    out = []
+    for entry in entries:
+        entry = dict(entry)
+        if isinstance(entry.get("path"), str):
+            entry["path"] = os.path.relpath(path.parent.resolve() / entry["path"],
+                                            out_dir.resolve())
+        out.append(entry)
+    return out
 
 
 def _relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
