@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import logging
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vid2cad_fg.errors import InputError
+from tests.io.helpers import raises_naming
 from vid2cad_fg.geometry import matrix_to_quat, quat_to_matrix
 from vid2cad_fg.io.poses import (
     check_rigid,
@@ -19,17 +18,6 @@ from vid2cad_fg.io.poses import (
     read_matrix,
     read_tum,
 )
-
-
-@contextmanager
-def raises_naming(file: str | Path, *words: str):
-    """Expect a one-line InputError whose message names ``file`` and contains ``words``."""
-    with pytest.raises(InputError) as info:
-        yield info
-    msg = str(info.value)
-    assert str(file) in msg and "\n" not in msg, msg
-    for word in words:
-        assert word in msg, msg
 
 
 def rigid(q_wxyz: list[float], t: list[float]) -> np.ndarray:

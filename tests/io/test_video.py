@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from vid2cad_fg.errors import ConfigError, InputError
+from tests.io.helpers import raises_naming
+from vid2cad_fg.errors import ConfigError
 from vid2cad_fg.geometry import is_rotation, matrix_to_quat, quat_to_matrix
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.io.video import VideoFrame, frames_skeleton, open_video, select_frames
@@ -19,17 +19,6 @@ SCENE = DATA / "scannet" / "scene0707_00"
 W, H = 32, 24
 K_TEXT = "50,51,16,12"
 K = np.array([[50.0, 0, 16], [0, 51, 12], [0, 0, 1]])
-
-
-@contextmanager
-def raises_naming(file: str | Path, *words: str):
-    """Expect a one-line InputError whose message names ``file`` and contains ``words``."""
-    with pytest.raises(InputError) as info:
-        yield info
-    msg = str(info.value)
-    assert str(file) in msg and "\n" not in msg, msg
-    for word in words:
-        assert word in msg, msg
 
 
 def pose(k: int) -> np.ndarray:
