@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 from tqdm import tqdm
 
-from .cad.mesh import canonical_box, load_cad
+from .cad.mesh import model_for
 from .cad.vote import vote_cad, vote_class
 from .config import default_config, merge
 from .errors import ConfigError, InputError
@@ -143,10 +143,7 @@ def problem_for(detections: DetectionSet, cfg: dict, obs: list[Observation]) -> 
     dets = [d for _, _, d in obs]
     cls = vote_class(dets)
     cad_id = vote_cad(dets, detections.cad_models, cls, cfg["cad_vote"]["use_shape_code"])
-    ref = detections.cad_by_id().get(cad_id) if cad_id is not None else None
-    model = (load_cad(ref.path, cfg["cad"]["vertex_count"])
-             if ref is not None and ref.path is not None else canonical_box())
-    symmetry = ref.symmetry if ref is not None else "none"
+    model, symmetry = model_for(detections.cad_by_id().get(cad_id), cfg["cad"]["vertex_count"])
     tracks = sorted({d.track_id for d in dets if d.track_id is not None}, key=str)
     return build_problem(obs, cls, symmetry, model.vertices, model.box_center,
                          detections.boxes, cad_id, tracks)

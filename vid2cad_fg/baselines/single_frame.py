@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..cad.mesh import CadModel, canonical_box, load_cad
+from ..cad.mesh import CadModel, model_for
 from ..cad.vote import vote_cad
 from ..errors import ConfigError
 from ..geometry import matrix_to_quat
@@ -218,10 +218,8 @@ def _class_sizes() -> dict:
 def _model(detections: DetectionSet, cad_id: str | None, cfg: dict,
            cache: dict) -> tuple[CadModel, str]:
     if cad_id not in cache:
-        ref = detections.cad_by_id().get(cad_id) if cad_id is not None else None
-        model = (load_cad(ref.path, cfg["cad"]["vertex_count"])
-                 if ref is not None and ref.path is not None else canonical_box())
-        cache[cad_id] = (model, ref.symmetry if ref is not None else "none")
+        cache[cad_id] = model_for(detections.cad_by_id().get(cad_id),
+                                  cfg["cad"]["vertex_count"])
     return cache[cad_id]
 
 

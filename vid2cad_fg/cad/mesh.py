@@ -12,10 +12,14 @@ import hashlib
 import io
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import CadError
+
+if TYPE_CHECKING:
+    from ..io.types import CadModelRef
 
 SUPPORTED_TYPES = ("obj", "ply", "off", "glb", "gltf", "stl")
 
@@ -143,3 +147,12 @@ def canonical_box() -> CadModel:
 def clear_cache() -> None:
     """Forget every cached model."""
     _CACHE.clear()
+
+
+def model_for(ref: CadModelRef | None, vertex_count: int = 64) -> tuple[CadModel, str]:
+    """Geometry and symmetry label of a ``cad_models`` entry: its mesh when it has a path,
+    else the canonical unit-diagonal box; ``(canonical box, "none")`` without an entry."""
+    if ref is None:
+        return canonical_box(), "none"
+    model = load_cad(ref.path, vertex_count) if ref.path is not None else canonical_box()
+    return model, ref.symmetry
