@@ -73,6 +73,23 @@ def test_avg_puts_the_object_at_the_average_depth(tmp_path):
     assert np.allclose(out["t"], centre - R @ (np.asarray(out["s"]) * model.box_center))
 
 
+def test_truth_uses_the_given_depth_and_scale_on_the_centre_ray(tmp_path):
+    ds, obj, cam = one_view(tmp_path, seed=4)
+    det = ds.frames[0].detections[0]
+    det.scale = obj["s"] * 1.4                      # a wrong prediction, ignored by b1
+    det.center = det.center + 6.0                   # an off centre: b1 keeps its ray
+    centre = np.array([1.2, 0.4, 0.5])
+    (out,) = sf.single_frame_objects(ds, config(), "truth", {0: (centre, [0.3, 0.6, 0.9])})
+    assert np.allclose(out["s"], [0.3, 0.6, 0.9])
+    got = cam.world_to_camera[:3, :3] @ np.asarray(out["box_centre"]) + \
+        cam.world_to_camera[:3, 3]
+    want = cam.world_to_camera[:3, :3] @ centre + cam.world_to_camera[:3, 3]
+    assert got[2] == pytest.approx(want[2])                        # ground-truth depth
+    pix = cam.K @ got
+    assert np.allclose(pix[:2] / pix[2], det.center, atol=1e-6)    # predicted centre's ray
+    assert sf.single_frame_objects(ds, config(), "truth", {5: (centre, [1, 1, 1])}) == []
+
+
 def test_class_scale_fallbacks(tmp_path, monkeypatch):
     model = load_cad(offset_cad(tmp_path).path)
     monkeypatch.setattr(sf, "_class_sizes", dict)

@@ -6,21 +6,23 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from vid2cad_fg.eval.bench import ROWS, format_report, run_bench, write_outputs
+from vid2cad_fg.geometry import quat_to_matrix
 
 
 @pytest.fixture(scope="module")
 def report():
-    rows = tuple(r for r in ROWS if r.id in ("F", "a4", "b5", "paper-gd"))
+    rows = tuple(r for r in ROWS if r.id in ("F", "a4", "b1", "b5", "paper-gd"))
     return run_bench(["clean"], n_videos=1, seed=3, n_frames=12, n_objects=3, rows=rows,
                      workers=1)
 
 
 def test_rows_and_metrics(report):
     rows = report["profiles"]["clean"]
-    assert list(rows) == ["F", "a4", "b5", "paper-gd"]
+    assert list(rows) == ["F", "a4", "b1", "b5", "paper-gd"]
     for r in rows.values():
         assert 0.0 <= r["class_average"] <= 1.0 and r["n_gt"] == 3
         assert set(r["odam"]) == {"0.25", "0.5", "0.7"}
@@ -28,6 +30,33 @@ def test_rows_and_metrics(report):
     # noise-free input is solved essentially exactly by the factor graph
     assert rows["a4"]["global_average"] == pytest.approx(1.0)
     assert rows["a4"]["odam"]["0.7"]["recall"] == pytest.approx(1.0)
+    # the b1 oracle (ground-truth depth and scale) places every clean detection exactly
+    assert rows["b1"]["global_average"] == pytest.approx(1.0)
+    assert rows["b1"]["curves"]["translation"]["class_average"][1] == pytest.approx(1.0)
+
+
+def test_b1_oracle_is_exact_in_depth_and_scale_under_noise(tmp_path):
+    from vid2cad_fg.config import default_config, merge
+    from vid2cad_fg.eval.bench import GIVEN, cad_boxes, oracle_solve
+    from vid2cad_fg.io import parse_detections, parse_scene
+    from vid2cad_fg.synth import synth_video
+
+    det, scene = synth_video(tmp_path, seed=5, n_objects=3, n_frames=10, profile="high")
+    ds = parse_detections(det, base_dir=tmp_path)
+    gt = parse_scene(scene)
+    objects = oracle_solve(ds, merge(default_config(), GIVEN), gt).objects
+    assert objects
+    box_of, by_id = cad_boxes(ds), {o.id: o for o in gt.objects}
+    for obj in objects:
+        truth = by_id[obj["track_ids"][0]]
+        assert np.allclose(obj["s"], truth.s)                      # ground-truth scale
+        frame = next(f for f in ds.frames if f.index == obj["frames"][0])
+        lo, hi = box_of(truth)
+        centre = np.asarray(truth.t) + quat_to_matrix(truth.q) @ (np.asarray(truth.s) *
+                                                                  (lo + hi) / 2)
+        T = frame.camera.world_to_camera
+        assert (T[:3, :3] @ obj["box_centre"] + T[:3, 3])[2] == \
+            pytest.approx((T[:3, :3] @ centre + T[:3, 3])[2])     # ground-truth depth
 
 
 def test_report_and_files(report, tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 
@@ -178,6 +179,33 @@ def test_high_profile_flips_come_in_runs(high):
                         seq.append(abs(np.degrees(np.arctan2(R[0, 2], R[0, 0]))) > 60)
             runs += [len(r) for r in "".join("1" if x else "0" for x in seq).split("0") if r]
     assert runs and max(runs) >= 3
+
+
+def test_object_noise_jitter_is_an_ar1_process():
+    from vid2cad_fg.synth.noise import ObjectNoise
+
+    state = ObjectNoise(0.0, np.zeros(3), False, "chair")
+    rng, ref = np.random.default_rng(0), np.random.default_rng(0)
+    assert np.array_equal(state.normal(rng, "box", 4, 0.0), ref.standard_normal(4))
+    z = np.array([state.normal(rng, "yaw", 1, 0.9)[0] for _ in range(20000)])
+    assert abs(np.std(z) - 1.0) < 0.05                           # stationary unit variance
+    assert abs(np.corrcoef(z[:-1], z[1:])[0, 1] - 0.9) < 0.02    # lag-1 correlation rho
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.9])
+def test_jitter_corr_correlates_successive_box_errors(tmp_path, rho):
+    p = NoiseProfile(box_rel=0.05, jitter_corr=rho)
+    noisy = generate(tmp_path / "n", seed=2, n_objects=4, n_frames=40, profile=p)
+    clean = generate(tmp_path / "c", seed=2, n_objects=4, n_frames=40, profile="clean")
+    pairs = []
+    for i in range(4):
+        err = [np.subtract(d["box"], r["box"])[0] / (r["box"][2] - r["box"][0])
+               for f, g in zip(noisy.detections["frames"], clean.detections["frames"])
+               for d in f["detections"] for r in g["detections"]
+               if d.get("track_id") == i and r["track_id"] == i]
+        pairs += list(itertools.pairwise(err))
+    corr = np.corrcoef(np.array(pairs).T)[0, 1]
+    assert (corr > 0.6) if rho else (abs(corr) < 0.3)
 
 
 def test_flips_are_about_the_cad_up_axis(tmp_path):

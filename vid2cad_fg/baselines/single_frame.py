@@ -8,6 +8,8 @@ Every kept detection of every frame becomes one 3D object on its own:
   along the ray through the predicted centre that minimises the L1 box reprojection residual
   (paper Sec. 3.3, "Deriving object depth from a single image"): a coarse-to-fine grid search
   over 0.1-20 m (resolution ~3e-6 of the depth);
+* variant ``truth`` (b1, a benchmark oracle): the ground-truth scale and the ground-truth
+  depth of the box centre (Mask2CAD as its paper evaluates it), from a ``truth`` table;
 * variant ``avg`` (b2/b3): the class-average depth ``single_frame.average_depth`` and the
   class-average scale (``single_frame.average_scale[class]``, else the simulator's class size
   priors ``vid2cad_fg.synth.cads.CLASS_SIZES`` divided by the CAD's extent, else 1).
@@ -35,18 +37,21 @@ from ..track.cluster import ClusterThresholds, cluster_objects
 DEPTH_RANGE = (0.1, 20.0)   # metres searched by the box-reprojection depth
 GRID_POINTS = 32            # depths per level of the coarse-to-fine search
 REFINE_LEVELS = 4           # levels after the first (geometric) grid
-VARIANTS = ("pred", "avg")
+VARIANTS = ("pred", "avg", "truth")
 
 
-def single_frame_objects(detections: DetectionSet, cfg: dict, variant: str) -> list[dict]:
+def single_frame_objects(detections: DetectionSet, cfg: dict, variant: str,
+                         truth: dict | None = None) -> list[dict]:
     """One alignments.json object per kept detection, duplicates removed.
 
     Args:
         detections: a validated detection set.
         cfg: the resolved configuration (sections ``association``, ``single_frame``,
             ``merge``, ``solver``, ``modal``, ``cad``, ``cad_vote``, ``weights``).
-        variant: ``pred`` (b4/b5: predicted scale, depth by box reprojection) or ``avg``
-            (b2/b3: class-average depth and scale).
+        variant: ``pred`` (b4/b5: predicted scale, depth by box reprojection), ``avg``
+            (b2/b3: class-average depth and scale) or ``truth`` (b1).
+        truth: for ``truth``: track id -> ((3,) world box centre, (3,) scale) of the
+            ground-truth object; detections whose track id is not in it are skipped.
 
     Returns:
         Object dicts (FORMATS.md keys plus ``n_frames``, ``frames``, ``cost``, ``iterations``,
@@ -55,14 +60,18 @@ def single_frame_objects(detections: DetectionSet, cfg: dict, variant: str) -> l
         else in frame order.
     """
     if variant not in VARIANTS:
-        raise ConfigError(f"unknown single-frame variant '{variant}' (pred or avg)")
+        raise ConfigError(f"unknown single-frame variant '{variant}' (pred, avg or truth)")
+    truth = truth or {}
     models: dict = {}
-    views = [frame_view(detections, cfg, variant, frame, det, models)
-             for frame, det in kept_detections(detections, cfg)]
+    pairs = [(f, d) for f, d in kept_detections(detections, cfg)
+             if variant != "truth" or d.track_id in truth]
+    views = [frame_view(detections, cfg, variant, frame, det, models,
+                        truth.get(det.track_id)) for frame, det in pairs]
     if not views:
         return []
     batch = _stack(views)
-    depth = np.full(len(views), float(cfg["single_frame"]["average_depth"]))
+    depth = np.array([v.get("depth", float(cfg["single_frame"]["average_depth"]))
+                      for v in views])
     search = (variant == "pred") & batch["mask"].any(axis=1)
     if search.any():
         depth[search] = box_depth(*(batch[k][search] for k in BATCH_KEYS), batch["near"])
@@ -96,10 +105,11 @@ def remove_duplicates(objects: list[dict], cfg: dict) -> list[dict]:
 
 
 def frame_view(detections: DetectionSet, cfg: dict, variant: str, frame: Frame,
-               det: Detection, models: dict) -> dict:
+               det: Detection, models: dict, truth: tuple | None = None) -> dict:
     """Everything about one detection that fixes its object up to the depth.
 
-    ``models`` caches cad id -> (CadModel, symmetry). Keys: the object's ``R`` (3, 3) world,
+    ``models`` caches cad id -> (CadModel, symmetry); ``truth`` is the object's (box centre,
+    scale) for variant ``truth``, which also sets key ``depth``. Keys: the object's ``R`` (3, 3) world,
     ``s`` (3,), ``model``, and the camera-frame arrays of :func:`box_costs`: ``ray`` (3,)
     ``K^-1 [c; 1]``, ``V`` (M, 3) CAD vertices about the box centre in the camera frame,
     ``K``, ``box``, ``mask``, ``units`` (4,).
@@ -111,6 +121,10 @@ def frame_view(detections: DetectionSet, cfg: dict, variant: str, frame: Frame,
     R_cam = det.rotation if det.rotation is not None else E_R     # world identity if absent
     s = (np.asarray(det.scale, dtype=float) if variant == "pred" and det.scale is not None
          else class_scale(det.cls, model, cfg))
+    extra = {}
+    if variant == "truth":
+        s = np.asarray(truth[1], dtype=float)
+        extra["depth"] = float(cam.world_to_camera[2, :3] @ truth[0] + cam.world_to_camera[2, 3])
     mask = box_mask(det.box[None], np.array([cam.width]), np.array([cam.height]),
                     detections.boxes, cfg["modal"]["border_margin"])[0]
     return {"frame": frame, "det": det, "cad_id": cad_id, "symmetry": symmetry,
@@ -119,7 +133,7 @@ def frame_view(detections: DetectionSet, cfg: dict, variant: str, frame: Frame,
             "V": (model.vertices - model.box_center) @ (R_cam * s).T,
             "K": cam.K, "box": det.box, "mask": mask,
             "units": _units(cam, cfg["solver"]["image_units"]),
-            "near": float(cfg["solver"]["near_clip"])}
+            "near": float(cfg["solver"]["near_clip"]), **extra}
 
 
 BATCH_KEYS = ("ray", "V", "K", "box", "mask", "units")

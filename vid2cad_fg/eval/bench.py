@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from ..cad.mesh import load_cad
@@ -38,6 +39,7 @@ class Row:
     id: str
     label: str
     config: dict
+    oracle: bool = False     # b1: single frame with ground-truth depth and scale
 
 
 PAPER = {"weights": {"t": 20.0, "kappa": 3.0, "R": 0.1, "sb": 3.0}}   # configs/paper.yaml
@@ -52,6 +54,8 @@ ROWS = (
     Row("a3", "given assoc., both", {**GIVEN, "solver": {"use_symmetry": False}}),
     Row("a4", "given assoc., both + symmetry", GIVEN),
     Row("a4-paper", "a4 with the paper's weights (configs/paper.yaml)", {**GIVEN, **PAPER}),
+    Row("b1", "single frame, ground-truth depth and scale, given assoc. (oracle)",
+        {**GIVEN, "solver": {"method": "single-frame"}}, oracle=True),
     Row("b2", "single frame, class-average depth and scale, given assoc.",
         {**GIVEN, "solver": {"method": "single-frame-avg"}}),
     Row("b4", "single frame, pred. scale, depth from box, given assoc.",
@@ -94,11 +98,29 @@ def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
             cfg = merge(default_config(), row.config)
             cfg["solver"]["workers"] = 1
             start = time.perf_counter()
-            result = solve(detections, cfg)
+            result = oracle_solve(detections, cfg, gt) if row.oracle else solve(detections, cfg)
             seconds = time.perf_counter() - start
             pred = parse_scene(result.to_json(), file=row.id)
             runs.append(VideoRun(row.id, gt, pred, seconds, odam_metrics(gt, pred, box_of)))
     return runs
+
+
+def oracle_solve(detections: DetectionSet, cfg: dict, gt: Scene):
+    """b1: the single-frame baseline given each detection's ground-truth depth and scale
+    (the detection's ``track_id`` is the ground-truth object's ``id``)."""
+    from ..baselines.single_frame import single_frame_objects
+    from ..geometry import quat_to_matrix
+    from ..pipeline import SolveResult
+
+    box_of = cad_boxes(detections)
+    truth = {}
+    for obj in gt.objects:
+        lo, hi = box_of(obj)
+        s = np.asarray(obj.s, dtype=float)
+        centre = np.asarray(obj.t, float) + quat_to_matrix(obj.q) @ (s * (lo + hi) / 2)
+        truth[obj.id] = (centre, s)
+    objects = single_frame_objects(detections, cfg, "truth", truth)
+    return SolveResult(objects=objects, config=cfg, scene=detections.scene)
 
 
 def cad_boxes(detections: DetectionSet):

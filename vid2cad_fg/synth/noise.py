@@ -12,7 +12,7 @@ shape codes near the true model's (sometimes nearer another model), and the retr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -53,6 +53,10 @@ class NoiseProfile:
         min_visible: smallest visible fraction of an object that can be detected.
         min_box: smallest side of the visible box that can be detected, fraction of the
             image width.
+        jitter_corr: correlation of the Gaussian jitter (box, centre, rotation, yaw, scale)
+            between successive detections of one object (an AR(1) process per object and
+            channel; 0 = independent per frame). Neighbouring video frames look alike, so a
+            network's errors on them are alike too.
     """
 
     box_px: float = 0.0
@@ -82,6 +86,7 @@ class NoiseProfile:
     score_sigma: float = 0.0
     min_visible: float = 0.15
     min_box: float = 0.012
+    jitter_corr: float = 0.0
 
     def to_json(self) -> dict:
         """Every field by name."""
@@ -149,6 +154,8 @@ class ObjectNoise:
         yaw_bias: constant yaw error, radians; scale_bias: (3,) constant log-scale error.
         rare: whether the detector rarely fires on it; confuser: the class it is mistaken for.
         flip: current flip state (0: none, 1: +90, 2: 180, 3: -90 degrees about up).
+        jitter: the last standard-normal draw of each jitter channel (``NoiseProfile.
+            jitter_corr``), by channel name.
     """
 
     yaw_bias: float
@@ -156,6 +163,18 @@ class ObjectNoise:
     rare: bool
     confuser: str
     flip: int = 0
+    jitter: dict = field(default_factory=dict)
+
+    def normal(self, rng: np.random.Generator, channel: str, k: int,
+               rho: float) -> np.ndarray:
+        """(k,) standard-normal jitter of ``channel``, correlated ``rho`` with its last draw
+        (the same random numbers as ``rng.standard_normal(k)`` when ``rho`` is 0)."""
+        z = rng.standard_normal(k)
+        last = self.jitter.get(channel)
+        if rho > 0 and last is not None:
+            z = rho * last + np.sqrt(1.0 - rho * rho) * z
+        self.jitter[channel] = z
+        return z
 
 
 def init_object_noise(rng: np.random.Generator, p: NoiseProfile, cls: str,
@@ -188,9 +207,11 @@ def step_flip(rng: np.random.Generator, p: NoiseProfile, state: ObjectNoise) -> 
         state.flip = 0
 
 
-def small_rotation(rng: np.random.Generator, deg: float) -> np.ndarray:
-    """(3, 3) rotation by a Gaussian axis-angle vector of std ``deg`` degrees per axis."""
-    w = np.deg2rad(deg) * rng.standard_normal(3)
+def small_rotation(rng: np.random.Generator, deg: float,
+                   z: np.ndarray | None = None) -> np.ndarray:
+    """(3, 3) rotation by a Gaussian axis-angle vector of std ``deg`` degrees per axis
+    (``z``: its (3,) standard-normal draw, else a fresh one)."""
+    w = np.deg2rad(deg) * (rng.standard_normal(3) if z is None else z)
     theta = np.linalg.norm(w)
     if theta < 1e-12:
         return np.eye(3)
@@ -210,11 +231,11 @@ def detect_probability(p: NoiseProfile, occlusion: float, truncation: float,
 
 
 def jitter_box(rng: np.random.Generator, p: NoiseProfile, box: np.ndarray, gain: float,
-               width: int) -> np.ndarray:
+               width: int, state: ObjectNoise) -> np.ndarray:
     """(4,) ``box`` with side noise (std grows with ``gain``) and occasional displacement."""
     w, h = box[2] - box[0], box[3] - box[1]
     sigma = np.array([w, h, w, h]) * p.box_rel * gain + p.box_px
-    out = box + rng.standard_normal(4) * sigma
+    out = box + state.normal(rng, "box", 4, p.jitter_corr) * sigma
     if rng.random() < p.box_outlier_rate:
         out = out + rng.choice([-1, 1], 2).repeat(2)[[0, 2, 1, 3]] * \
             rng.uniform(40, 80) * width / 640
@@ -224,25 +245,28 @@ def jitter_box(rng: np.random.Generator, p: NoiseProfile, box: np.ndarray, gain:
 
 
 def jitter_centre(rng: np.random.Generator, p: NoiseProfile, centre: np.ndarray,
-                  box: np.ndarray, gain: float) -> np.ndarray:
+                  box: np.ndarray, gain: float, state: ObjectNoise) -> np.ndarray:
     """(2,) centre with noise proportional to the box size."""
     size = np.array([box[2] - box[0], box[3] - box[1]])
-    return centre + rng.standard_normal(2) * (size * p.centre_rel * gain + p.centre_px)
+    z = state.normal(rng, "centre", 2, p.jitter_corr)
+    return centre + z * (size * p.centre_rel * gain + p.centre_px)
 
 
 def predict_rotation(rng: np.random.Generator, p: NoiseProfile, R_cam: np.ndarray,
                      gain: float, state: ObjectNoise) -> np.ndarray:
     """(3, 3) predicted CAD -> camera rotation from the true one: bias, yaw noise and the
     current flip about the CAD up axis (right-multiplied), then isotropic noise."""
-    yaw = state.yaw_bias + np.deg2rad(p.yaw_deg) * gain * rng.standard_normal()
+    yaw = state.yaw_bias + np.deg2rad(p.yaw_deg) * gain * \
+        state.normal(rng, "yaw", 1, p.jitter_corr)[0]
     R = R_cam @ rot_y(yaw + state.flip * np.pi / 2)
-    return R @ small_rotation(rng, p.rot_deg * gain)
+    return R @ small_rotation(rng, p.rot_deg * gain, state.normal(rng, "rot", 3, p.jitter_corr))
 
 
 def predict_scale(rng: np.random.Generator, p: NoiseProfile, s: np.ndarray,
                   state: ObjectNoise) -> np.ndarray:
     """(3,) predicted scale: bias, log-normal noise and occasional 1.5-2x outliers."""
-    out = s * np.exp(state.scale_bias + rng.normal(0, p.scale_rel, 3))
+    out = s * np.exp(state.scale_bias + p.scale_rel * state.normal(rng, "scale", 3,
+                                                                      p.jitter_corr))
     if rng.random() < p.scale_outlier_rate:
         out = out * rng.uniform(1.5, 2.0)
     return out

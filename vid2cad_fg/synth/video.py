@@ -227,10 +227,10 @@ class _Detector:
         p, c, rng, obj, state = self.p, self.cam, self.rng, self.objects[i], self.states[i]
         gain = 1.0 + p.difficulty_gain * (occ + trunc)
         box = N.jitter_box(rng, p, amodal if self.box_kind == "amodal" else modal, gain,
-                           c.width)
+                           c.width, state)
         if self.box_kind == "modal":
             box = _clip_box(box, modal, c.width, c.height)
-        ctr = N.jitter_centre(rng, p, centre, amodal, gain)
+        ctr = N.jitter_centre(rng, p, centre, amodal, gain, state)
         confused = bool(rng.random() < p.confusion_rate * (1 + occ))
         cls = state.confuser if confused else obj.cls
         R = N.predict_rotation(rng, p, T_cw[:3, :3] @ obj.R, gain, state)
