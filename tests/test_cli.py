@@ -66,6 +66,31 @@ def test_default_output_name(video, tmp_path):
     assert (tmp_path / "alignments.json").is_file()
 
 
+def _with_solver_config(folder: Path, det: dict, tmp_path: Path, value) -> str:
+    doc = copy.deepcopy(det)
+    doc["solver_config"] = value
+    for cad in doc["cad_models"]:
+        cad["path"] = str(folder / cad["path"])
+    (tmp_path / "d.json").write_text(json.dumps(doc))
+    return "d.json"
+
+
+def test_detector_solver_config_applies_under_the_users(video, tmp_path):
+    folder, det = video
+    name = _with_solver_config(folder, det, tmp_path, {"weights": {"sb": 2.5, "R": 4.0}})
+    out = run("solve", name, "-o", "a.json", "--set", "weights.R=0.5", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "applying the detector's solver_config" in out.stderr
+    weights = json.loads((tmp_path / "a.json").read_text())["config"]["weights"]
+    assert weights["sb"] == 2.5 and weights["R"] == 0.5           # --set wins
+    name = _with_solver_config(folder, det, tmp_path, {"weights": {"zz": 1}})
+    out = run("solve", name, "-o", "b.json", cwd=tmp_path)
+    assert out.returncode == 2 and not (tmp_path / "b.json").exists()
+    assert "d.json: solver_config: expected configuration overrides" in out.stderr
+    assert "unknown config key 'weights.zz'" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+
+
 def test_covariance_flag(video, tmp_path):
     folder, _ = video
     out = run("solve", str(folder / "detections.json"), "-o", "c.json", "--covariance",

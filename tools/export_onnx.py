@@ -66,6 +66,7 @@ class Options:
     nms: bool
     exporter: str
     cad_codes: Path | None
+    solver_config: dict
     atol: float
     rtol: float
     seed: int
@@ -104,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "torch + onnx) or dynamo (needs onnxscript)")
     p.add_argument("--cad-codes", type=Path, metavar="JSON",
                    help='CAD code table {"ids": [...], "classes": [...], "codes": [[...]]}')
+    p.add_argument("--solver-config", metavar="JSON",
+                   help='configuration overrides recommended for solving this model\'s '
+                        'detections, a JSON object, e.g. \'{"weights": {"sb": 3.0}}\'')
     p.add_argument("--atol", type=float, default=1e-4, help="parity tolerance (default 1e-4)")
     p.add_argument("--rtol", type=float, default=1e-4,
                    help="relative parity tolerance, for pixel-sized outputs (default 1e-4)")
@@ -132,8 +136,29 @@ def parse_options(argv: list[str] | None) -> Options:
                    output=a.output, boxes=a.boxes, mean=_vec3(a.mean, "--mean", False),
                    std=_vec3(a.std, "--std", True), resize=a.resize, pad_value=a.pad_value,
                    opset=opset, nms=a.nms, exporter=exporter,
-                   cad_codes=_existing(a.cad_codes, "--cad-codes"), atol=a.atol, rtol=a.rtol,
+                   cad_codes=_existing(a.cad_codes, "--cad-codes"),
+                   solver_config=_solver_config(a.solver_config), atol=a.atol, rtol=a.rtol,
                    seed=a.seed)
+
+
+def _solver_config(text: str | None) -> dict:
+    """The --solver-config object, checked against configs/default.yaml's keys."""
+    if text is None:
+        return {}
+    from vid2cad_fg.config import default_config, merge
+    from vid2cad_fg.errors import ConfigError
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        raise ExportError(f"--solver-config: not JSON: {text[:60]!r}") from None
+    if not isinstance(value, dict):
+        raise ExportError(f"--solver-config: expected a JSON object, got {text[:60]!r}")
+    try:
+        merge(default_config(), value)
+    except ConfigError as exc:
+        raise ExportError(f"--solver-config: {exc}") from None
+    return value
 
 
 def _classes(text: str) -> list[str]:
@@ -334,6 +359,8 @@ def metadata(opts: Options) -> dict[str, str]:
             META["resize"]: opts.resize, META["pad_value"]: json.dumps(opts.pad_value)}
     if opts.cad_codes is not None:
         meta[META["cad_codes"]] = _cad_codes(opts)
+    if opts.solver_config:
+        meta[META["solver_config"]] = json.dumps(opts.solver_config)
     return meta
 
 

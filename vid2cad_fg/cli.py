@@ -7,6 +7,7 @@ status 2; outputs are written atomically, so a failed run leaves no partial file
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from pathlib import Path
@@ -65,7 +66,7 @@ def _add_run(sub) -> None:
     p.set_defaults(func=cmd_run)
 
 
-def _video_config(args: argparse.Namespace) -> dict:
+def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
     from .config import load_config
 
     overrides = list(args.overrides)
@@ -74,7 +75,7 @@ def _video_config(args: argparse.Namespace) -> dict:
             if not 0 <= value <= 100_000:
                 raise _usage(f"--{key} must be in 0-100000, got {value}")
             overrides.append(f"input.{key}={value}")
-    return load_config(args.config, overrides)
+    return load_config(args.config, overrides, base=base)
 
 
 def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
@@ -137,7 +138,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = _video_config(args)
     gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
     det_path = _detect(args, cfg, args.output / "detections.json")
-    result = solve(load_detections(det_path), cfg, progress=sys.stderr.isatty())
+    detections = load_detections(det_path)
+    if detections.solver_config:           # the detector's recommendation, under the user's
+        cfg = _video_config(args, base=_recommended(detections, det_path, False))
+    result = solve(detections, cfg, progress=sys.stderr.isatty())
     al_path = write_json_atomic(args.output / "alignments.json", result.to_json())
     _print_summary(result.objects, al_path, result.seconds)
     if gt is not None:
@@ -239,6 +243,22 @@ def _bench_rows(spec: str | None, rows: tuple) -> tuple:
     return tuple(known[r] for r in wanted)
 
 
+def _recommended(detections, file: Path, quiet: bool) -> dict:
+    """The detections' ``solver_config``, checked against the configuration's keys."""
+    from .config import default_config, merge
+    from .errors import ConfigError, InputError
+
+    try:
+        merge(default_config(), detections.solver_config)
+    except ConfigError as exc:
+        raise InputError(file, "solver_config", "configuration overrides",
+                         str(exc)) from None
+    if not quiet:
+        print(f"applying the detector's solver_config {json.dumps(detections.solver_config)} "
+              f"(--config / --set override it)", file=sys.stderr)
+    return detections.solver_config
+
+
 def cmd_solve(args: argparse.Namespace) -> int:
     """Load, solve, write alignments.json atomically, print a summary."""
     from .config import load_config
@@ -253,6 +273,9 @@ def cmd_solve(args: argparse.Namespace) -> int:
         overrides.append("solver.covariance=true")
     cfg = load_config(args.config, overrides)
     detections = load_detections(args.detections)
+    if detections.solver_config:           # the detector's recommendation, under the user's
+        cfg = load_config(args.config, overrides,
+                          base=_recommended(detections, args.detections, args.quiet))
     from .pipeline import solve  # gtsam is imported only once the input is known to be good
 
     result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())

@@ -97,9 +97,13 @@ def parse_override(item: str) -> dict:
     return out
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> dict:
-    """Resolve the configuration: defaults, then the YAML file at ``path``, then overrides."""
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
+                base: dict | None = None) -> dict:
+    """Resolve the configuration: defaults, then ``base`` (e.g. the overrides a detector
+    recommends), then the YAML file at ``path``, then ``overrides`` (``KEY=VALUE``)."""
     cfg = default_config()
+    if base:
+        cfg = merge(cfg, base)
     if path is not None:
         try:
             user = yaml.safe_load(Path(path).read_text()) or {}

@@ -49,8 +49,10 @@ def test_optional_metadata_and_outputs(tmp_path):
     meta = base_meta({"vid2cad.mean": "[0.485, 0.456, 0.406]",
                       "vid2cad.std": "[0.229, 0.224, 0.225]", "vid2cad.boxes": "modal",
                       "vid2cad.nms": "true", "vid2cad.resize": "stretch",
-                      "vid2cad.pad_value": "114", "vid2cad.cad_codes": json.dumps(codes)})
+                      "vid2cad.pad_value": "114", "vid2cad.cad_codes": json.dumps(codes),
+                      "vid2cad.solver_config": '{"weights": {"sb": 3.0}}'})
     info = check_model(make_model(meta=meta, dynamic_k=True))
+    assert info.solver_config == {"weights": {"sb": 3.0}}
     assert info.mean == (0.485, 0.456, 0.406) and info.std[2] == 0.225
     assert info.box_kind == "modal" and info.nms and info.resize == "stretch"
     assert info.pad_value == 114.0
@@ -135,6 +137,8 @@ def test_missing_metadata(tmp_path, key):
     ("vid2cad.cad_codes", '{"ids": ["a"], "classes": ["chair"], "codes": [[1, 2]]}',
      "codes have 2 values, output 'shape_codes' has D = 4"),
     ("vid2cad.contract_version", "2", "contract version '2' is not supported"),
+    ("vid2cad.solver_config", "[1]", "must be a JSON object of configuration overrides"),
+    ("vid2cad.solver_config", "sb=3", "is not JSON"),
 ])
 def test_bad_metadata(tmp_path, key, value, match):
     _raises(make_model(meta=base_meta({key: value})), match, tmp_path)

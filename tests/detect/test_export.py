@@ -75,12 +75,14 @@ def test_export_with_nms_flag_and_cad_codes(tmp_path):
     table = tmp_path / "codes.json"
     table.write_text('{"ids": ["m1", "m2"], "classes": ["chair", "sofa"], '
                      '"codes": [[0, 1, 2, 3, 4, 5, 6, 7], [1, 1, 1, 1, 1, 1, 1, 1]]}')
-    proc = _export(tmp_path, "TinyNet", "--nms", "--cad-codes", str(table), "--opset", "18")
+    proc = _export(tmp_path, "TinyNet", "--nms", "--cad-codes", str(table), "--opset", "18",
+                   "--solver-config", '{"weights": {"sb": 2.5}}')
     assert proc.returncode == 0, proc.stderr
     from vid2cad_fg.detect.contract import check_model
 
     info = check_model(tmp_path / "model.onnx")
     assert info.nms and info.cad_codes.ids == ("m1", "m2")
+    assert info.solver_config == {"weights": {"sb": 2.5}}
     bad = tmp_path / "bad_codes.json"
     bad.write_text('{"ids": ["m1"], "classes": ["bed"], "codes": [[0]]}')
     _assert_error(_export(tmp_path, "TinyNet", "--cad-codes", str(bad), out="x.onnx"),
@@ -148,6 +150,9 @@ def test_checkpoint(tmp_path):
     (["--boxes", "visible"], "argument --boxes: invalid choice"),
     (["--checkpoint", "missing.pt"], "--checkpoint: no such file"),
     (["--pad-value", "300"], "--pad-value"),
+    (["--solver-config", "[1]"], "--solver-config: expected a JSON object"),
+    (["--solver-config", "{bad"], "--solver-config: not JSON"),
+    (["--solver-config", '{"weights": {"zz": 1}}'], "--solver-config: unknown config key"),
 ])
 def test_bad_options(tmp_path, args, match):
     base = {"--module": "tests.detect.tiny_net:TinyNet", "--classes": CLASSES,

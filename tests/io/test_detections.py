@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.io.helpers import raises_naming
 from vid2cad_fg.errors import InputError
 from vid2cad_fg.geometry import quat_to_matrix, rot_y
 from vid2cad_fg.io import DetectionSet, load_detections, parse_detections
@@ -83,6 +84,16 @@ def test_good_document_parses(base: Path) -> None:
     np.testing.assert_array_equal(f0.camera.K[2], [0, 0, 1])
     assert f0.camera.K.dtype == np.float64 and f0.camera.K.shape == (3, 3)
     assert ds.frames[1].time == pytest.approx(0.1) and ds.frames[1].image is None
+
+
+def test_solver_config_extension(base: Path) -> None:
+    assert parse(good_doc(), base).solver_config == {}
+    doc = good_doc()
+    doc["solver_config"] = {"weights": {"sb": 3.0}}
+    assert parse(doc, base).solver_config == {"weights": {"sb": 3.0}}
+    doc["solver_config"] = [1]
+    with raises_naming(FILE, "solver_config", "a JSON object of configuration overrides"):
+        parse(doc, base)
 
 
 def test_camera_to_world_is_inverted_exactly(base: Path) -> None:

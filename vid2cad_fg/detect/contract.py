@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,7 @@ META = {
     "resize": "vid2cad.resize",              # optional letterbox | stretch, default letterbox
     "pad_value": "vid2cad.pad_value",        # optional JSON number 0..255, default 0
     "cad_codes": "vid2cad.cad_codes",        # optional JSON {"ids", "classes", "codes"}
+    "solver_config": "vid2cad.solver_config",  # optional JSON object: config overrides
 }
 MAX_INPUT_SIDE = 16384
 BOX_KINDS = ("amodal", "modal")
@@ -95,6 +96,8 @@ class ModelInfo:
         resize: ``letterbox`` or ``stretch``.
         pad_value: raw 0..255 value of letterbox padding, before normalisation.
         cad_codes: the embedded CAD code table, or None.
+        solver_config: configuration overrides the model recommends for solving its
+            detections (configs/default.yaml keys, e.g. ``{"weights": {"sb": 3.0}}``).
         outputs: the contract outputs the model has, in contract order.
         code_dim: D of ``shape_codes``, None without it.
         batch: None for a dynamic batch dimension, else its fixed size (1).
@@ -111,6 +114,7 @@ class ModelInfo:
     resize: str = "letterbox"
     pad_value: float = 0.0
     cad_codes: CadCodes | None = None
+    solver_config: dict = field(default_factory=dict)
     outputs: tuple[str, ...] = tuple(OUTPUTS)
     code_dim: int | None = None
     batch: int | None = None
@@ -181,7 +185,7 @@ def parse_metadata(meta: dict[str, str], name: str = "<model>") -> ModelInfo:
     codes = _meta_cad_codes(meta, name, classes)
     return ModelInfo(name=name, classes=classes, input_hw=hw, mean=mean, std=std,
                      box_kind=kind, nms=nms, resize=resize, pad_value=pad, cad_codes=codes,
-                     contract_version=version)
+                     solver_config=_meta_solver_config(meta, name), contract_version=version)
 
 
 # --- sessions --------------------------------------------------------------------------------
@@ -407,6 +411,16 @@ def _meta_cad_codes(meta: dict[str, str], name: str,
         return cad_codes_from_json(value, classes)
     except ValueError as exc:
         raise ModelError(f"{name}: metadata '{META['cad_codes']}': {exc}") from None
+
+
+def _meta_solver_config(meta: dict[str, str], name: str) -> dict:
+    what = "a JSON object of configuration overrides"
+    value = _meta_json(meta, "solver_config", name, False, what)
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise _bad(name, "solver_config", what, value)
+    return value
 
 
 def cad_codes_from_json(value: object, classes: tuple[str, ...] | list[str]) -> CadCodes:

@@ -36,6 +36,9 @@ def detect_video(source: str | Path, cfg: dict, model: str | Path | None = None,
             :func:`vid2cad_fg.io.video.open_video`).
         model: an ONNX model following docs/onnx_contract.md (default: the shipped one).
         cad_models: ``cad_models`` entries to embed (default: the model's CAD code table).
+
+    The model's recommended configuration (metadata ``vid2cad.solver_config``) is passed on
+    as the document's optional ``solver_config`` key, which ``vid2cad-fg solve`` applies.
     """
     model = model or cfg["detect"]["model"] or default_model_path()
     detector = Detector.from_config(cfg["detect"], model_path=model)
@@ -54,6 +57,8 @@ def detect_video(source: str | Path, cfg: dict, model: str | Path | None = None,
     models = detector.cad_models() if cad_models is None else cad_models
     if models:
         doc["cad_models"] = models
+    if detector.info.solver_config:
+        doc["solver_config"] = detector.info.solver_config
     return doc
 
 

@@ -27,7 +27,8 @@ POSE_TOL = 1e-4
 MODAL_SLACK_PX = 1.0
 """A modal box may reach this far (pixels) outside the image before it is an error."""
 
-TOP_KEYS = frozenset({"format", "version", "scene", "boxes", "cad_models", "frames"})
+TOP_KEYS = frozenset({"format", "version", "scene", "boxes", "cad_models", "frames",
+                      "solver_config"})
 CAD_KEYS = frozenset({"id", "class", "path", "symmetry", "code"})
 FRAME_KEYS = frozenset({"index", "time", "image", "width", "height", "K", "camera_to_world",
                         "world_to_camera", "detections"})
@@ -74,7 +75,10 @@ def parse_detections(doc: dict, file: str = "<input>",
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     cads = _cad_models(ck, doc.get("cad_models"), base)
     frames = _frames(ck, doc.get("frames", MISSING), boxes)
-    return DetectionSet(frames=frames, boxes=boxes, scene=scene, cad_models=cads)
+    solver_config = doc.get("solver_config", {})
+    ck.obj(solver_config, "solver_config", "a JSON object of configuration overrides")
+    return DetectionSet(frames=frames, boxes=boxes, scene=scene, cad_models=cads,
+                        solver_config=solver_config)
 
 
 def _check_header(ck: Checker, doc: dict) -> None:

@@ -104,13 +104,18 @@ class CadModelRef:
 
 @dataclass
 class DetectionSet:
-    """A whole detections.json."""
+    """A whole detections.json.
+
+    ``solver_config``: the optional configuration overrides its detector recommends
+    (applied by ``vid2cad-fg solve`` over the defaults, under ``--config`` and ``--set``).
+    """
 
     frames: list[Frame]
     boxes: str = "amodal"
     scene: str | None = None
     cad_models: list[CadModelRef] = field(default_factory=list)
     source: Path | None = None
+    solver_config: dict = field(default_factory=dict)
 
     def cad_by_id(self) -> dict[str, CadModelRef]:
         """Map of CAD id -> model entry."""
