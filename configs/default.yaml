@@ -32,13 +32,17 @@ weights:                     # term weights. The paper's (Sec. 4, grid-searched 
                              # are a_t=20, a_kappa=3, a_R=0.1, a_sb=3: configs/paper.yaml restores
                              # them. The defaults below were grid-searched on 30 simulated videos
                              # of the `high` profile (seeds 100-129, disjoint from the bench's):
-                             # class average 49.7 % -> 62.6 % there; benchmarks/bench.md compares
-                             # both on every profile (rows F / F-paper, a4 / a4-paper).
+                             # class average 49.7 % -> 62.6 % there; a_s was then re-tuned on
+                             # fresh seeds (high 200-259: 1 -> 0.3 took F from 50.3 % to 58.2 %;
+                             # medium 200-239 76.6 -> 81.0; low 200-229 98.0 -> 98.6).
+                             # benchmarks/bench.md compares both on every profile (rows F /
+                             # F-paper, a4 / a4-paper).
   t: 5.0                     # a_t, translation term (metres); paper 20
   kappa: 3.0                 # a_kappa, centre term (image units); paper 3
   R: 1.0                     # a_R, rotation term (Frobenius norm); paper 0.1
   sb: 10.0                   # a_sb, box term (image units, per side); paper 3
-  s: 1.0                     # a_s, scale prior (scale units); the paper gives no value
+  s: 0.3                     # a_s, scale prior (scale units); the paper gives no value. Low:
+                             #   per-frame scales share a per-object bias, so trust the boxes
 
 robust:                      # Huber thresholds, in the units of each term; a small threshold
                              # behaves like the paper's L1 norm
