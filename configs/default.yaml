@@ -72,8 +72,11 @@ track:                       # tracking-by-detection (vid2cad_fg/track/tracker.p
   score_threshold: 0.2       # detections below this score are ignored (the paper's 0.2)
   min_iou: 0.2               # smallest 2D box IoU of a link to a track's predicted box
   max_centre_dist: 0.2       # largest centre distance of a link, fraction of the image diagonal
-  max_gap: 5                 # frames a track may go undetected and still be continued
-  min_length: 3              # tracks with fewer detections are dropped
+  max_gap: 8                 # frames a track may go undetected and still be continued
+                             #   (5 -> 8, min_length 3 -> 2 with merge.min_detections 3: see
+                             #   benchmarks/bench.md)
+  min_length: 2              # tracks with fewer detections are dropped (shorter ones still
+                             #   take part in merging; see merge.min_detections)
   min_mean_score: 0.3        # tracks with a lower mean detection score are dropped
   use_3d: true               # predict each track's box in a new frame by reprojecting its
                              #   running 3D estimate (handles camera motion), else last box
@@ -83,6 +86,8 @@ merge:                       # fragment merging: cluster per-track results in 3D
   t: 0.4                     # metres (the paper's 40 cm)
   r_deg: 40.0                # degrees
   s: 0.4                     # scale error |mean(s / s_ref) - 1|
+  min_detections: 3          # merged objects with fewer detections are dropped (a short track
+                             #   that joined no other fragment is most likely a false positive)
 
 paper_gd:                    # the paper's own optimiser (method paper-gd), a reference only
   iterations: 3000           # gradient steps per object

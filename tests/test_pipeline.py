@@ -76,3 +76,28 @@ def test_ablations_change_the_graph(video):
     no_prior = vid2cad_fg.solve(ds, {"solver": {"use_scale_prior": False}}).objects
     assert any(not np.allclose(a["s"], b["s"]) for a, b in zip(full, no_box))
     assert any(not np.allclose(a["s"], b["s"]) for a, b in zip(full, no_prior))
+
+
+def _with_false_pairs(det: dict, n_pairs: int) -> dict:
+    """``n_pairs`` false positives, each seen in two successive frames at the same box."""
+    det = {**det, "frames": [dict(f, detections=list(f["detections"])) for f in det["frames"]]}
+    rng = np.random.default_rng(0)
+    for k in range(n_pairs):
+        i = 3 * k
+        x, y = rng.uniform([60, 60], [det["frames"][i]["width"] - 60, 300])
+        fp = {"class": "lamp", "score": 0.6, "box": [x - 40, y - 50, x + 40, y + 50]}
+        det["frames"][i]["detections"].append(fp)
+        det["frames"][i + 1]["detections"].append(dict(fp))
+    return det
+
+
+def test_objects_of_fewer_than_min_detections_are_dropped_after_merging(video):
+    _, _, det, folder = video
+    ds = parse_detections(_with_false_pairs(det, 4), file="d.json", base_dir=folder)
+    keep_all = vid2cad_fg.solve(ds, {"merge": {"min_detections": 1}}).objects
+    default = vid2cad_fg.solve(ds).objects
+    assert any(o["class"] == "lamp" for o in keep_all)           # the tracker keeps the pairs
+    assert not any(o["class"] == "lamp" for o in default)        # ... the merger drops them
+    assert all(o["n_frames"] >= 3 for o in default)
+    truth = {d["track_id"] for f in det["frames"] for d in f["detections"]}
+    assert len(default) == len(truth)

@@ -76,6 +76,8 @@ def solve(detections: DetectionSet, config: dict | None = None,
     results = _solve_all(problems, cfg, progress, solver)
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
         problems, results = merge_fragments(detections, problems, results, cfg, solver)
+        problems, results = drop_short(problems, results, int(cfg["merge"]["min_detections"]),
+                                       len(detections.frames))
     objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
     return SolveResult(objects=objects, config=cfg, scene=detections.scene,
                        seconds=time.perf_counter() - start, problems=problems)
@@ -169,6 +171,16 @@ def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
         out_p.append(merged)
         out_r.append(solver(merged, cfg))
     return out_p, out_r
+
+
+def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], min_detections: int,
+               n_frames: int) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Drop the merged objects with fewer than ``min_detections`` detections (or than the
+    video's frame count, if it is shorter): short tracks are kept for merging, but one that
+    joined nothing is most likely a false positive."""
+    need = min(min_detections, n_frames)
+    keep = [i for i, p in enumerate(problems) if p.n >= need]
+    return [problems[i] for i in keep], [results[i] for i in keep]
 
 
 def _solve_all(problems: list[ObjectProblem], cfg: dict, progress: bool,

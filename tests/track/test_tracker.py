@@ -92,12 +92,13 @@ def test_false_positives_do_not_corrupt_tracks(seed):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_false_positives_are_filtered(seed):
-    """1 random box per frame: no track of false positives survives (too short, or no static
-    3D point explains it); without the static check some do."""
+    """1 random box per frame: no track of 3+ false positives survives (no static 3D point
+    explains it). (Tracks of 2 are kept for merging; the pipeline drops those that merge with
+    nothing: tests/test_pipeline.py.)"""
     rng = np.random.default_rng(seed)
     extra = {i: [random_detection(rng)] for i in range(20)}
     ds, truth = make_video(three_objects(), sideways(20, 0.05), extra=extra)
-    tracks = track_detections(ds, config())
+    tracks = track_detections(ds, config(min_length=3))
     assert len(tracks) == 3 and errors(tracks, truth) == (0, 0, 0)
 
 
@@ -106,9 +107,9 @@ def test_static_check_filters_false_positive_tracks(monkeypatch):
     rng = np.random.default_rng(0)
     extra = {i: [random_detection(rng) for _ in range(3)] for i in range(20)}
     ds, _ = make_video(three_objects(), sideways(20, 0.05), extra=extra)
-    assert len(track_detections(ds, config())) == 3
+    assert len(track_detections(ds, config(min_length=3))) == 3
     monkeypatch.setattr(tracker, "MAX_STATIC_ERROR", None)
-    assert len(track_detections(ds, config())) == 3 + 8
+    assert len(track_detections(ds, config(min_length=3, max_gap=5))) == 3 + 8
 
 
 def random_detection(rng: np.random.Generator) -> Detection:
@@ -161,7 +162,7 @@ def test_noisy_detections(noise):
     rng = np.random.default_rng(1)
     extra = {i: [random_detection(rng)] for i in range(20)}
     ds, truth = make_video(three_objects(), sideways(20, 0.05), extra=extra, noise=noise)
-    tracks = track_detections(ds, config())
+    tracks = track_detections(ds, config(min_length=3))
     assert errors(tracks, truth) == (0, 0, 0) and len(tracks) == 3
 
 
