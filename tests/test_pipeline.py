@@ -101,3 +101,11 @@ def test_objects_of_fewer_than_min_detections_are_dropped_after_merging(video):
     assert all(o["n_frames"] >= 3 for o in default)
     truth = {d["track_id"] for f in det["frames"] for d in f["detections"]}
     assert len(default) == len(truth)
+
+
+def test_detections_solver_config_sits_between_defaults_and_the_callers(video):
+    _, _, det, folder = video
+    ds = parse_detections({**det, "solver_config": {"weights": {"sb": 2.0, "R": 4.0}}},
+                          file="d.json", base_dir=folder)
+    weights = vid2cad_fg.solve(ds, {"weights": {"R": 0.5}}).config["weights"]
+    assert weights["sb"] == 2.0 and weights["R"] == 0.5 and weights["t"] == 5.0

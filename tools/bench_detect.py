@@ -1,6 +1,6 @@
 """Benchmark the default detector on held-out rendered scenes.
 
-    python tools/bench_detect.py [--model models/default_detector.onnx] [--scenes 6] \\
+    python tools/bench_detect.py [--model models/default_detector.onnx] [--scenes 20] \\
         [--frames 40] [--objects 8] [--seed 1000] [-o benchmarks/bench_detect]
 
 (a) frames/s of the model through :class:`vid2cad_fg.detect.runner.Detector` on 640 x 480
@@ -9,7 +9,8 @@
     predictions on visible-but-undetectable objects are ignored), and over the true positives
     the median rotation error (symmetry-aware, degrees), scale error |mean(s / s_gt) - 1| and
     centre error (pixels of the 640 x 480 image), (c) the full pipeline driven by the model's
-    detections (``vid2cad_fg.solve``, default configuration: automatic association, fg) vs the
+    detections (``vid2cad_fg.solve``, default configuration plus the model's recommended
+    ``solver_config``, as ``vid2cad-fg run`` solves: automatic association, fg) vs the
     single-frame baseline on the same detections, Scan2CAD accuracy (class / global average).
 Held-out seeds start at ``--seed`` (training uses seeds >= 100000). Writes ``<out>.json`` and
 ``<out>.md``.
@@ -82,7 +83,8 @@ def detections_doc(detector: Detector, video, images: list[np.ndarray]) -> dict:
     frames = with_cad_ids(detections_frames(detector, frame_records(video, images)),
                           cad_models)
     return {"format": "vid2cad-detections", "version": 1, "scene": video.scene["scene"],
-            "boxes": detector.box_kind, "cad_models": cad_models, "frames": frames}
+            "boxes": detector.box_kind, "cad_models": cad_models, "frames": frames,
+            "solver_config": detector.info.solver_config}
 
 
 # --- (a) speed -------------------------------------------------------------------------------
@@ -254,6 +256,7 @@ def run_folder(detector: Detector, folder: Path) -> dict:
     for label, cad_models in tables.items():
         doc = {"format": "vid2cad-detections", "version": 1, "scene": folder.name,
                "boxes": detector.box_kind, "cad_models": cad_models,
+               "solver_config": detector.info.solver_config,
                "frames": with_cad_ids(json.loads(json.dumps(detected)), cad_models)}
         for k, v in pipeline_results(doc, folder, gt).items():
             out["pipeline"][f"{k}, {label}"] = summary([v])
@@ -347,7 +350,7 @@ def markdown(report: dict, command: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=ROOT / "models/default_detector.onnx")
-    p.add_argument("--scenes", type=int, default=6)
+    p.add_argument("--scenes", type=int, default=20)
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--objects", type=int, default=8)
     p.add_argument("--seed", type=int, default=1000)

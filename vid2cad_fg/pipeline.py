@@ -59,10 +59,11 @@ def solve(detections: DetectionSet, config: dict | None = None,
 
     Args:
         detections: a validated detections.json (see :func:`vid2cad_fg.io.load_detections`).
-        config: a full or partial configuration (merged over the defaults).
+        config: a full or partial configuration, merged over the defaults and the
+            detections' ``solver_config`` (what their detector recommends).
         progress: show a tqdm progress bar on stderr.
     """
-    cfg = merge(default_config(), config or {})
+    cfg = merge(merge(default_config(), detections.solver_config), config or {})
     start = time.perf_counter()
     method = cfg["solver"]["method"]
     if method in SINGLE_FRAME_METHODS:
