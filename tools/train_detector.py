@@ -272,6 +272,14 @@ def train(data: dict, minutes: float, batch: int, lr: float, log,
     return model.eval()
 
 
+SOLVER_CONFIG = {"weights": {"sb": 3.0, "s": 1.0}}
+"""What the exported model recommends for solving its detections (metadata
+``vid2cad.solver_config``): its boxes are noisier and its scales less biased than the
+simulator's ``high`` profile that the defaults were tuned on. Chosen on held-out rendered scenes
+(seeds 5000-5029, disjoint from tools/bench_detect.py's): fg class average 41.2 % with the
+defaults, 48.6 % with this (models/README.md)."""
+
+
 def export(checkpoint: Path, output: Path, log) -> None:
     """Export with tools/export_onnx.py (contract metadata, parity checks)."""
     from vid2cad_fg.detect.net import CLASSES, INPUT_HW
@@ -281,7 +289,8 @@ def export(checkpoint: Path, output: Path, log) -> None:
            "--classes", ",".join(CLASSES), "--input-size", f"{INPUT_HW[0]}x{INPUT_HW[1]}",
            "-o", str(output), "--boxes", "amodal", "--mean", ",".join(map(str, MEAN)),
            "--std", ",".join(map(str, STD)), "--resize", "letterbox", "--cad-codes",
-           str(_cad_codes(checkpoint.parent / "cad_codes.json"))]
+           str(_cad_codes(checkpoint.parent / "cad_codes.json")),
+           "--solver-config", json.dumps(SOLVER_CONFIG)]
     log(" ".join(cmd))
     for seed in range(5):         # the parity check's random inputs: retry another draw
         if subprocess.run([*cmd, "--seed", str(seed)], check=False, cwd=ROOT).returncode == 0:

@@ -222,7 +222,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
                        progress=sys.stderr.isatty())
-    report["command"] = "vid2cad-fg bench " + " ".join(sys.argv[2:])
+    report["command"] = "vid2cad-fg " + " ".join(args.argv)
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
                          f"{time.perf_counter() - start:.0f} s wall")
@@ -329,7 +329,9 @@ def _usage(message: str) -> Vid2CadError:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv
     try:
         return args.func(args)
     except Vid2CadError as exc:
