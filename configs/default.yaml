@@ -37,7 +37,12 @@ weights:                     # term weights. The paper's (Sec. 4, grid-searched 
                              # medium 200-239 76.6 -> 81.0; low 200-229 98.0 -> 98.6).
                              # benchmarks/bench.md compares both on every profile (rows F /
                              # F-paper, a4 / a4-paper).
-  t: 5.0                     # a_t, translation term (metres); paper 20
+  t: 7.0                     # a_t, translation term (metres); paper 20. 5 -> 7 after the
+                             #   tracker changes, on procedural `high` (seeds 200-259: 60.0 ->
+                             #   57.9 %), `medium` (200-239: 82.9 -> 83.3) and real-layout videos
+                             #   (Scan2CAD scene0470/0339 with the ShapeNet CADs of
+                             #   ../shared/data, seeds 9000-9009: high 83.1 -> 88.1, harsher
+                             #   noise 58.7 -> 62.6); model detections 48.6 -> 50.4
   kappa: 3.0                 # a_kappa, centre term (image units); paper 3
   R: 1.0                     # a_R, rotation term (Frobenius norm); paper 0.1
   sb: 10.0                   # a_sb, box term (image units, per side); paper 3

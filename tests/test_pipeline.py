@@ -32,7 +32,7 @@ def test_output_is_a_valid_prediction_file(video):
     doc = vid2cad_fg.solve(ds).to_json()
     pred = parse_scene(doc, file="alignments.json")
     assert len(pred.objects) == len(doc["objects"])
-    assert doc["config"]["weights"] == {"t": 5.0, "kappa": 3.0, "R": 1.0, "sb": 10.0, "s": 0.3}
+    assert doc["config"]["weights"] == {"t": 7.0, "kappa": 3.0, "R": 1.0, "sb": 10.0, "s": 0.3}
     # t is the CAD origin: the box centre differs from it by R diag(s) c for an off-centre CAD
     gt = {o["cad_id"]: o for o in scene["objects"]}
     for obj in doc["objects"]:
@@ -108,4 +108,4 @@ def test_detections_solver_config_sits_between_defaults_and_the_callers(video):
     ds = parse_detections({**det, "solver_config": {"weights": {"sb": 2.0, "R": 4.0}}},
                           file="d.json", base_dir=folder)
     weights = vid2cad_fg.solve(ds, {"weights": {"R": 0.5}}).config["weights"]
-    assert weights["sb"] == 2.0 and weights["R"] == 0.5 and weights["t"] == 5.0
+    assert weights["sb"] == 2.0 and weights["R"] == 0.5 and weights["t"] == 7.0
