@@ -145,7 +145,7 @@ def _solver_config(text: str | None) -> dict:
     """The --solver-config object, checked against configs/default.yaml's keys."""
     if text is None:
         return {}
-    from vid2cad_fg.config import default_config, merge
+    from vid2cad_fg.config import check_overrides
     from vid2cad_fg.errors import ConfigError
 
     try:
@@ -155,7 +155,7 @@ def _solver_config(text: str | None) -> dict:
     if not isinstance(value, dict):
         raise ExportError(f"--solver-config: expected a JSON object, got {text[:60]!r}")
     try:
-        merge(default_config(), value)
+        check_overrides(value)
     except ConfigError as exc:
         raise ExportError(f"--solver-config: {exc}") from None
     return value

@@ -245,11 +245,11 @@ def _bench_rows(spec: str | None, rows: tuple) -> tuple:
 
 def _recommended(detections, file: Path, quiet: bool) -> dict:
     """The detections' ``solver_config``, checked against the configuration's keys."""
-    from .config import default_config, merge
+    from .config import check_overrides
     from .errors import ConfigError, InputError
 
     try:
-        merge(default_config(), detections.solver_config)
+        check_overrides(detections.solver_config)
     except ConfigError as exc:
         raise InputError(file, "solver_config", "configuration overrides",
                          str(exc)) from None

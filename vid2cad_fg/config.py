@@ -35,6 +35,12 @@ def default_config_path() -> Path:
     return Path(str(resources.files("vid2cad_fg.configs").joinpath("default.yaml")))
 
 
+def check_overrides(overrides: dict) -> None:
+    """Raise ConfigError unless ``overrides`` only names keys of configs/default.yaml with
+    values of the right kind (as :func:`merge` over the defaults checks them)."""
+    merge(default_config(), overrides)
+
+
 def merge(base: dict, override: dict, where: str = "") -> dict:
     """Recursively merge ``override`` into a copy of ``base``; unknown keys raise ConfigError."""
     out = copy.deepcopy(base)
