@@ -85,6 +85,18 @@ track:                       # tracking-by-detection (vid2cad_fg/track/tracker.p
   min_mean_score: 0.3        # tracks with a lower mean detection score are dropped
   use_3d: true               # predict each track's box in a new frame by reprojecting its
                              #   running 3D estimate (handles camera motion), else last box
+  class_switch: true         # also link a detection of another class than the track's
+                             #   majority class (false: a strict class gate). Per-frame
+                             #   networks confuse classes (chair / sofa, cabinet / table);
+                             #   with a strict gate each confusion starts a track of its own
+                             #   and its detections are lost to the object.
+                             #   false -> true (cost 0.6, IoU 0.3), class avg. of F:
+                             #   high seeds 300-329 44.1 -> 46.3 %, 400-429 61.8 -> 67.0,
+                             #   medium 300-329 82.7 -> 88.0; model detections (40 held-out
+                             #   rendered scenes) 43.2 -> 43.2
+  class_switch_cost: 0.6     # ... at this extra link cost (1.0 gave the same as 0.6)
+  class_switch_iou: 0.3      # ... and such a link needs at least this IoU with the track's
+                             #   predicted box (0.5: high 400-429 63.8, 0.7: 62.2)
 
 merge:                       # fragment merging: cluster per-track results in 3D, re-solve
   enabled: true

@@ -139,6 +139,50 @@ def test_classes_at_the_same_place_are_not_mixed():
     assert {t[0][2].cls for t in tracks} == {"chair", "table"}
 
 
+def confused_video(every: int = 3):
+    """One chair whose every ``every``-th detection is reported as a sofa, and a table."""
+    objs = [Obj("chair", np.array([0.0, 0.0, 3.0])),
+            Obj("table", np.array([1.2, 0.1, 3.5]), s=np.full(3, 0.8))]
+    ds, truth = make_video(objs, sideways(20, 0.05))
+    for k, frame in enumerate(ds.frames):
+        for det in frame.detections:
+            if truth[id(det)] == 0 and k % every == 1:
+                det.cls = "sofa"
+    return ds, truth
+
+
+def test_class_confusions_stay_on_their_object():
+    ds, truth = confused_video()
+    tracks = track_detections(ds, config())
+    assert len(tracks) == 2 and pure(tracks, truth)
+    chair = next(t for t in tracks if truth[id(t[0][2])] == 0)
+    assert len(chair) == 20 and {d.cls for _, _, d in chair} == {"chair", "sofa"}
+
+
+def test_strict_class_gate_splits_confusions_off():
+    ds, truth = confused_video()
+    tracks = track_detections(ds, config(class_switch=False, **ALL))
+    assert pure(tracks, truth)
+    chair = [t for t in tracks if truth[id(t[0][2])] == 0]
+    assert max(len(t) for t in chair) == 13           # the 7 sofa detections are elsewhere
+    assert all(len({d.cls for _, _, d in t}) == 1 for t in tracks)
+
+
+def test_class_switch_needs_overlap():
+    """A sofa detection next to (not on) a chair track's prediction is not linked to it."""
+    cam = camera_at([0.0, 0.0, 0.0])
+    track = Track([], 0)
+    p = TrackParams(use_3d=False)
+    box = np.array([100.0, 100.0, 200.0, 200.0])
+    track.add((0, cam, Detection(cls="chair", score=0.9, box=box, center=box.reshape(2, 2)
+                                 .mean(0))), 0, p)
+    near = Detection(cls="sofa", score=0.9, box=box + 80.0, center=box.reshape(2, 2).mean(0) + 80)
+    on = Detection(cls="sofa", score=0.9, box=box + 10.0, center=box.reshape(2, 2).mean(0) + 10)
+    assert tracker.link([track], [near], cam, p) == {}             # IoU 0.03, centres close
+    assert tracker.link([track], [on], cam, p) == {0: track}
+    assert tracker.link([track], [on], cam, TrackParams(use_3d=False, class_switch=False)) == {}
+
+
 @pytest.mark.parametrize("yaw_deg, step", [(6.0, 0.05), (10.0, 0.05), (10.0, 0.0)])
 def test_3d_prediction_beats_2d_on_a_fast_pan(yaw_deg, step, monkeypatch):
     """A row of chairs 15 deg apart, the camera turning ``yaw_deg`` and moving ``step`` m per

@@ -6,7 +6,10 @@ Frame by frame, every live track predicts where its object appears in the new fr
 assigned to tracks one-to-one by :func:`scipy.optimize.linear_sum_assignment`.
 
 Gate (a link is allowed only if both hold):
-  * same class: the detection's class is the track's score-weighted majority class;
+  * class: the detection's class is the track's score-weighted majority class, or, with
+    ``class_switch``, another class whose box overlaps the predicted box by at least
+    ``class_switch_iou`` (such a link costs ``class_switch_cost`` more, so a detection of the
+    track's own class always wins; :func:`class_gate`);
   * overlap or proximity: IoU(predicted box, box) >= ``min_iou`` OR the centre distance,
     over the image diagonal, <= ``max_centre_dist`` (half that for a prediction from a
     triangulated centre, which is accurate). Either is evidence on its own: IoU survives
@@ -66,6 +69,9 @@ class TrackParams:
     min_length: int = 3
     min_mean_score: float = 0.3
     use_3d: bool = True
+    class_switch: bool = True
+    class_switch_cost: float = 0.6
+    class_switch_iou: float = 0.3
     min_baseline: float = 0.02
     min_parallax_deg: float = MIN_PARALLAX_DEG
     min_depth: float = 0.1
@@ -75,7 +81,8 @@ class TrackParams:
         """Read ``track``, ``degenerate`` and ``solver.min_depth`` (defaults where missing)."""
         t, d = cfg.get("track", {}), cfg.get("degenerate", {})
         keys = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "min_length",
-                "min_mean_score", "use_3d")
+                "min_mean_score", "use_3d", "class_switch", "class_switch_cost",
+                "class_switch_iou")
         kw = {k: t[k] for k in keys if k in t}
         if "min_baseline" in d:
             kw["min_baseline"] = d["min_baseline"]
@@ -167,9 +174,27 @@ def link(tracks: list[Track], dets: list[Detection], camera: Camera,
         return {}
     preds = [predict(t.obs[-1], t.centre, camera, p.use_3d, p.min_depth) for t in tracks]
     cost, ok = link_cost(preds, dets, camera, p.min_iou, p.max_centre_dist)
-    ok &= np.array([[t.cls == d.cls for d in dets] for t in tracks])
+    cost, ok = class_gate(cost, ok, tracks, dets, preds, p)
     rows, cols = assign(np.where(ok, cost, GATED))
     return {int(c): tracks[r] for r, c in zip(rows, cols) if ok[r, c]}
+
+
+def class_gate(cost: np.ndarray, ok: np.ndarray, tracks: list[Track], dets: list[Detection],
+               preds: list[Prediction | None], p: TrackParams) -> tuple[np.ndarray, np.ndarray]:
+    """Apply the class gate to the (T, D) link costs and gate of :func:`link_cost`.
+
+    A detection of the track's class links as before. One of another class links only with
+    ``class_switch``, at ``class_switch_cost`` more, and only when its box overlaps the
+    track's predicted box by ``class_switch_iou`` or more: a per-frame network's class
+    confusions then stay on their object instead of starting tracks of their own.
+    """
+    same = np.array([[t.cls == d.cls for d in dets] for t in tracks])
+    if not p.class_switch:
+        return cost, ok & same
+    boxes = np.stack([q.box if q is not None else np.zeros(4) for q in preds])
+    overlap = iou_matrix(boxes, np.stack([d.box for d in dets])) >= p.class_switch_iou
+    return (np.where(same, cost, cost + float(p.class_switch_cost)),
+            ok & (same | overlap))
 
 
 def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
