@@ -1,7 +1,7 @@
 """Benchmark the default detector on held-out rendered scenes.
 
-    python tools/bench_detect.py [--model models/default_detector.onnx] [--scenes 20] \\
-        [--frames 40] [--objects 8] [--seed 1000] [-o benchmarks/bench_detect]
+    python tools/bench_detect.py [--model models/default_detector.onnx] [--scenes 100] \\
+        [--frames 40] [--objects 8] [--seed 1000] [--workers 0] [-o benchmarks/bench_detect]
 
 (a) frames/s of the model through :class:`vid2cad_fg.detect.runner.Detector` on 640 x 480
     images (preprocessing included), (b) detection quality against the noise-free amodal
@@ -28,6 +28,7 @@ from datetime import date
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -272,25 +273,45 @@ def _relative(path: Path) -> str:
 
 # --- driver ----------------------------------------------------------------------------------
 
-def run(model: Path, n_scenes: int, n_frames: int, n_objects: int, seed: int) -> dict:
-    """Everything the report needs."""
+def scene_results(job: tuple[Path, int, int, int]) -> tuple[list, list, dict, dict]:
+    """One held-out scene: (AP records, true-positive errors, GT counts per class, Scan2CAD
+    EvalResult per pipeline)."""
+    model, seed, n_frames, n_objects = job
     detector = Detector(model)
     scored, errors, n_gt = [], [], {}
-    per_pipe: dict[str, list] = {k: [] for k in PIPELINES}
-    fps = None
     with tempfile.TemporaryDirectory() as tmp:
-        for i in range(n_scenes):
-            video, images = held_out_video(Path(tmp), seed + i, n_frames, n_objects)
-            if fps is None:
-                fps = speed(detector, images)
-            doc = detections_doc(detector, video, images)
-            for k, frame in enumerate(doc["frames"]):
-                s, e = match_frame(video, k, frame["detections"])
-                scored += s
-                errors += e
-                for g in video.detections["frames"][k]["detections"]:
-                    n_gt[g["class"]] = n_gt.get(g["class"], 0) + 1
-            for name, res in pipeline_results(doc, Path(tmp), video.scene).items():
+        video, images = held_out_video(Path(tmp), seed, n_frames, n_objects)
+        doc = detections_doc(detector, video, images)
+        for k, frame in enumerate(doc["frames"]):
+            s, e = match_frame(video, k, frame["detections"])
+            scored += s
+            errors += e
+            for g in video.detections["frames"][k]["detections"]:
+                n_gt[g["class"]] = n_gt.get(g["class"], 0) + 1
+        return scored, errors, n_gt, pipeline_results(doc, Path(tmp), video.scene)
+
+
+def run(model: Path, n_scenes: int, n_frames: int, n_objects: int, seed: int,
+        workers: int = 0) -> dict:
+    """Everything the report needs (scenes in ``workers`` processes; 0 = one per core)."""
+    import multiprocessing as mp
+    import os
+
+    with tempfile.TemporaryDirectory() as tmp:       # speed: on the first scene, alone
+        _, images = held_out_video(Path(tmp), seed, n_frames, n_objects)
+        fps = speed(Detector(model), images)
+    scored, errors, n_gt = [], [], {}
+    per_pipe: dict[str, list] = {k: [] for k in PIPELINES}
+    jobs = [(model, seed + i, n_frames, n_objects) for i in range(n_scenes)]
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    with ctx.Pool(max(1, min(workers or os.cpu_count() or 1, n_scenes))) as pool:
+        for s, e, n, pipes in tqdm(pool.imap(scene_results, jobs), total=len(jobs),
+                                   desc="scenes", unit="scene", leave=False):
+            scored += s
+            errors += e
+            for cls, count in n.items():
+                n_gt[cls] = n_gt.get(cls, 0) + count
+            for name, res in pipes.items():
                 per_pipe[name].append(res)
     return {"speed": fps, "quality": quality(scored, errors, n_gt),
             "pipeline": {k: summary(v) for k, v in per_pipe.items()},
@@ -350,16 +371,17 @@ def markdown(report: dict, command: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=ROOT / "models/default_detector.onnx")
-    p.add_argument("--scenes", type=int, default=20)
+    p.add_argument("--scenes", type=int, default=100)
     p.add_argument("--frames", type=int, default=40)
     p.add_argument("--objects", type=int, default=8)
     p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--workers", type=int, default=0, help="processes (0: one per core)")
     p.add_argument("--example", type=Path, default=ROOT / "examples/rendered_room",
                    help="also run this ScanNet-layout folder with its scene.json")
     p.add_argument("-o", "--output", type=Path, default=ROOT / "benchmarks/bench_detect")
     a = p.parse_args(argv)
     start = time.perf_counter()
-    report = run(a.model, a.scenes, a.frames, a.objects, a.seed)
+    report = run(a.model, a.scenes, a.frames, a.objects, a.seed, a.workers)
     if a.example is not None and (a.example / "scene.json").is_file():
         report["example"] = run_folder(Detector(a.model), a.example)
     report["machine"] = machine()
