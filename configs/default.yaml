@@ -46,6 +46,9 @@ weights:                     # term weights. The paper's (Sec. 4, grid-searched 
   kappa: 3.0                 # a_kappa, centre term (image units); paper 3
   R: 1.0                     # a_R, rotation term (Frobenius norm); paper 0.1
   sb: 10.0                   # a_sb, box term (image units, per side); paper 3
+  floor: 10.0                # a_f, support prior per detection of the object (metres; the
+                             #   floor section). 2, 6, 20 gave the same within 1.4 points
+                             #   (high seeds 300-329, 400-429; real layouts at harsher noise)
   s: 0.3                     # a_s, scale prior (scale units); the paper gives no value. Low:
                              #   per-frame scales share a per-object bias, so trust the boxes
 
@@ -56,6 +59,7 @@ robust:                      # Huber thresholds, in the units of each term; a sm
   R: 0.3                     # Frobenius (~12 degrees); larger errors (flips) count linearly
   sb: 0.004                  # image units
   s: 0.02                    # scale units
+  floor: 0.02                # metres
 
 cad:
   vertex_count: 64           # convex-hull vertices kept for box reprojection (deterministic
@@ -105,6 +109,16 @@ merge:                       # fragment merging: cluster per-track results in 3D
   s: 0.4                     # scale error |mean(s / s_ref) - 1|
   min_detections: 3          # merged objects with fewer detections are dropped (a short track
                              #   that joined no other fragment is most likely a false positive)
+
+floor:                       # support prior: objects that stand on the floor have their lowest
+                             # CAD point at the floor height (not in the paper; method fg only)
+  enabled: true
+  classes: [bathtub, bed, bookshelf, cabinet, chair, nightstand, sofa, table, trashbin]
+                             # classes that stand on the floor
+  tolerance: 0.3             # metres: only objects solved within this of the floor get it
+  min_objects: 3             # fewer floor-class objects in the video: no floor estimate
+  max_up_deg: 20.0           # objects whose up axis is further than this from the world up
+                             #   (estimated from all objects' CAD +y) are outliers to it
 
 paper_gd:                    # the paper's own optimiser (method paper-gd), a reference only
   iterations: 3000           # gradient steps per object

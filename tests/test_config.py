@@ -11,9 +11,12 @@ from vid2cad_fg.errors import ConfigError
 def test_paper_config_restores_the_paper_weights():
     from vid2cad_fg.config import default_config_path
 
-    w = load_config(default_config_path().parent / "paper.yaml")["weights"]
+    cfg = load_config(default_config_path().parent / "paper.yaml")
+    w = cfg["weights"]
     assert (w["t"], w["kappa"], w["R"], w["sb"]) == (20.0, 3.0, 0.1, 3.0)
+    assert cfg["floor"]["enabled"] is False             # no term the paper does not have
     assert default_config()["weights"]["R"] != 0.1      # the defaults are the measured ones
+    assert default_config()["floor"]["enabled"] is True
 
 
 def test_precedence_file_then_overrides(tmp_path):

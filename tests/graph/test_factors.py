@@ -51,6 +51,7 @@ from vid2cad_fg.graph.factors.centre import (
     ray_residual,
     translation_residual,
 )
+from vid2cad_fg.graph.factors.floor import floor_factor, floor_residual
 from vid2cad_fg.graph.factors.rotation import rotation_factor, rotation_residual, rows_per_frame
 from vid2cad_fg.graph.factors.scale import scale_factor, scale_residual
 
@@ -166,6 +167,32 @@ def test_scale_factor_jacobians(seed):
 
     assert_mixed_weights(pure(values)[0], threshold)
     check_factor(factor, values, pure, [3], weight, threshold)
+
+
+# ---------------------------------------------------------------------------------------- floor
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_floor_factor_jacobians(seed):
+    rng = np.random.default_rng(2500 + seed)
+    while True:
+        R, t, log_s = random_rotation(rng), rng.normal(size=3), rng.normal(scale=0.3, size=3)
+        verts = rng.uniform(-0.5, 0.5, size=(30, 3))
+        up = rng.normal(size=3)
+        up /= np.linalg.norm(up)
+        heights = np.sort((verts * np.exp(log_s)) @ R.T @ up)
+        if heights[1] - heights[0] > 1e-3:                   # a unique lowest vertex
+            break
+    weight, threshold = 20.0, 0.02
+    for height in (float(up @ t + heights[0]) - 0.005, float(up @ t) - 2.0):   # both branches
+        factor = floor_factor(verts, up, height, weight, threshold)
+        values = make_values({ROT: R, CENTRE: t, LOGSCALE: log_s})
+
+        def pure(v, _want=True, height=height):
+            return floor_residual(v.atRot3(ROT).matrix(), v.atPoint3(CENTRE),
+                                  v.atVector(LOGSCALE), verts, up, height)
+
+        check_factor(factor, values, pure, [3, 3, 3], weight, threshold)
 
 
 # ------------------------------------------------------------------------------------------ ray

@@ -24,6 +24,8 @@ class ObjectProblem:
         verts: (M, 3) CAD vertex set relative to the CAD box centre.
         box_centre: (3,) the CAD's box centre in its canonical frame.
         box_kind: ``amodal`` or ``modal``.
+        floor: ``((3,) unit world up, floor height along it)`` when the object is taken to
+            stand on the floor (the support prior of :mod:`.factors.floor`), else None.
     """
 
     cls: str
@@ -44,6 +46,7 @@ class ObjectProblem:
     cad_id: str | None = None
     track_ids: list = field(default_factory=list)
     observations: list = field(default_factory=list, repr=False)  # (frame, Camera, Detection)
+    floor: tuple[np.ndarray, float] | None = None
 
     @property
     def n(self) -> int:

@@ -2,6 +2,8 @@
 
 Variables: R (Rot3, CAD -> world), the box centre t (Point3), log s (Vector3), and in the
 faithful ``paper`` mode the per-frame kappa_i (Vector2) and u_i (Vector1, beta_i = 0.1 + e^u).
+A problem that carries a floor (``ObjectProblem.floor``) also gets the support prior of
+:mod:`.factors.floor`.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from ..geometry import matrix_to_quat, skew
 from .factors.base import CENTRE, LOGSCALE, ROT, beta_key, kappa_key
 from .factors.box import box_factor, box_mask
 from .factors.centre import centre_rays, paper_centre_factors, ray_factor, reprojection_factors
+from .factors.floor import floor_factor
 from .factors.rotation import rotation_factor
 from .factors.scale import scale_factor
 from .init import box_depth_centre, geometry_status, init_rotation, init_scale, triangulate
@@ -125,6 +128,9 @@ def build_graph(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np
                              sol["near_clip"], w["sb"], rb["sb"], np.tile(units, (1, 2))))
     if sol["use_scale_prior"] and problem.has_scale.any():
         graph.add(scale_factor(problem.scales[problem.has_scale], w["s"], rb["s"]))
+    if problem.floor is not None:
+        up, height = problem.floor
+        graph.add(floor_factor(problem.verts, up, height, w["floor"] * problem.n, rb["floor"]))
     _add_weak_priors(graph)
     return graph
 
