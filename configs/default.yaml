@@ -111,7 +111,11 @@ merge:                       # fragment merging: cluster per-track results in 3D
                              #   that joined no other fragment is most likely a false positive)
 
 floor:                       # support prior: objects that stand on the floor have their lowest
-                             # CAD point at the floor height (not in the paper; method fg only)
+                             # CAD point at the floor height (not in the paper; method fg only).
+                             # Off -> on, class avg. of F: high seeds 300-329 46.3 -> 49.6 %,
+                             # 400-429 67.0 -> 69.2, medium 300-329 88.0 -> 90.4; real
+                             # Scan2CAD layouts at harsher noise (seeds 9000-9009) 67.0 -> 79.2;
+                             # model detections (100 held-out rendered scenes) 48.4 -> 50.7
   enabled: true
   classes: [bathtub, bed, bookshelf, cabinet, chair, nightstand, sofa, table, trashbin]
                              # classes that stand on the floor

@@ -82,7 +82,7 @@ def solve(detections: DetectionSet, config: dict | None = None,
         problems, results = drop_short(problems, results, int(cfg["merge"]["min_detections"]),
                                        len(detections.frames))
     if cfg["floor"]["enabled"] and method == "fg":
-        problems, results = floor_pass(problems, results, cfg, solver)
+        problems, results = floor_pass(problems, results, cfg)
     objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
     return SolveResult(objects=objects, config=cfg, scene=detections.scene,
                        seconds=time.perf_counter() - start, problems=problems)
@@ -178,14 +178,16 @@ def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
     return out_p, out_r
 
 
-def floor_pass(problems: list[ObjectProblem], results: list[ObjectResult], cfg: dict,
-               solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
-    """Re-solve the objects that stand on the floor with the support prior.
+def floor_pass(problems: list[ObjectProblem], results: list[ObjectResult],
+               cfg: dict) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Re-solve (method fg, from their first solution) the objects that stand on the floor
+    with the support prior.
 
     The world up and the floor height come from the solved objects (:mod:`.graph.floor`);
     an object of a ``floor.classes`` class whose lowest point is within ``floor.tolerance``
-    of the floor is re-solved with its base held to it. Nothing changes when the objects do
-    not agree on up, or fewer than ``floor.min_objects`` floor-class objects are solved.
+    of the floor is re-solved with its base held to it (unless it is already within the
+    prior's Huber threshold ``robust.floor`` of it). Nothing changes when the objects do not
+    agree on up, or fewer than ``floor.min_objects`` floor-class objects are solved.
     """
     fl = cfg["floor"]
     weights = np.array([p.n for p in problems], dtype=float)
@@ -200,9 +202,11 @@ def floor_pass(problems: list[ObjectProblem], results: list[ObjectResult], cfg: 
     floor = weighted_median(h, weights[on])
     problems, results = list(problems), list(results)
     for i, hi in zip(on, h):
-        if abs(hi - floor) <= float(fl["tolerance"]):
-            problems[i] = replace(problems[i], floor=(up, floor))
-            results[i] = solver(problems[i], cfg)
+        if abs(hi - floor) > float(fl["tolerance"]):
+            continue
+        problems[i] = replace(problems[i], floor=(up, floor))
+        if abs(hi - floor) > float(cfg["robust"]["floor"]):    # else it already stands there
+            results[i] = solve_object(problems[i], cfg, start=results[i])
     log.debug("floor at %.3f m along up %s", floor, np.round(up, 3))
     return problems, results
 

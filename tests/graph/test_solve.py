@@ -87,3 +87,20 @@ def _quat(q):
     from vid2cad_fg.geometry import quat_to_matrix
 
     return quat_to_matrix(np.asarray(q))
+
+
+@pytest.mark.parametrize("centre_term", ["ray", "paper"])
+def test_warm_start_from_a_solution_stays_there(tmp_path, centre_term):
+    """``solve_object(..., start=result)`` (the floor pass's re-solve) starts at ``result``:
+    at an optimum it returns the same pose and status, at once with the ``ray`` term
+    (``paper`` re-initialises its per-frame auxiliaries and takes a few steps again)."""
+    problem, _, _ = video_problem(tmp_path, "none", n_frames=12, seed=2, profile="noisy")
+    cfg = config(centre_term=centre_term)
+    first = solve_object(problem, cfg)
+    again = solve_object(problem, cfg, start=first)
+    if centre_term == "ray":
+        assert again.iterations <= 1 < first.iterations
+    assert again.status == first.status
+    np.testing.assert_allclose(again.centre, first.centre, atol=1e-3)
+    np.testing.assert_allclose(again.s, first.s, rtol=1e-3)
+    assert again.cost <= first.cost * (1 + 1e-3)

@@ -55,12 +55,17 @@ class ObjectResult:
     covariance: np.ndarray | None = None
 
 
-def solve_object(problem: ObjectProblem, cfg: dict) -> ObjectResult:
-    """Initialise from the data, build the graph, run Levenberg-Marquardt."""
+def solve_object(problem: ObjectProblem, cfg: dict,
+                 start: ObjectResult | None = None) -> ObjectResult:
+    """Initialise from the data (or from ``start``, an earlier solution of the same object),
+    build the graph, run Levenberg-Marquardt."""
     sol = cfg["solver"]
     symmetry = problem.symmetry if sol["use_symmetry"] else "none"
     origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
-    degenerate, values = initial_values(problem, cfg, origins, dirs, symmetry)
+    if start is None:
+        degenerate, values = initial_values(problem, cfg, origins, dirs, symmetry)
+    else:
+        degenerate, values = warm_values(problem, cfg, origins, dirs, start)
     graph = build_graph(problem, cfg, origins, dirs, symmetry)
     initial_cost = graph.error(values)
     try:
@@ -98,6 +103,22 @@ def initial_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs:
     values.insert(LOGSCALE, np.log(s0))
     if sol["centre_term"] == "paper":
         _insert_auxiliaries(values, problem, t0, sol["min_depth"])
+    return status, values
+
+
+def warm_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
+                start: ObjectResult) -> tuple[str | None, gtsam.Values]:
+    """Degenerate-case name (or None) and Values at an earlier solution ``start``."""
+    deg = cfg["degenerate"]
+    status = geometry_status(origins, dirs, deg["min_baseline"], deg["min_parallax_deg"])
+    if status is None and start.status == "behind-cameras":
+        status = start.status
+    values = gtsam.Values()
+    values.insert(ROT, gtsam.Rot3(start.R))
+    values.insert(CENTRE, np.asarray(start.centre, dtype=float))
+    values.insert(LOGSCALE, np.log(start.s))
+    if cfg["solver"]["centre_term"] == "paper":
+        _insert_auxiliaries(values, problem, start.centre, cfg["solver"]["min_depth"])
     return status, values
 
 
