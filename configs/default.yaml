@@ -112,14 +112,19 @@ merge:                       # fragment merging: cluster per-track results in 3D
 
 floor:                       # support prior: objects that stand on the floor have their lowest
                              # CAD point at the floor height (not in the paper; method fg only).
-                             # Off -> on, class avg. of F: high seeds 300-329 46.3 -> 49.6 %,
-                             # 400-429 67.0 -> 69.2, medium 300-329 88.0 -> 90.4; real
+                             # Off -> on, class avg. of F: high seeds 300-329 46.3 -> 48.6 %,
+                             # 400-429 67.0 -> 69.1, medium 300-329 88.0 -> 90.1; real
                              # Scan2CAD layouts at harsher noise (seeds 9000-9009) 67.0 -> 79.2;
-                             # model detections (100 held-out rendered scenes) 48.4 -> 50.7
+                             # model detections (100 held-out rendered scenes) 48.4 -> 51.2.
+                             # It costs about 20 % more solver work (15 x 40 medium video)
   enabled: true
   classes: [bathtub, bed, bookshelf, cabinet, chair, nightstand, sofa, table, trashbin]
                              # classes that stand on the floor
   tolerance: 0.3             # metres: only objects solved within this of the floor get it
+  min_offset: 0.05           # metres: ... and those already this close are not re-solved
+  relative_error_tol: 1.0e-2 # LM stopping rule of the re-solve, which starts at the first
+                             #   solution (1e-4 and a 2 cm min_offset: 0.7 points more on
+                             #   high 300-329, 1.4x the floor pass's cost)
   min_objects: 3             # fewer floor-class objects in the video: no floor estimate
   max_up_deg: 20.0           # objects whose up axis is further than this from the world up
                              #   (estimated from all objects' CAD +y) are outliers to it

@@ -185,8 +185,9 @@ def floor_pass(problems: list[ObjectProblem], results: list[ObjectResult],
 
     The world up and the floor height come from the solved objects (:mod:`.graph.floor`);
     an object of a ``floor.classes`` class whose lowest point is within ``floor.tolerance``
-    of the floor is re-solved with its base held to it (unless it is already within the
-    prior's Huber threshold ``robust.floor`` of it). Nothing changes when the objects do not
+    of the floor is re-solved with its base held to it, from its first solution and to
+    ``floor.relative_error_tol`` (unless it is already within ``floor.min_offset`` of it).
+    Nothing changes when the objects do not
     agree on up, or fewer than ``floor.min_objects`` floor-class objects are solved.
     """
     fl = cfg["floor"]
@@ -201,12 +202,13 @@ def floor_pass(problems: list[ObjectProblem], results: list[ObjectResult],
                                 problems[i].verts, up) for i in on])
     floor = weighted_median(h, weights[on])
     problems, results = list(problems), list(results)
+    quick = merge(cfg, {"solver": {"relative_error_tol": fl["relative_error_tol"]}})
     for i, hi in zip(on, h):
         if abs(hi - floor) > float(fl["tolerance"]):
             continue
         problems[i] = replace(problems[i], floor=(up, floor))
-        if abs(hi - floor) > float(cfg["robust"]["floor"]):    # else it already stands there
-            results[i] = solve_object(problems[i], cfg, start=results[i])
+        if abs(hi - floor) > float(fl["min_offset"]):          # else it already stands there
+            results[i] = solve_object(problems[i], quick, start=results[i])
     log.debug("floor at %.3f m along up %s", floor, np.round(up, 3))
     return problems, results
 
