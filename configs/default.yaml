@@ -115,7 +115,7 @@ floor:                       # support prior: objects that stand on the floor ha
                              # Off -> on, class avg. of F: high seeds 300-329 46.3 -> 48.6 %,
                              # 400-429 67.0 -> 69.1, medium 300-329 88.0 -> 90.1; real
                              # Scan2CAD layouts at harsher noise (seeds 9000-9009) 67.0 -> 79.2;
-                             # model detections (100 held-out rendered scenes) 48.4 -> 51.2.
+                             # model detections (100 held-out rendered scenes) 48.4 -> 49.9.
                              # It costs about 20 % more solver work (15 x 40 medium video)
   enabled: true
   classes: [bathtub, bed, bookshelf, cabinet, chair, nightstand, sofa, table, trashbin]
