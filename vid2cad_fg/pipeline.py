@@ -186,9 +186,9 @@ def floor_pass(problems: list[ObjectProblem], results: list[ObjectResult],
     The world up and the floor height come from the solved objects (:mod:`.graph.floor`);
     an object of a ``floor.classes`` class whose lowest point is within ``floor.tolerance``
     of the floor is re-solved with its base held to it, from its first solution and to
-    ``floor.relative_error_tol`` (unless it is already within ``floor.min_offset`` of it).
-    Nothing changes when the objects do not
-    agree on up, or fewer than ``floor.min_objects`` floor-class objects are solved.
+    ``floor.relative_error_tol`` (unless it is already within ``floor.min_offset`` of it;
+    ``on_floor`` is set either way). Nothing changes when the objects do not agree on up, or
+    fewer than ``floor.min_objects`` floor-class objects are solved.
     """
     fl = cfg["floor"]
     weights = np.array([p.n for p in problems], dtype=float)
