@@ -191,8 +191,9 @@ def _add_synth(sub) -> None:
 
 def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="the paper's Table 2 on seeded simulated videos")
-    p.add_argument("--profiles", default="low,medium,high",
-                   help="comma-separated noise profiles (default: low,medium,high)")
+    p.add_argument("--profiles", default="low,medium,high,mask2cad",
+                   help="comma-separated noise profiles (default: low,medium,high,mask2cad; "
+                        "mask2cad is calibrated to the paper's real per-frame numbers)")
     p.add_argument("--videos", type=int, default=8, help="videos per profile (1-1000)")
     p.add_argument("--frames", type=int, default=40, help="frames per video (the paper's 40)")
     p.add_argument("--objects", type=int, default=8, help="objects per video (default 8)")

@@ -62,6 +62,10 @@ def test_b1_oracle_is_exact_in_depth_and_scale_under_noise(tmp_path):
 def test_report_and_files(report, tmp_path):
     text = format_report(report)
     assert "### profile `clean`" in text and "| F |" in text and "class avg." in text
+    b1, b5, gd = (100 * report["profiles"]["clean"][r]["class_average"]
+                  for r in ("b1", "b5", "paper-gd"))
+    assert (f"- b1 / b5 / paper-gd against the paper's real videos (how realistic the profile "
+            f"is): {b1:.1f} / {b5:.1f} / {gd:.1f} (paper 33.7 / 11.6 / 30.7)") in text
     paths = write_outputs(report, tmp_path, plots=True)
     names = sorted(p.name for p in paths)
     assert names == ["bench.json", "bench.md", "curves_clean.png"]

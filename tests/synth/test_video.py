@@ -240,6 +240,22 @@ def test_shape_codes_usually_retrieve_the_true_model(high):
     assert 0.6 < right / total < 0.99
 
 
+def test_mask2cad_is_high_with_harsher_rotation_box_scale_and_rare_objects():
+    high, m2c = PROFILES["high"].to_json(), PROFILES["mask2cad"].to_json()
+    changed = {k for k in high if high[k] != m2c[k]}
+    assert changed == {"rot_deg", "yaw_deg", "rare_rate", "box_rel", "scale_rel",
+                       "scale_bias_rel"}
+    assert all(m2c[k] > high[k] for k in changed)
+
+
+def test_mask2cad_detects_rare_objects_less_often(tmp_path):
+    counts = {}
+    for name in ("high", "mask2cad"):
+        det, _ = synth_video(tmp_path / name, seed=2, n_objects=8, n_frames=30, profile=name)
+        counts[name] = sum("track_id" in d for f in det["frames"] for d in f["detections"])
+    assert counts["mask2cad"] < 0.9 * counts["high"]
+
+
 def test_legacy_profiles_and_constructor_still_work(tmp_path):
     for name in ("clean", "low", "medium", "high", "noisy", "outliers"):
         assert name in PROFILES

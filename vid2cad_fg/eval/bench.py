@@ -214,9 +214,27 @@ TARGETS = (
 )
 
 
+PAPER_CLASS_AVERAGE = {"b1": 33.7, "b5": 11.6, "paper-gd": 30.7}
+"""Class averages the paper measured on real Scan2CAD videos (METHOD.md) for the rows the
+``mask2cad`` noise profile is calibrated to."""
+
+
+def calibration_check(summary: dict) -> str | None:
+    """One line: the calibration rows on this profile against the paper's real numbers."""
+    ids = [r for r in PAPER_CLASS_AVERAGE if r in summary]
+    if not ids:
+        return None
+    ours = " / ".join(f"{100 * summary[r]['class_average']:.1f}" for r in ids)
+    paper = " / ".join(f"{PAPER_CLASS_AVERAGE[r]:.1f}" for r in ids)
+    return (f"{' / '.join(ids)} against the paper's real videos (how realistic the profile "
+            f"is): {ours} (paper {paper})")
+
+
 def target_checks(summary: dict) -> list[str]:
-    """The issue's targets, measured on this profile (only for rows that ran)."""
-    out = []
+    """The issue's targets, measured on this profile (only for rows that ran), after the
+    calibration line."""
+    line = calibration_check(summary)
+    out = [line] if line else []
     for what, a, b, kind in TARGETS:
         if a not in summary or b not in summary:
             continue

@@ -111,20 +111,43 @@ HIGH = replace(MEDIUM, box_rel=0.07, centre_rel=0.04, rot_deg=4.0, yaw_deg=10.0,
                rare_rate=0.06, rare_keep=0.2, fp_rate=0.35, code_sigma=0.10, score_sigma=0.10,
                box_outlier_rate=0.03, scale_outlier_rate=0.03, min_visible=0.2)
 
+MASK2CAD = replace(HIGH, rot_deg=8.0, yaw_deg=25.0, rare_rate=0.4, box_rel=0.10,
+                   scale_rel=0.25, scale_bias_rel=0.20)
+"""Calibrated so that the per-frame baselines and the paper's own formulation score on it
+what the paper measured on real Scan2CAD videos (METHOD.md; class / global average %):
+
+=========  ===========  ======================================
+row        the paper    ``mask2cad``, calibration seeds 100-115
+=========  ===========  ======================================
+b1         33.7 / 41.2  37.7 / 41.2
+b5         11.6 / 16.0  11.9 / 15.0
+paper-gd   30.7 / 38.6  31.7 / 35.0
+=========  ===========  ======================================
+
+It starts from ``high`` and changes three groups of fields, one per row: per-frame rotation
+noise and the share of rarely detected objects (b1), box and scale noise (b5 against b1), and
+``jitter_corr`` (paper-gd against b1; 0 fitted better than 0.5). The grid searched: yaw 15 / 25
+/ 35 degrees; box, scale and scale-bias noise 0.07-0.15, 0.15-0.3, 0.15-0.3; rare objects 0.06
+/ 0.2 / 0.3 / 0.4; rotation bias 5 / 12 degrees; jitter 0 / 0.5. The choice minimised the
+summed squared log ratio to the paper's six numbers; method F was not one of them."""
+
 PROFILES: dict[str, NoiseProfile] = {
     "clean": NoiseProfile(),
     "low": LOW,
     "medium": MEDIUM,
     "high": HIGH,
+    "mask2cad": MASK2CAD,
     "noisy": NoiseProfile(box_px=4.0, centre_px=3.0, rot_deg=5.0, scale_rel=0.05),
     "outliers": NoiseProfile(box_px=1.0, centre_px=1.0, rot_deg=1.0, scale_rel=0.01,
                              flip_rate=0.2 / 3, box_outlier_rate=0.2 / 3,
                              scale_outlier_rate=0.2 / 3),
 }
 """Named profiles. ``clean``: exact, every visible object detected, no false positives.
-``low`` / ``medium`` / ``high``: increasingly realistic detector errors (``high`` is Mask2CAD
-on ScanNet). ``noisy`` and ``outliers``: Gaussian jitter only / 20 % outlier frames, kept from
-the first simulator for the solver tests."""
+``low`` / ``medium`` / ``high``: increasingly harsh detector errors of every kind, but even
+``high`` is a far better per-frame network than the paper's (b1 reaches about 80 % on it, the
+real Mask2CAD 33.7 %). ``mask2cad``: the noisiest realistic profile, calibrated to the paper's
+real per-frame numbers (see ``MASK2CAD``). ``noisy`` and ``outliers``: Gaussian jitter only /
+20 % outlier frames, kept from the first simulator for the solver tests."""
 
 CONFUSABLE = {
     "chair": ("sofa", "table"), "table": ("cabinet", "nightstand", "chair"),
