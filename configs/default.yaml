@@ -109,6 +109,13 @@ merge:                       # fragment merging: cluster per-track results in 3D
   s: 0.4                     # scale error |mean(s / s_ref) - 1|
   min_detections: 3          # merged objects with fewer detections are dropped (a short track
                              #   that joined no other fragment is most likely a false positive)
+  short_min_score: 0.6       # ... unless their mean detection score reaches this (above 1:
+                             #   drop them all). 2 -> 0.6, class avg. / ODAM F1@0.25 of F:
+                             #   mask2cad seeds 200-229 37.5 -> 41.3 % / 0.667 -> 0.671,
+                             #   400-429 29.2 -> 32.0 / 0.591 -> 0.599; high 300-329
+                             #   48.6 -> 50.0 / 0.806 -> 0.798, 400-429 69.1 -> 69.1 /
+                             #   0.801 -> 0.790; medium 300-329 90.1 -> 95.0 / 0.950 -> 0.961;
+                             #   real layouts (seeds 9000-9009) unchanged
 
 floor:                       # support prior: objects that stand on the floor have their lowest
                              # CAD point at the floor height (not in the paper; method fg only).

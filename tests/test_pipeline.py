@@ -80,14 +80,15 @@ def test_ablations_change_the_graph(video):
     assert any(not np.allclose(a["s"], b["s"]) for a, b in zip(full, no_prior))
 
 
-def _with_false_pairs(det: dict, n_pairs: int) -> dict:
-    """``n_pairs`` false positives, each seen in two successive frames at the same box."""
+def _with_false_pairs(det: dict, n_pairs: int, score: float = 0.5) -> dict:
+    """``n_pairs`` false positives of ``score``, each seen in two successive frames at the
+    same box."""
     det = {**det, "frames": [dict(f, detections=list(f["detections"])) for f in det["frames"]]}
     rng = np.random.default_rng(0)
     for k in range(n_pairs):
         i = 3 * k
         x, y = rng.uniform([60, 60], [det["frames"][i]["width"] - 60, 300])
-        fp = {"class": "lamp", "score": 0.6, "box": [x - 40, y - 50, x + 40, y + 50]}
+        fp = {"class": "lamp", "score": score, "box": [x - 40, y - 50, x + 40, y + 50]}
         det["frames"][i]["detections"].append(fp)
         det["frames"][i + 1]["detections"].append(dict(fp))
     return det
@@ -103,6 +104,19 @@ def test_objects_of_fewer_than_min_detections_are_dropped_after_merging(video):
     assert all(o["n_frames"] >= 3 for o in default)
     truth = {d["track_id"] for f in det["frames"] for d in f["detections"]}
     assert len(default) == len(truth)
+
+
+def test_short_objects_are_kept_when_their_detections_score_high(video):
+    _, _, det, folder = video
+    confident = parse_detections(_with_false_pairs(det, 4, score=0.9), file="d.json",
+                                 base_dir=folder)
+    kept = vid2cad_fg.solve(confident).objects                   # short_min_score 0.6
+    keep_all = vid2cad_fg.solve(confident, {"merge": {"min_detections": 1}}).objects
+    n_lamps = sum(o["class"] == "lamp" for o in keep_all)
+    assert n_lamps > 0 and sum(o["class"] == "lamp" for o in kept) == n_lamps
+    assert all(o["n_frames"] == 2 for o in kept if o["class"] == "lamp")
+    strict = vid2cad_fg.solve(confident, {"merge": {"short_min_score": 2.0}}).objects
+    assert not any(o["class"] == "lamp" for o in strict)
 
 
 def test_detections_solver_config_sits_between_defaults_and_the_callers(video):

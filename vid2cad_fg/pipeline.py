@@ -79,8 +79,7 @@ def solve(detections: DetectionSet, config: dict | None = None,
     results = _solve_all(problems, cfg, progress, solver)
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
         problems, results = merge_fragments(detections, problems, results, cfg, solver)
-        problems, results = drop_short(problems, results, int(cfg["merge"]["min_detections"]),
-                                       len(detections.frames))
+        problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames))
     if cfg["floor"]["enabled"] and method == "fg":
         problems, results = floor_pass(problems, results, cfg)
     objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
@@ -213,13 +212,16 @@ def floor_pass(problems: list[ObjectProblem], results: list[ObjectResult],
     return problems, results
 
 
-def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], min_detections: int,
+def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,
                n_frames: int) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Drop the merged objects with fewer than ``min_detections`` detections (or than the
-    video's frame count, if it is shorter): short tracks are kept for merging, but one that
-    joined nothing is most likely a false positive."""
-    need = min(min_detections, n_frames)
-    keep = [i for i, p in enumerate(problems) if p.n >= need]
+    video's frame count, if it is shorter) whose mean detection score is below
+    ``short_min_score``: short tracks are kept for merging, but a weak one that joined nothing
+    is most likely a false positive."""
+    need = min(int(merge_cfg["min_detections"]), n_frames)
+    score = float(merge_cfg["short_min_score"])
+    keep = [i for i, p in enumerate(problems)
+            if p.n >= need or float(np.mean(p.scores)) >= score]
     return [problems[i] for i in keep], [results[i] for i in keep]
 
 
