@@ -5,10 +5,24 @@ solver:
   method: fg                 # fg: the GTSAM factor graph of this project (paper F / a1-a4)
                              # paper-gd: the paper's objective by gradient descent from its
                              #   constant start; single-frame: b4/b5; single-frame-avg: b2/b3
-  centre_term: ray           # ray: point-to-ray distance (the paper's kappa/beta terms with the
-                             #   auxiliaries eliminated in closed form; fast, the default)
+  centre_term: angular       # angular: the ray distance divided by the depth along the ray
+                             #   (times ray_ref_depth). The metric distance grows with depth
+                             #   for the same centre error, so it pulls noisy objects towards
+                             #   the cameras (closer and smaller: median scale -3 %, depth
+                             #   -5 cm on `high`). ray -> angular, class / global avg. of F on
+                             #   fresh seeds 500-559: high 60.5 / 62.3 -> 66.0 / 66.3 %,
+                             #   mask2cad 36.5 / 38.0 -> 38.4 / 39.7; medium 500-539 91.3 /
+                             #   89.5 -> 92.3 / 90.5; ODAM F1@0.25 up on all three. Real
+                             #   layouts (seeds 9000-9009): high 90.6 -> 96.0, harsher 79.2
+                             #   -> 77.2; model detections (100 rendered scenes) 49.9 / 56.1
+                             #   -> 48.4 / 55.5 (bathtubs 39 -> 17 %)
+                             # ray: point-to-ray distance in metres (the paper's kappa/beta terms
+                             #   with the auxiliaries eliminated in closed form)
                              # paper: explicit per-frame kappa_i, beta_i variables (faithful mode)
                              # reprojection: built-in TriangulationFactorCal3_S2 on the centres
+  ray_ref_depth: 2.5         # angular: the depth (metres) at which it equals the ray distance,
+                             #   so a_t and robust.t keep their metric meaning there (1.5 and
+                             #   4 were worse on high 300-329)
   use_box_term: true         # l_sb: CAD vertex-set box reprojection (paper a1/a3)
   use_scale_prior: true      # l_s: scale from recognition (paper a2/a3)
   use_symmetry: true         # symmetry-aware rotation term (paper a4)

@@ -45,6 +45,7 @@ from vid2cad_fg.graph.factors.base import (
 )
 from vid2cad_fg.graph.factors.box import box_factor, box_residual
 from vid2cad_fg.graph.factors.centre import (
+    angular_ray_residual,
     centre_rays,
     paper_centre_factors,
     ray_factor,
@@ -236,6 +237,63 @@ def test_ray_factor_jacobians(seed, clamped):
             np.testing.assert_allclose(r[3 * i:3 * i + 3], t - origins[i] - min_depth * dirs[i])
             np.testing.assert_array_equal(J[3 * i:3 * i + 3], np.eye(3))
     check_factor(factor, values, pure, [3], weight, threshold)
+
+
+@pytest.mark.parametrize("clamped", [False, True], ids=["free", "clamped"])
+@pytest.mark.parametrize("seed", SEEDS)
+def test_angular_ray_factor_jacobians(seed, clamped):
+    min_depth, weight, threshold, ref = 0.1, 7.0, 0.01, 2.5
+    t, origins, dirs, _ = ray_state(seed, clamped, min_depth=min_depth)
+    factor = ray_factor(origins, dirs, min_depth, weight, threshold, ref)
+    values = make_values({CENTRE: t})
+
+    def pure(v, _want=True):
+        r, J = angular_ray_residual(v.atPoint3(CENTRE), origins, dirs, min_depth, ref)
+        return r, [J]
+
+    check_factor(factor, values, pure, [3], weight, threshold)
+
+
+def test_angular_ray_residual_is_the_metric_one_over_depth():
+    t, origins, dirs, beta = ray_state(0, clamped=True)
+    metric, _ = ray_residual(t, origins, dirs, 0.1)
+    angular, _ = angular_ray_residual(t, origins, dirs, 0.1, 2.5)
+    depth = np.maximum(beta, 0.1)
+    np.testing.assert_allclose(angular.reshape(-1, 3),
+                               2.5 * metric.reshape(-1, 3) / depth[:, None], rtol=1e-12)
+    # its length is ref_depth * sin(angle between the ray and t) for unclamped rays
+    free = beta > 0.1
+    rel = t - origins[free]
+    sin = np.linalg.norm(np.cross(rel, dirs[free]), axis=1) / np.linalg.norm(rel, axis=1)
+    cos = np.einsum("ni,ni->n", rel, dirs[free]) / np.linalg.norm(rel, axis=1)
+    np.testing.assert_allclose(np.linalg.norm(angular.reshape(-1, 3)[free], axis=1),
+                               2.5 * sin / cos, rtol=1e-9)
+
+
+def _triangulated_depth(origins, dirs, ref_depth):
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(ray_factor(origins, dirs, 0.1, 7.0, 0.01, ref_depth))
+    start = make_values({CENTRE: np.array([0.0, 0.0, 3.0])})
+    return gtsam.LevenbergMarquardtOptimizer(graph, start).optimize().atPoint3(CENTRE)[2]
+
+
+def test_angular_ray_term_does_not_pull_noisy_centres_towards_the_cameras():
+    """Eight cameras on a 0.6 m baseline 3 m from the object, 1.5 degrees of centre noise: the
+    metric term places the object closer than the truth on average, the angular one does not."""
+    rng = np.random.default_rng(7)
+    truth = np.array([0.0, 0.0, 3.0])
+    origins = np.stack([np.linspace(-0.3, 0.3, 8), np.zeros(8), np.zeros(8)], axis=1)
+    errors = {None: [], 2.5: []}
+    for _ in range(60):
+        d = truth - origins
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+        dirs = d + np.radians(1.5) * rng.normal(size=d.shape)
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        for ref, found in errors.items():
+            found.append(_triangulated_depth(origins, dirs, ref) - truth[2])
+    metric, angular = np.mean(errors[None]), np.mean(errors[2.5])
+    assert metric < -0.1
+    assert abs(angular) < abs(metric) / 3
 
 
 # ------------------------------------------------------------------- paper's per-frame l_t, l_k

@@ -42,7 +42,8 @@ class Row:
     oracle: bool = False     # b1: single frame with ground-truth depth and scale
 
 
-PAPER = {"weights": {"t": 20.0, "kappa": 3.0, "R": 0.1, "sb": 3.0},   # configs/paper.yaml
+PAPER = {"solver": {"centre_term": "ray"},                            # configs/paper.yaml
+         "weights": {"t": 20.0, "kappa": 3.0, "R": 0.1, "sb": 3.0},
          "floor": {"enabled": False}}
 
 ROWS = (

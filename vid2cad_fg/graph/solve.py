@@ -162,12 +162,15 @@ def _centre_factors(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs
     mode = sol["centre_term"]
     if mode == "ray":
         return [ray_factor(origins, dirs, sol["min_depth"], w["t"], rb["t"])]
+    if mode == "angular":
+        return [ray_factor(origins, dirs, sol["min_depth"], w["t"], rb["t"],
+                           float(sol["ray_ref_depth"]))]
     if mode == "paper":
         return paper_centre_factors(problem.K, problem.T_cw, problem.centres, cfg, units)
     if mode == "reprojection":
         return reprojection_factors(problem.K, problem.T_cw, problem.centres, w["kappa"],
                                     rb["kappa"], units)
-    raise SolverError(f"unknown solver.centre_term '{mode}' (ray, paper or reprojection)")
+    raise SolverError(f"unknown solver.centre_term '{mode}' (angular, ray, paper or reprojection)")
 
 
 def _unit_scale(problem: ObjectProblem, units: str) -> np.ndarray:

@@ -12,6 +12,11 @@ perpendicular, clamped to ``min_depth``. One stacked factor instead of 2N variab
 exact elimination only with kappa in pixels: with ``solver.image_units: normalized`` one unit of
 kappa is a whole image width and the paper's optimum moves kappa_i onto the projection of t
 instead, so there ``ray`` is a (benchmarked) departure, not a rewrite.
+``angular`` (the default): the ``ray`` residual of each frame divided by its depth beta_i
+(and multiplied by a reference depth, so that the weights keep their metric meaning there).
+The metric distance to a ray grows with depth for the same error of a predicted centre, so the
+metric form lowers its cost by moving the object towards the cameras: with noisy centres and
+short baselines it places objects too close, and the box term then makes them too small.
 ``reprojection``: the image-space alternative the paper argues against, with GTSAM's built-in
 ``TriangulationFactorCal3_S2`` per frame.
 """
@@ -60,13 +65,43 @@ def ray_residual(t: np.ndarray, origins: np.ndarray, dirs: np.ndarray,
     return r.reshape(-1), J.reshape(-1, 3)
 
 
+def angular_ray_residual(t: np.ndarray, origins: np.ndarray, dirs: np.ndarray,
+                         min_depth: float, ref_depth: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`ray_residual` of each ray divided by its depth ``beta_i`` and multiplied by
+    ``ref_depth``: the angle between ``t`` and the ray, in metres at ``ref_depth``.
+
+    The metric distance to a ray grows with depth for the same angular error of a predicted
+    centre, so the metric form pulls noisy objects towards the cameras (closer and smaller);
+    this form does not.
+
+    Returns:
+        r: (3N,) metres at ``ref_depth``; J: (3N, 3) derivative w.r.t. t.
+    """
+    rel = t[None, :] - origins
+    beta = np.einsum("ni,ni->n", rel, dirs)
+    free = beta > min_depth
+    beta = np.where(free, beta, min_depth)
+    p = rel - beta[:, None] * dirs                               # (N, 3) offset from the ray
+    dp = np.eye(3)[None] - free[:, None, None] * dirs[:, :, None] * dirs[:, None, :]
+    dbeta = free[:, None] * dirs                                 # (N, 3)
+    r = ref_depth * p / beta[:, None]
+    J = ref_depth * (dp / beta[:, None, None]
+                     - p[:, :, None] * dbeta[:, None, :] / beta[:, None, None] ** 2)
+    return r.reshape(-1), J.reshape(-1, 3)
+
+
 def ray_factor(origins: np.ndarray, dirs: np.ndarray, min_depth: float, weight: float,
-               threshold: float) -> gtsam.CustomFactor:
-    """Stacked point-to-ray factor on :data:`CENTRE` ((N, 3) rays, weight a_t, metres)."""
+               threshold: float, ref_depth: float | None = None) -> gtsam.CustomFactor:
+    """Stacked point-to-ray factor on :data:`CENTRE` ((N, 3) rays, weight a_t, metres);
+    angular (:func:`angular_ray_residual`) when ``ref_depth`` is given."""
     noise = robust_noise(weight, threshold, np.ones(3 * len(origins)))
 
     def residual(values: gtsam.Values, _want: bool):
-        r, J = ray_residual(values.atPoint3(CENTRE), origins, dirs, min_depth)
+        t = values.atPoint3(CENTRE)
+        if ref_depth is None:
+            r, J = ray_residual(t, origins, dirs, min_depth)
+        else:
+            r, J = angular_ray_residual(t, origins, dirs, min_depth, ref_depth)
         return r, [J]
 
     return custom_factor(noise, [CENTRE], [3], residual, "ray factor")
