@@ -133,6 +133,7 @@ merge:                       # fragment merging: cluster per-track results in 3D
 
 floor:                       # support prior: objects that stand on the floor have their lowest
                              # CAD point at the floor height (not in the paper; method fg only).
+                             # Measured with the metric centre term (solver.centre_term=ray):
                              # Off -> on, class avg. of F: high seeds 300-329 46.3 -> 48.6 %,
                              # 400-429 67.0 -> 69.1, medium 300-329 88.0 -> 90.1; real
                              # Scan2CAD layouts at harsher noise (seeds 9000-9009) 67.0 -> 79.2;
