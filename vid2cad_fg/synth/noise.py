@@ -124,12 +124,13 @@ b5         11.6 / 16.0  11.9 / 15.0
 paper-gd   30.7 / 38.6  31.7 / 35.0
 =========  ===========  ======================================
 
-It starts from ``high`` and changes three groups of fields, one per row: per-frame rotation
+It starts from ``high``. Three groups of fields were searched, one per row: per-frame rotation
 noise and the share of rarely detected objects (b1), box and scale noise (b5 against b1), and
-``jitter_corr`` (paper-gd against b1; 0 fitted better than 0.5). The grid searched: yaw 15 / 25
-/ 35 degrees; box, scale and scale-bias noise 0.07-0.15, 0.15-0.3, 0.15-0.3; rare objects 0.06
-/ 0.2 / 0.3 / 0.4; rotation bias 5 / 12 degrees; jitter 0 / 0.5. The choice minimised the
-summed squared log ratio to the paper's six numbers; method F was not one of them."""
+``jitter_corr`` (paper-gd against b1; it stayed at ``high``'s 0, which fitted better than 0.5).
+The staged search tried yaw 15 / 25 / 35 degrees; box, scale and scale-bias noise 0.07-0.15,
+0.15-0.3, 0.15-0.3; rare objects 0.06 / 0.2 / 0.3 / 0.4; rotation bias 5 / 12 degrees (kept
+at 5); jitter 0 / 0.5. The choice minimised the summed squared log ratio to the paper's six
+numbers (class and global averages of the three rows); method F was not one of them."""
 
 PROFILES: dict[str, NoiseProfile] = {
     "clean": NoiseProfile(),
