@@ -15,8 +15,20 @@ def test_paper_config_restores_the_paper_weights():
     w = cfg["weights"]
     assert (w["t"], w["kappa"], w["R"], w["sb"]) == (20.0, 3.0, 0.1, 3.0)
     assert cfg["floor"]["enabled"] is False             # no term the paper does not have
+    assert cfg["solver"]["centre_term"] == "ray"        # its metric translation term
     assert default_config()["weights"]["R"] != 0.1      # the defaults are the measured ones
     assert default_config()["floor"]["enabled"] is True
+    assert default_config()["solver"]["centre_term"] == "angular"
+
+
+def test_the_bench_paper_rows_use_exactly_configs_paper_yaml():
+    import yaml
+
+    from vid2cad_fg.config import default_config_path
+    from vid2cad_fg.eval.bench import PAPER
+
+    text = (default_config_path().parent / "paper.yaml").read_text()
+    assert yaml.safe_load(text) == PAPER
 
 
 def test_precedence_file_then_overrides(tmp_path):

@@ -261,7 +261,7 @@ def test_angular_ray_residual_is_the_metric_one_over_depth():
     depth = np.maximum(beta, 0.1)
     np.testing.assert_allclose(angular.reshape(-1, 3),
                                2.5 * metric.reshape(-1, 3) / depth[:, None], rtol=1e-12)
-    # its length is ref_depth * sin(angle between the ray and t) for unclamped rays
+    # its length is ref_depth * tan(angle between the ray and t) for unclamped rays
     free = beta > 0.1
     rel = t - origins[free]
     sin = np.linalg.norm(np.cross(rel, dirs[free]), axis=1) / np.linalg.norm(rel, axis=1)

@@ -68,7 +68,7 @@ def ray_residual(t: np.ndarray, origins: np.ndarray, dirs: np.ndarray,
 def angular_ray_residual(t: np.ndarray, origins: np.ndarray, dirs: np.ndarray,
                          min_depth: float, ref_depth: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`ray_residual` of each ray divided by its depth ``beta_i`` and multiplied by
-    ``ref_depth``: the angle between ``t`` and the ray, in metres at ``ref_depth``.
+    ``ref_depth``: its length is ``ref_depth * tan(angle between the ray and t)``.
 
     The metric distance to a ray grows with depth for the same angular error of a predicted
     centre, so the metric form pulls noisy objects towards the cameras (closer and smaller);
