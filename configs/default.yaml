@@ -26,6 +26,22 @@ solver:
   use_box_term: true         # l_sb: CAD vertex-set box reprojection (paper a1/a3)
   use_scale_prior: true      # l_s: scale from recognition (paper a2/a3)
   use_symmetry: true         # symmetry-aware rotation term (paper a4)
+  yaw_hypothesis_support: 0.05
+                             # after the first solve, re-solve from the solution turned by
+                             #   +-90 deg about the CAD up when at least this share of the
+                             #   per-frame rotations (score-weighted) backs the turn, and keep
+                             #   the lower cost: networks flip objects by 90 deg, and only the
+                             #   box term of an elongated object tells the two (LM does not
+                             #   cross between them). 0 = off. Class / global avg. of F, off ->
+                             #   on: mask2cad seeds 100-159 37.9 / 42.7 -> 38.6 / 44.0 %, 0-29
+                             #   28.7 / 32.0 -> 29.4 / 32.7; high 300-329 63.3 -> 64.8; medium
+                             #   300-329 and real layouts (seeds 9000-9009) unchanged; model
+                             #   detections (100 rendered scenes) 48.4 / 55.5 -> 48.6 / 55.8.
+                             #   a4 on mask2cad 0-29: 37.9 -> 40.5 (support 0.01)
+  yaw_hypothesis_aspect: 1.25
+                             # ... only for objects whose footprint (CAD x by z extent times
+                             #   the scale) is at least this elongated: the boxes of a square
+                             #   one cannot tell the turn (same accuracy as 1.0, ~5 % faster)
   image_units: normalized    # pixel residuals divided by image width/height (normalized: the
                              #   detection-API convention the paper's weights were tuned in) or
                              #   kept in pixels

@@ -66,6 +66,11 @@ def test_report_and_files(report, tmp_path):
                   for r in ("b1", "b5", "paper-gd"))
     assert (f"- b1 / b5 / paper-gd against the paper's real videos (how realistic the profile "
             f"is): {b1:.1f} / {b5:.1f} / {gd:.1f} (paper 33.7 / 11.6 / 30.7)") in text
+    f, b5 = (report["profiles"]["clean"][r] for r in ("F", "b5"))
+    assert len(f["video_counts"]) == 1 and np.sum(f["video_counts"][0][1]) == 3
+    ratio = f["class_average"] / b5["class_average"]      # one video: a zero-width interval
+    assert (f"F / b5 class average (target >= 3x; the paper 2.6x): {ratio:.2f}x (90 % interval "
+            f"over videos {ratio:.2f}x to {ratio:.2f}x)") in text
     paths = write_outputs(report, tmp_path, plots=True)
     names = sorted(p.name for p in paths)
     assert names == ["bench.json", "bench.md", "curves_clean.png"]

@@ -21,9 +21,10 @@ def config(**solver) -> dict:
 
 
 def video_problem(tmp: Path, symmetry: str, n_frames: int = 20, seed: int = 0,
-                  profile: str | NoiseProfile = "clean", doc_hook=None):
-    """(ObjectProblem, ground-truth object dict, detections doc) of one object."""
-    cad_id = CAD_FOR_SYMMETRY[symmetry]
+                  profile: str | NoiseProfile = "clean", doc_hook=None, cad_id: str | None = None):
+    """(ObjectProblem, ground-truth object dict, detections doc) of one object (of CAD
+    ``cad_id``, else of a CAD with that symmetry)."""
+    cad_id = cad_id or CAD_FOR_SYMMETRY[symmetry]
     det, scene = synth_video(tmp, seed=seed, n_objects=1, n_frames=n_frames, profile=profile,
                              cad_ids=[cad_id])
     if doc_hook is not None:

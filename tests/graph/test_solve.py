@@ -7,9 +7,17 @@ import numpy as np
 import pytest
 
 from tests.graph.scenes import config, errors, video_problem
+from vid2cad_fg.geometry import quat_to_matrix, rot_y, rotation_angle
 from vid2cad_fg.graph.factors.base import CENTRE, LOGSCALE, ROT
 from vid2cad_fg.graph.factors.centre import centre_rays
-from vid2cad_fg.graph.solve import _optimize, _result, build_graph, solve_object
+from vid2cad_fg.graph.solve import (
+    _optimize,
+    _result,
+    build_graph,
+    footprint_aspect,
+    solve_object,
+    yaw_hypotheses,
+)
 from vid2cad_fg.synth.video import NoiseProfile
 
 SYMMETRIES = ["none", "rot2", "rot4", "inf"]
@@ -104,3 +112,35 @@ def test_warm_start_from_a_solution_stays_there(tmp_path, centre_term):
     np.testing.assert_allclose(again.centre, first.centre, atol=1e-3)
     np.testing.assert_allclose(again.s, first.s, rtol=1e-3)
     assert again.cost <= first.cost * (1 + 1e-3)
+
+
+def test_yaw_hypotheses_undo_a_majority_90_degree_flip(tmp_path):
+    """12 of 20 frames predict the sofa turned by 90 degrees about its up axis. The votes
+    pick the flip; only the box term (a sofa is twice as long as deep) can tell, and LM does
+    not cross from one to the other, so the +-90 degree re-solves have to."""
+    problem, gt, _ = video_problem(tmp_path, "none", n_frames=20, cad_id="synth/sofa_straight")
+    problem.rotations[:12] = problem.rotations[:12] @ rot_y(np.pi / 2)
+    stuck = errors(solve_object(problem, config(yaw_hypothesis_support=0.0)), gt)
+    assert stuck[1] > 60.0
+    assert footprint_aspect(problem, np.asarray(gt["s"])) > 1.5
+    gated = errors(solve_object(problem, config(yaw_hypothesis_support=0.05,
+                                                yaw_hypothesis_aspect=50.0)), gt)
+    assert gated[1] > 60.0                      # footprint not elongated enough: not tried
+    t_err, r_err, s_err = errors(solve_object(problem, config(yaw_hypothesis_support=0.05)), gt)
+    assert t_err < 0.02 and r_err < 2.0 and s_err < 0.01
+
+
+@pytest.mark.parametrize("symmetry, n_expected", [("none", 2), ("rot2", 1), ("rot4", 0),
+                                                  ("inf", 0)])
+def test_yaw_hypotheses_need_backing_votes(tmp_path, symmetry, n_expected):
+    problem, gt, _ = video_problem(tmp_path, symmetry, n_frames=20)
+    R = quat_to_matrix(gt["q"])
+    assert yaw_hypotheses(problem, R, symmetry, 0.05) == []       # no vote is flipped
+    problem.rotations[:2] = problem.rotations[:2] @ rot_y(np.pi / 2)
+    problem.rotations[2:4] = problem.rotations[2:4] @ rot_y(-np.pi / 2)
+    cands = yaw_hypotheses(problem, R, symmetry, 0.05)   # 2 of 20 votes each (rot2: 4, one copy)
+    assert len(cands) == n_expected
+    for cand in cands:
+        assert np.degrees(rotation_angle(cand, R)) == pytest.approx(90.0, abs=1e-6)
+    assert yaw_hypotheses(problem, R, symmetry, 0.25) == []       # too few votes
+    assert yaw_hypotheses(problem, R, symmetry, 0.0) == []        # switched off

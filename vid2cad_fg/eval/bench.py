@@ -24,6 +24,7 @@ from ..cad.mesh import load_cad
 from ..config import default_config, merge
 from ..io import parse_detections, parse_scene
 from ..io.types import DetectionSet, ObjectPose, Scene
+from .bootstrap import paired_interval, video_counts
 from .curves import accuracy_curves
 from .odam import UNIT_BOX, aggregate_odam, odam_metrics
 from .scan2cad import aggregate, evaluate
@@ -42,7 +43,7 @@ class Row:
     oracle: bool = False     # b1: single frame with ground-truth depth and scale
 
 
-PAPER = {"solver": {"centre_term": "ray"},                            # configs/paper.yaml
+PAPER = {"solver": {"centre_term": "ray", "yaw_hypothesis_support": 0.0},  # configs/paper.yaml
          "weights": {"t": 20.0, "kappa": 3.0, "R": 0.1, "sb": 3.0},
          "floor": {"enabled": False}}
 
@@ -164,7 +165,8 @@ def summarise(runs: list[VideoRun], rows: tuple[Row, ...]) -> dict:
     out = {}
     for row in rows:
         mine = [r for r in runs if r.row == row.id]
-        acc = aggregate([evaluate(r.gt, r.pred) for r in mine])
+        per_video = [evaluate(r.gt, r.pred) for r in mine]
+        acc = aggregate(per_video)
         out[row.id] = {
             "label": row.label,
             "class_average": acc.class_average(), "global_average": acc.global_average(),
@@ -174,6 +176,7 @@ def summarise(runs: list[VideoRun], rows: tuple[Row, ...]) -> dict:
             "seconds": sum(r.seconds for r in mine),
             "odam": aggregate_odam([r.odam for r in mine]),
             "curves": accuracy_curves([(r.gt, r.pred) for r in mine]),
+            "video_counts": video_counts(per_video),
         }
     return out
 
@@ -246,8 +249,19 @@ def target_checks(summary: dict) -> list[str]:
             value = f"{100 * (ra['class_average'] - rb['class_average']):+.1f} points"
         else:
             value = f"{rb['seconds'] / max(ra['seconds'], 1e-9):.1f}x"
-        out.append(f"{what}: {value}")
+        out.append(f"{what}: {value}{_interval(ra, rb, kind)}")
     return out
+
+
+def _interval(ra: dict, rb: dict, kind: str) -> str:
+    """`` (90 % interval over videos LO to HI)`` for a ratio or gap, else ''."""
+    if kind not in ("ratio", "gap") or not ra.get("video_counts") or not rb.get(
+            "video_counts") or len(ra["video_counts"]) != len(rb["video_counts"]):
+        return ""
+    lo, hi = paired_interval(ra["video_counts"], rb["video_counts"], kind)
+    span = f"{lo:.2f}x to {hi:.2f}x" if kind == "ratio" else (
+        f"{100 * lo:+.1f} to {100 * hi:+.1f}")
+    return f" (90 % interval over videos {span})"
 
 
 def format_report(report: dict) -> str:

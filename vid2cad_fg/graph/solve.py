@@ -3,7 +3,9 @@
 Variables: R (Rot3, CAD -> world), the box centre t (Point3), log s (Vector3), and in the
 faithful ``paper`` mode the per-frame kappa_i (Vector2) and u_i (Vector1, beta_i = 0.1 + e^u).
 A problem that carries a floor (``ObjectProblem.floor``) also gets the support prior of
-:mod:`.factors.floor`.
+:mod:`.factors.floor`. A cold solve is repeated from its solution turned by +-90 degrees
+about the CAD up where per-frame rotations back the turn (:func:`yaw_hypotheses`), and the
+lower cost wins.
 """
 
 from __future__ import annotations
@@ -15,14 +17,22 @@ import gtsam
 import numpy as np
 
 from ..errors import SolverError
-from ..geometry import matrix_to_quat, skew
+from ..geometry import matrix_to_quat, rot_y, skew
 from .factors.base import CENTRE, LOGSCALE, ROT, beta_key, kappa_key
 from .factors.box import box_factor, box_mask
 from .factors.centre import centre_rays, paper_centre_factors, ray_factor, reprojection_factors
 from .factors.floor import floor_factor
 from .factors.rotation import rotation_factor
 from .factors.scale import scale_factor
-from .init import box_depth_centre, geometry_status, init_rotation, init_scale, triangulate
+from .init import (
+    ROT_TRUNCATION,
+    box_depth_centre,
+    geometry_status,
+    init_rotation,
+    init_scale,
+    symmetry_distance,
+    triangulate,
+)
 from .problem import ObjectProblem
 
 log = logging.getLogger(__name__)
@@ -70,6 +80,9 @@ def solve_object(problem: ObjectProblem, cfg: dict,
     initial_cost = graph.error(values)
     try:
         values, iterations = _optimize(graph, values, sol)
+        if start is None:
+            values, iterations = _try_yaw_hypotheses(problem, graph, values, iterations, sol,
+                                                     symmetry)
     except (SolverError, RuntimeError) as exc:
         log.warning("object %s: %s", problem.cls, exc)
         return _result(problem, values, "numerical-failure", initial_cost, initial_cost, 0, None)
@@ -199,6 +212,57 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = optimizer.optimize()
     return result, int(optimizer.iterations())
+
+
+def yaw_hypotheses(problem: ObjectProblem, R: np.ndarray, symmetry: str,
+                   min_support: float) -> list[np.ndarray]:
+    """(3, 3) rotations ``R Ry(+-90 deg)`` that at least ``min_support`` of the per-frame
+    rotations (score-weighted share) back, within the initialisation's truncation.
+
+    Per-frame networks flip objects by 90 degrees about their up axis; the rotation votes
+    alone then cannot tell the two, but the box term can for an object that is longer than
+    it is deep. Under ``rot2`` the two copies are one; ``rot4`` and ``inf`` make them
+    equivalent to R, so none is made.
+    """
+    has = problem.has_rotation
+    if symmetry in ("rot4", "inf") or min_support <= 0 or not has.any():
+        return []
+    W = np.einsum("nji,njk->nik", problem.T_cw[has, :3, :3], problem.rotations[has])
+    w = problem.scores[has] / problem.scores[has].sum()
+    out = []
+    for sign in (1.0, -1.0) if symmetry == "none" else (1.0,):
+        cand = R @ rot_y(sign * np.pi / 2)
+        close = symmetry_distance(cand[None], W, symmetry)[0] < ROT_TRUNCATION
+        if w[close].sum() >= min_support:
+            out.append(cand)
+    return out
+
+
+def _try_yaw_hypotheses(problem: ObjectProblem, graph: gtsam.NonlinearFactorGraph,
+                        values: gtsam.Values, iterations: int, sol: dict,
+                        symmetry: str) -> tuple[gtsam.Values, int]:
+    """Re-solve from each backed +-90 degree yaw copy of the solution; keep the lowest cost
+    (and the iteration count of the solve that reached it)."""
+    if footprint_aspect(problem, np.exp(values.atVector(LOGSCALE))) < float(
+            sol["yaw_hypothesis_aspect"]):
+        return values, iterations     # a square footprint: boxes cannot tell a 90 deg turn
+    best, best_cost = (values, iterations), graph.error(values)
+    for cand in yaw_hypotheses(problem, values.atRot3(ROT).matrix(), symmetry,
+                               float(sol["yaw_hypothesis_support"])):
+        start = gtsam.Values(values)
+        start.update(ROT, gtsam.Rot3(cand))
+        trial = _optimize(graph, start, sol)
+        cost = graph.error(trial[0])
+        if cost < best_cost:
+            best, best_cost = trial, cost
+    return best
+
+
+def footprint_aspect(problem: ObjectProblem, s: np.ndarray) -> float:
+    """Longer over shorter side of the object's footprint: the CAD x and z extents times the
+    (3,) scale ``s``."""
+    ex, _, ez = (problem.verts.max(0) - problem.verts.min(0)) * s
+    return float(max(ex, ez) / max(min(ex, ez), 1e-9))
 
 
 def _behind_every_camera(problem: ObjectProblem, centre: np.ndarray, sol: dict) -> bool:
