@@ -79,6 +79,9 @@ weights:                     # term weights. The paper's (Sec. 4, grid-searched 
   floor: 10.0                # a_f, support prior per detection of the object (metres; the
                              #   floor section). 2, 6, 20 gave the same within 1.4 points
                              #   (high seeds 300-329, 400-429; real layouts at harsher noise)
+  manhattan: 10.0            # a_m, layout prior per detection of the object (sine of the yaw
+                             #   from the wall direction; the manhattan section). 3 and 30
+                             #   gave the same within 1.2 points (mask2cad 0-29, 100-159)
   s: 0.3                     # a_s, scale prior (scale units); the paper gives no value. Low:
                              #   per-frame scales share a per-object bias, so trust the boxes
 
@@ -90,6 +93,7 @@ robust:                      # Huber thresholds, in the units of each term; a sm
   sb: 0.004                  # image units
   s: 0.02                    # scale units
   floor: 0.02                # metres
+  manhattan: 0.02            # sine of the yaw from the wall direction (~1 degree)
 
 cad:
   vertex_count: 64           # convex-hull vertices kept for box reprojection (deterministic
@@ -166,6 +170,29 @@ floor:                       # support prior: objects that stand on the floor ha
   min_objects: 3             # fewer floor-class objects in the video: no floor estimate
   max_up_deg: 20.0           # objects whose up axis is further than this from the world up
                              #   (estimated from all objects' CAD +y) are outliers to it
+
+manhattan:                   # layout prior: furniture stands parallel to the room's walls, so
+                             # its CAD x axis lies along one of four wall directions, estimated
+                             # from the first solve (not in the paper; method fg only; solved
+                             # in one pass with the floor section's prior, to its
+                             # relative_error_tol, with its world up). Class / global avg. of
+                             # F, off -> on: mask2cad seeds 0-29 29.4 / 32.7 -> 34.5 / 38.7 %,
+                             # 100-159 38.6 / 44.0 -> 39.5 / 45.3, 200-229 44.0 -> 48.5; high
+                             # 300-329 64.8 -> 65.0, 400-429 61.9 -> 63.9; medium 300-329 92.4
+                             # -> 91.9; real layouts (seeds 9000-9009) high 96.0 -> 94.8,
+                             # harsher 77.2 -> 78.5; model detections (100 rendered scenes)
+                             # 48.6 / 55.8 -> 53.1 / 58.5
+  enabled: true
+  classes: [bathtub, bed, bookshelf, cabinet, display, nightstand, sofa, table]
+                             # classes that stand along the walls (chairs turn freely)
+  min_objects: 3             # fewer of them in the video: no wall estimate
+  min_coherence: 0.2         # resultant length of their 4 x yaw, detection-weighted (1 = all
+                             #   agree; n freely turned objects give about 1 / sqrt(n)): below
+                             #   it, no prior. 0.4: 0.3-1.0 points less on mask2cad 100-159
+                             #   and on the model's detections
+  tolerance_deg: 45.0        # only objects solved within this of a wall direction get it
+                             #   (45 = all of them; 30 lost 1.1 points on mask2cad 0-29)
+  min_offset_deg: 1.0        # ... and those already this close are not re-solved for it
 
 paper_gd:                    # the paper's own optimiser (method paper-gd), a reference only
   iterations: 3000           # gradient steps per object

@@ -1,7 +1,7 @@
 # The paper's weights exactly (Vid2CAD Sec. 4: a_t=20, a_kappa=3, a_R=0.1, a_sb=3, grid-searched
 # on Scan2CAD train), its metric translation term, and none of what it does not have (the
-# support prior, the +-90 degree yaw re-solves). default.yaml departs from them (measured in
-# benchmarks/bench.md, rows F-paper and a4-paper); this file restores them:
+# support and layout priors, the +-90 degree yaw re-solves). default.yaml departs from them
+# (measured in benchmarks/bench.md, rows F-paper and a4-paper); this file restores them:
 #   vid2cad-fg solve detections.json --config configs/paper.yaml
 solver:
   centre_term: ray  # the paper's translation term: distance to the ray, in metres
@@ -13,3 +13,5 @@ weights:
   sb: 3.0     # a_sb, box term (per side)
 floor:
   enabled: false  # no support prior (not a term of the paper)
+manhattan:
+  enabled: false  # no layout prior (not a term of the paper)

@@ -33,8 +33,9 @@ def test_output_is_a_valid_prediction_file(video):
     pred = parse_scene(doc, file="alignments.json")
     assert len(pred.objects) == len(doc["objects"])
     assert doc["config"]["weights"] == {"t": 7.0, "kappa": 3.0, "R": 1.0, "sb": 10.0,
-                                        "floor": 10.0, "s": 0.3}
+                                        "floor": 10.0, "manhattan": 10.0, "s": 0.3}
     assert all(isinstance(o["on_floor"], bool) for o in doc["objects"])
+    assert all(isinstance(o["wall_aligned"], bool) for o in doc["objects"])
     # t is the CAD origin: the box centre differs from it by R diag(s) c for an off-centre CAD
     gt = {o["cad_id"]: o for o in scene["objects"]}
     for obj in doc["objects"]:

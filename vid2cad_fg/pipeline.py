@@ -13,7 +13,7 @@ import os
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -22,7 +22,7 @@ from .cad.mesh import model_for
 from .cad.vote import vote_cad, vote_class
 from .config import default_config, merge
 from .errors import ConfigError, InputError
-from .graph.floor import bottom_height, estimate_up, weighted_median
+from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
 from .io.types import Camera, Detection, DetectionSet
@@ -80,8 +80,8 @@ def solve(detections: DetectionSet, config: dict | None = None,
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
         problems, results = merge_fragments(detections, problems, results, cfg, solver)
         problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames))
-    if cfg["floor"]["enabled"] and method == "fg":
-        problems, results = floor_pass(problems, results, cfg)
+    if method == "fg":
+        problems, results = scene_prior_pass(problems, results, cfg)
     objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
     return SolveResult(objects=objects, config=cfg, scene=detections.scene,
                        seconds=time.perf_counter() - start, problems=problems)
@@ -177,41 +177,6 @@ def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
     return out_p, out_r
 
 
-def floor_pass(problems: list[ObjectProblem], results: list[ObjectResult],
-               cfg: dict) -> tuple[list[ObjectProblem], list[ObjectResult]]:
-    """Re-solve (method fg, from their first solution) the objects that stand on the floor
-    with the support prior.
-
-    The world up and the floor height come from the solved objects (:mod:`.graph.floor`);
-    an object of a ``floor.classes`` class whose lowest point is within ``floor.tolerance``
-    of the floor is re-solved with its base held to it, from its first solution and to
-    ``floor.relative_error_tol`` (unless it is already within ``floor.min_offset`` of it;
-    ``on_floor`` is set either way). Nothing changes when the objects do not agree on up, or
-    fewer than ``floor.min_objects`` floor-class objects are solved.
-    """
-    fl = cfg["floor"]
-    weights = np.array([p.n for p in problems], dtype=float)
-    on = [i for i, p in enumerate(problems) if p.cls in fl["classes"]]
-    if len(on) < max(1, int(fl["min_objects"])):
-        return problems, results
-    up = estimate_up(np.stack([r.R for r in results]), weights, float(fl["max_up_deg"]))
-    if up is None:
-        return problems, results
-    h = np.array([bottom_height(results[i].R, results[i].centre, results[i].s,
-                                problems[i].verts, up) for i in on])
-    floor = weighted_median(h, weights[on])
-    problems, results = list(problems), list(results)
-    quick = merge(cfg, {"solver": {"relative_error_tol": fl["relative_error_tol"]}})
-    for i, hi in zip(on, h):
-        if abs(hi - floor) > float(fl["tolerance"]):
-            continue
-        problems[i] = replace(problems[i], floor=(up, floor))
-        if abs(hi - floor) > float(fl["min_offset"]):          # else it already stands there
-            results[i] = solve_object(problems[i], quick, start=results[i])
-    log.debug("floor at %.3f m along up %s", floor, np.round(up, 3))
-    return problems, results
-
-
 def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,
                n_frames: int) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Drop the merged objects with fewer than ``min_detections`` detections (or than the
@@ -261,7 +226,7 @@ def object_json(i: int, p: ObjectProblem, r: ObjectResult, cfg: dict) -> dict:
         "n_frames": int(p.n), "frames": p.frames.tolist(), "cost": r.cost,
         "initial_cost": r.initial_cost, "iterations": r.iterations, "status": r.status,
         "box_centre": r.centre.tolist(), "track_ids": p.track_ids,
-        "on_floor": p.floor is not None,
+        "on_floor": p.floor is not None, "wall_aligned": p.layout is not None,
     }
     if r.covariance is not None:
         out["covariance"] = r.covariance.tolist()

@@ -53,6 +53,7 @@ from vid2cad_fg.graph.factors.centre import (
     translation_residual,
 )
 from vid2cad_fg.graph.factors.floor import floor_factor, floor_residual
+from vid2cad_fg.graph.factors.manhattan import manhattan_factor, manhattan_residual
 from vid2cad_fg.graph.factors.rotation import rotation_factor, rotation_residual, rows_per_frame
 from vid2cad_fg.graph.factors.scale import scale_factor, scale_residual
 
@@ -194,6 +195,32 @@ def test_floor_factor_jacobians(seed):
                                   v.atVector(LOGSCALE), verts, up, height)
 
         check_factor(factor, values, pure, [3, 3, 3], weight, threshold)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_manhattan_factor_jacobians(seed):
+    rng = np.random.default_rng(2700 + seed)
+    R = random_rotation(rng)
+    up = rng.normal(size=3)
+    up /= np.linalg.norm(up)
+    weight, threshold = 10.0, 0.02
+    for yaw_deg in (0.5, 30.0):                                     # both Huber branches
+        x = R[:, 0] - (R[:, 0] @ up) * up                            # R's x axis, horizontal
+        x /= np.linalg.norm(x)
+        a = np.radians(yaw_deg)                                      # the target: x turned
+        direction = np.cos(a) * x + np.sin(a) * np.cross(up, x)     # by -yaw about up
+        factor = manhattan_factor(direction, up, weight, threshold)
+        normal = np.cross(up, direction)
+        normal /= np.linalg.norm(normal)
+        values = make_values({ROT: R})
+
+        def pure(v, _want=True, normal=normal):
+            return manhattan_residual(v.atRot3(ROT).matrix(), normal)
+
+        r, _ = pure(values)
+        horizontal = np.linalg.norm(R[:, 0] - (R[:, 0] @ up) * up)
+        assert r[0] == pytest.approx(-np.sin(a) * horizontal)      # sin(yaw), tilt-scaled
+        check_factor(factor, values, pure, [3], weight, threshold)
 
 
 # ------------------------------------------------------------------------------------------ ray

@@ -45,7 +45,7 @@ class Row:
 
 PAPER = {"solver": {"centre_term": "ray", "yaw_hypothesis_support": 0.0},  # configs/paper.yaml
          "weights": {"t": 20.0, "kappa": 3.0, "R": 0.1, "sb": 3.0},
-         "floor": {"enabled": False}}
+         "floor": {"enabled": False}, "manhattan": {"enabled": False}}
 
 ROWS = (
     Row("F", "full automatic: tracker, mv + pred scale, symmetry", AUTO),

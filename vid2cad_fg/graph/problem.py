@@ -26,6 +26,9 @@ class ObjectProblem:
         box_kind: ``amodal`` or ``modal``.
         floor: ``((3,) unit world up, floor height along it)`` when the object is taken to
             stand on the floor (the support prior of :mod:`.factors.floor`), else None.
+        layout: ``((3,) unit world direction, (3,) unit world up)`` when the object's CAD x
+            axis is held parallel to a wall direction (the layout prior of
+            :mod:`.factors.manhattan`), else None.
     """
 
     cls: str
@@ -47,6 +50,7 @@ class ObjectProblem:
     track_ids: list = field(default_factory=list)
     observations: list = field(default_factory=list, repr=False)  # (frame, Camera, Detection)
     floor: tuple[np.ndarray, float] | None = None
+    layout: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def n(self) -> int:

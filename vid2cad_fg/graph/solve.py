@@ -3,7 +3,8 @@
 Variables: R (Rot3, CAD -> world), the box centre t (Point3), log s (Vector3), and in the
 faithful ``paper`` mode the per-frame kappa_i (Vector2) and u_i (Vector1, beta_i = 0.1 + e^u).
 A problem that carries a floor (``ObjectProblem.floor``) also gets the support prior of
-:mod:`.factors.floor`. A cold solve is repeated from its solution turned by +-90 degrees
+:mod:`.factors.floor`, and one that carries a wall direction (``ObjectProblem.layout``) the
+layout prior of :mod:`.factors.manhattan`. A cold solve is repeated from its solution turned by +-90 degrees
 about the CAD up where per-frame rotations back the turn (:func:`yaw_hypotheses`), and the
 lower cost wins.
 """
@@ -22,6 +23,7 @@ from .factors.base import CENTRE, LOGSCALE, ROT, beta_key, kappa_key
 from .factors.box import box_factor, box_mask
 from .factors.centre import centre_rays, paper_centre_factors, ray_factor, reprojection_factors
 from .factors.floor import floor_factor
+from .factors.manhattan import manhattan_factor
 from .factors.rotation import rotation_factor
 from .factors.scale import scale_factor
 from .init import (
@@ -165,6 +167,9 @@ def build_graph(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np
     if problem.floor is not None:
         up, height = problem.floor
         graph.add(floor_factor(problem.verts, up, height, w["floor"] * problem.n, rb["floor"]))
+    if problem.layout is not None:
+        direction, up = problem.layout
+        graph.add(manhattan_factor(direction, up, w["manhattan"] * problem.n, rb["manhattan"]))
     _add_weak_priors(graph)
     return graph
 

@@ -1,0 +1,104 @@
+"""The scene-prior pass of method fg: the floor and the walls, from a first solve.
+
+After every object is solved on its own, the objects together say which way is up
+(:func:`.floor.estimate_up`), where the floor is (:mod:`.floor`) and how the room's walls
+are turned (:mod:`.manhattan`). Each object that these priors concern is then solved again
+from its first solution, with the support prior (:mod:`.factors.floor`) and / or the layout
+prior (:mod:`.factors.manhattan`). Neither is a term of the paper; ``configs/paper.yaml``
+turns both off.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+
+import numpy as np
+
+from ..config import merge
+from .floor import bottom_height, estimate_up, weighted_median
+from .manhattan import estimate_layout, horizontal_basis, nearest_direction, offset, yaws
+from .problem import ObjectProblem
+from .solve import ObjectResult, solve_object
+
+log = logging.getLogger(__name__)
+
+MIN_HORIZONTAL = 0.9    # an object's x axis must be this horizontal (|cos tilt|) to vote
+
+
+def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
+                     cfg: dict) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Re-solve the objects that stand on the floor or along the walls with those priors.
+
+    An object gets ``ObjectProblem.floor`` and / or ``ObjectProblem.layout`` (see
+    :func:`floor_targets`, :func:`layout_targets`), and is re-solved from its first solution
+    to ``floor.relative_error_tol`` unless it already satisfies them. Nothing changes when
+    the objects do not agree on up (``floor.max_up_deg``).
+    """
+    fl, mh = cfg["floor"], cfg["manhattan"]
+    if not problems or not (fl["enabled"] or mh["enabled"]):
+        return problems, results
+    weights = np.array([p.n for p in problems], dtype=float)
+    up = estimate_up(np.stack([r.R for r in results]), weights, float(fl["max_up_deg"]))
+    if up is None:
+        return problems, results
+    floors = floor_targets(problems, results, fl, up) if fl["enabled"] else {}
+    walls = layout_targets(problems, results, mh, up) if mh["enabled"] else {}
+    problems, results = list(problems), list(results)
+    quick = merge(cfg, {"solver": {"relative_error_tol": fl["relative_error_tol"]}})
+    for i in sorted(set(floors) | set(walls)):
+        height, move_f = floors.get(i, (None, False))
+        direction, move_w = walls.get(i, (None, False))
+        problems[i] = replace(problems[i],
+                              floor=None if height is None else (up, height),
+                              layout=None if direction is None else (direction, up))
+        if move_f or move_w:
+            results[i] = solve_object(problems[i], quick, start=results[i])
+    return problems, results
+
+
+def floor_targets(problems: list[ObjectProblem], results: list[ObjectResult], fl: dict,
+                  up: np.ndarray) -> dict[int, tuple[float, bool]]:
+    """``{object index: (floor height, re-solve?)}`` for the objects on the floor.
+
+    The floor is the detection-weighted median base height of the ``floor.classes``
+    objects (at least ``floor.min_objects`` of them). Those whose base lies within
+    ``floor.tolerance`` of it get it; those already within ``floor.min_offset`` need no
+    re-solve for it.
+    """
+    on = [i for i, p in enumerate(problems) if p.cls in fl["classes"]]
+    if len(on) < max(1, int(fl["min_objects"])):
+        return {}
+    h = np.array([bottom_height(results[i].R, results[i].centre, results[i].s,
+                                problems[i].verts, up) for i in on])
+    floor = weighted_median(h, np.array([problems[i].n for i in on], dtype=float))
+    log.debug("floor at %.3f m along up %s", floor, np.round(up, 3))
+    return {i: (floor, abs(hi - floor) > float(fl["min_offset"]))
+            for i, hi in zip(on, h) if abs(hi - floor) <= float(fl["tolerance"])}
+
+
+def layout_targets(problems: list[ObjectProblem], results: list[ObjectResult], mh: dict,
+                   up: np.ndarray) -> dict[int, tuple[np.ndarray, bool]]:
+    """``{object index: ((3,) wall direction, re-solve?)}`` for the objects along the walls.
+
+    The room's yaw comes from the upright ``manhattan.classes`` objects (at least
+    ``manhattan.min_objects``), weighted by detections, when they agree to
+    ``manhattan.min_coherence``. Each of them within ``manhattan.tolerance_deg`` of a wall
+    direction gets the nearest one; those already within ``manhattan.min_offset_deg`` need
+    no re-solve for it.
+    """
+    on = [i for i, p in enumerate(problems) if p.cls in mh["classes"]]
+    if len(on) < max(1, int(mh["min_objects"])):
+        return {}
+    basis = horizontal_basis(up)
+    theta, horizontal = yaws(np.stack([results[i].R for i in on]), basis)
+    upright = horizontal >= MIN_HORIZONTAL
+    w = np.array([problems[i].n for i in on], dtype=float) * upright
+    room = estimate_layout(theta, w, float(mh["min_coherence"]))
+    if room is None:
+        return {}
+    log.debug("room turned by %.1f deg", np.degrees(room))
+    off = np.abs(offset(theta, room))
+    tol, still = np.radians(float(mh["tolerance_deg"])), np.radians(float(mh["min_offset_deg"]))
+    return {i: (nearest_direction(float(th), room, basis), bool(o > still))
+            for i, th, o, ok in zip(on, theta, off, upright) if ok and o <= tol}
