@@ -150,6 +150,13 @@ merge:                       # fragment merging: cluster per-track results in 3D
                              #   48.6 -> 50.0 / 0.806 -> 0.798, 400-429 69.1 -> 69.1 /
                              #   0.801 -> 0.790; medium 300-329 90.1 -> 95.0 / 0.950 -> 0.961;
                              #   real layouts (seeds 9000-9009) unchanged
+  priors_first: true         # method fg: apply the floor and manhattan priors to the per-track
+                             #   results before clustering them (the priors make fragments of
+                             #   one object agree), and again after. Class avg. of F, off -> on:
+                             #   mask2cad seeds 0-29 34.5 -> 37.1 %, 100-159 39.5 -> 41.5,
+                             #   200-229 48.5 -> 50.6; high 300-329 65.0 -> 65.8, 400-429 63.9
+                             #   -> 62.4; medium 300-329 91.9 -> 92.4; real layouts unchanged;
+                             #   model detections 53.1 -> 55.3
 
 floor:                       # support prior: objects that stand on the floor have their lowest
                              # CAD point at the floor height (not in the paper; method fg only).

@@ -78,6 +78,8 @@ def solve(detections: DetectionSet, config: dict | None = None,
     problems = build_problems(detections, cfg, associate(detections, cfg))
     results = _solve_all(problems, cfg, progress, solver)
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
+        if method == "fg" and cfg["merge"]["priors_first"]:
+            _, results = scene_prior_pass(problems, results, cfg)   # flags: from the last pass
         problems, results = merge_fragments(detections, problems, results, cfg, solver)
         problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames))
     if method == "fg":

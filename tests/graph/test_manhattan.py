@@ -106,3 +106,24 @@ def test_layout_prior_is_off_for_too_few_objects_or_no_agreement():
     assert err[0] > 6.0 and not any(flags)            # the biased table disagrees too much
     err, flags = rotation_errors(solve(ds, given(tolerance_deg=5.0)), objs)
     assert err[0] > 6.0 and flags[0] is False and all(flags[1:4])   # too far off: left alone
+
+
+def test_priors_before_merging_let_disagreeing_fragments_merge():
+    """Table 0 is seen in frames 0-5 and 18-23 only (two tracks), and the network turns it
+    by +25 degrees in the first and -25 in the second: 50 degrees apart, beyond the merge
+    gate of 40. Held to their wall first, the two fragments agree and merge."""
+    objs = [Obj("table", np.array([-0.9 + 0.6 * k, 0.5, 3.5 + 0.4 * (k % 2)]),
+                R=FLIP @ rot_y(ROOM + k * np.pi / 2)) for k in range(4)]
+    drop = {(i, 0) for i in range(6, 18)}
+    ds, truth = make_video(objs, sideways(24, 0.03, x0=-0.35), drop=drop)
+    for frame in ds.frames:
+        for det in frame.detections:
+            if truth[id(det)] == 0:
+                det.rotation = det.rotation @ rot_y(np.radians(25 if frame.index < 6 else -25))
+    cfg = merge(default_config(), {"floor": {"enabled": False}})
+    split = solve(ds, merge(cfg, {"merge": {"priors_first": False}}))
+    joined = solve(ds, cfg)
+    assert len(split.objects) == 5 and len(joined.objects) == 4
+    first = next(o for o in joined.objects if 10 not in o["frames"])   # table 0
+    assert first["n_frames"] == 12 and first["wall_aligned"]            # both fragments
+    assert np.degrees(rotation_angle(quat_to_matrix(first["q"]), objs[0].R)) < 5.0
