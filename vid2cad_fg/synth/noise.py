@@ -130,7 +130,17 @@ noise and the share of rarely detected objects (b1), box and scale noise (b5 aga
 The staged search tried yaw 15 / 25 / 35 degrees; box, scale and scale-bias noise 0.07-0.15,
 0.15-0.3, 0.15-0.3; rare objects 0.06 / 0.2 / 0.3 / 0.4; rotation bias 5 / 12 degrees (kept
 at 5); jitter 0 / 0.5. The choice minimised the summed squared log ratio to the paper's six
-numbers (class and global averages of the three rows); method F was not one of them."""
+numbers (class and global averages of the three rows); method F was not one of them.
+
+Sixteen videos were too few for a precise fit: on 60 fresh videos (seeds 100-159) the same
+profile gives b1 44.5 / 48.0, b5 12.0 / 15.7 and paper-gd 25.4 / 29.3, so the simulated
+per-frame network is better than the real one with the ground-truth depth (b1) and the
+multi-view reference does worse than the paper's (paper-gd). A staged search on those 60
+videos found b1 insensitive to the rotation noise (yaw 25-40 degrees: 42.4-44.4; rotation
+bias 2-12 degrees: 43.6-44.7; jitter correlation 0-0.85: 42.0-45.0; not explained: perhaps
+because duplicate removal keeps one candidate per 40-degree cluster, so noisier rotations also
+give more candidates); only fewer detections (``rare_rate`` 0.2-0.4: 52.4-43.6) lower it, and
+they lower paper-gd as well. The profile was left as fitted."""
 
 PROFILES: dict[str, NoiseProfile] = {
     "clean": NoiseProfile(),
