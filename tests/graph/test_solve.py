@@ -144,3 +144,24 @@ def test_yaw_hypotheses_need_backing_votes(tmp_path, symmetry, n_expected):
         assert np.degrees(rotation_angle(cand, R)) == pytest.approx(90.0, abs=1e-6)
     assert yaw_hypotheses(problem, R, symmetry, 0.25) == []       # too few votes
     assert yaw_hypotheses(problem, R, symmetry, 0.0) == []        # switched off
+
+
+def test_a_failing_yaw_re_solve_keeps_the_first_solution(tmp_path, monkeypatch):
+    import vid2cad_fg.graph.solve as solve_module
+
+    problem, _, _ = video_problem(tmp_path, "none", n_frames=20, cad_id="synth/sofa_straight")
+    problem.rotations[:12] = problem.rotations[:12] @ rot_y(np.pi / 2)
+    first = solve_object(problem, config(yaw_hypothesis_support=0.0))
+    calls = []
+
+    def failing_after_first(graph, values, sol):
+        calls.append(1)
+        if len(calls) > 1:
+            raise RuntimeError("indeterminant linear system")
+        return _optimize(graph, values, sol)
+
+    monkeypatch.setattr(solve_module, "_optimize", failing_after_first)
+    result = solve_object(problem, config(yaw_hypothesis_support=0.05))
+    assert len(calls) == 2                     # the first solve and the one backed re-solve
+    assert result.status == "converged"
+    np.testing.assert_allclose(result.R, first.R, atol=1e-9)

@@ -4,9 +4,9 @@ Variables: R (Rot3, CAD -> world), the box centre t (Point3), log s (Vector3), a
 faithful ``paper`` mode the per-frame kappa_i (Vector2) and u_i (Vector1, beta_i = 0.1 + e^u).
 A problem that carries a floor (``ObjectProblem.floor``) also gets the support prior of
 :mod:`.factors.floor`, and one that carries a wall direction (``ObjectProblem.layout``) the
-layout prior of :mod:`.factors.manhattan`. A cold solve is repeated from its solution turned by +-90 degrees
-about the CAD up where per-frame rotations back the turn (:func:`yaw_hypotheses`), and the
-lower cost wins.
+layout prior of :mod:`.factors.manhattan`. A cold solve is repeated from its solution turned
+by +-90 degrees about the CAD up where per-frame rotations back the turn
+(:func:`yaw_hypotheses`), and the lower cost wins.
 """
 
 from __future__ import annotations
@@ -256,7 +256,11 @@ def _try_yaw_hypotheses(problem: ObjectProblem, graph: gtsam.NonlinearFactorGrap
                                float(sol["yaw_hypothesis_support"])):
         start = gtsam.Values(values)
         start.update(ROT, gtsam.Rot3(cand))
-        trial = _optimize(graph, start, sol)
+        try:
+            trial = _optimize(graph, start, sol)
+        except (SolverError, RuntimeError) as exc:       # keep the solution there is
+            log.debug("object %s: yaw re-solve failed: %s", problem.cls, exc)
+            continue
         cost = graph.error(trial[0])
         if cost < best_cost:
             best, best_cost = trial, cost
