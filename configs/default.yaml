@@ -41,7 +41,8 @@ solver:
   yaw_hypothesis_aspect: 1.25
                              # ... only for objects whose footprint (CAD x by z extent times
                              #   the scale) is at least this elongated: the boxes of a square
-                             #   one cannot tell the turn (same accuracy as 1.0, ~5 % faster)
+                             #   one cannot tell the turn (the same accuracy as 1.0 on
+                             #   mask2cad 0-29 and high 300-329, with fewer re-solves)
   image_units: normalized    # pixel residuals divided by image width/height (normalized: the
                              #   detection-API convention the paper's weights were tuned in) or
                              #   kept in pixels
@@ -195,7 +196,7 @@ manhattan:                   # layout prior: furniture stands parallel to the ro
   min_objects: 3             # fewer of them in the video: no wall estimate
   min_coherence: 0.2         # resultant length of their 4 x yaw, detection-weighted (1 = all
                              #   agree; n freely turned objects give about 1 / sqrt(n)): below
-                             #   it, no prior. 0.4: 0.3-1.0 points less on mask2cad 100-159
+                             #   it, no prior. 0.4: 1.0-1.1 points less on mask2cad 100-159
                              #   and on the model's detections
   tolerance_deg: 45.0        # only objects solved within this of a wall direction get it
                              #   (45 = all of them; 30 lost 1.1 points on mask2cad 0-29)

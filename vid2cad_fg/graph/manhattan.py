@@ -33,7 +33,7 @@ def yaws(rotations: np.ndarray, basis: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 def estimate_layout(theta: np.ndarray, weights: np.ndarray,
                     min_coherence: float) -> float | None:
-    """The room's yaw in [-45, 45) degrees (radians) from (N,) object yaws and (N,) weights,
+    """The room's yaw in (-45, 45] degrees (radians) from (N,) object yaws and (N,) weights,
     or None when the weighted resultant length of ``4 theta`` is below ``min_coherence``.
 
     A plain weighted circular mean: L1-like reweighting (an object with a biased rotation
