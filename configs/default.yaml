@@ -119,8 +119,15 @@ track:                       # tracking-by-detection (vid2cad_fg/track/tracker.p
   max_gap: 8                 # frames a track may go undetected and still be continued
                              #   (5 -> 8, min_length 3 -> 2 with merge.min_detections 3: see
                              #   benchmarks/bench.md)
-  min_length: 2              # tracks with fewer detections are dropped (shorter ones still
-                             #   take part in merging; see merge.min_detections)
+  min_length: 1              # tracks with fewer detections are dropped. 2 -> 1 (with
+                             #   merge.verify and short_min_score 0.7), class avg. / ODAM
+                             #   F1@0.25 of F: mask2cad seeds 0-99 39.6 / 0.666 -> 41.8 /
+                             #   0.666, 100-199 39.4 / 0.675 -> 40.1 / 0.671; high 300-339
+                             #   72.6 / 0.895 -> 73.9 / 0.894; medium 300-339 89.9 -> 90.1;
+                             #   real layouts (seeds 9000-9009) high 95.0 -> 93.8, harsher
+                             #   78.1 -> 79.1; model detections 54.1 -> 53.6. A single
+                             #   detection joins a fragment in merging or stands alone if
+                             #   confident (merge.short_min_score)
   min_mean_score: 0.3        # tracks with a lower mean detection score are dropped
   use_3d: true               # predict each track's box in a new frame by reprojecting its
                              #   running 3D estimate (handles camera motion), else last box
@@ -144,13 +151,32 @@ merge:                       # fragment merging: cluster per-track results in 3D
   s: 0.4                     # scale error |mean(s / s_ref) - 1|
   min_detections: 3          # merged objects with fewer detections are dropped (a short track
                              #   that joined no other fragment is most likely a false positive)
-  short_min_score: 0.6       # ... unless their mean detection score reaches this (above 1:
-                             #   drop them all). 2 -> 0.6, class avg. / ODAM F1@0.25 of F:
+  short_min_score: 0.7       # ... unless their mean detection score reaches this (above 1:
+                             #   drop them all). 0.6 -> 0.7 with track.min_length 1 (0.6 / 0.7
+                             #   / 0.8, class avg. / F1@0.25: mask2cad 0-99 42.2 / 0.655, 41.8
+                             #   / 0.666, 40.7 / 0.674; 100-199 40.3 / 0.653, 40.1 / 0.671,
+                             #   40.0 / 0.687). Earlier, 2 -> 0.6, class avg. / ODAM F1@0.25 of F:
                              #   mask2cad seeds 200-229 37.5 -> 41.3 % / 0.667 -> 0.671,
                              #   400-429 29.2 -> 32.0 / 0.591 -> 0.599; high 300-329
                              #   48.6 -> 50.0 / 0.806 -> 0.798, 400-429 69.1 -> 69.1 /
                              #   0.801 -> 0.790; medium 300-329 90.1 -> 95.0 / 0.950 -> 0.961;
                              #   real layouts (seeds 9000-9009) unchanged
+  verify: true               # merge-and-verify (vid2cad_fg/track/verify.py): after the 3D
+                             #   gates, join two same-class fragments with no shared frame when
+                             #   one object solved from both fits each fragment's boxes about
+                             #   as well as its own solution. The gates above compare poor
+                             #   estimates of short fragments; the boxes are what the network
+                             #   gets right. Off -> on, class avg. / ODAM F1@0.25 of F (track
+                             #   min_length 2): mask2cad seeds 0-99 38.2 / 0.634 -> 39.6 /
+                             #   0.666, 100-199 39.7 / 0.631 -> 39.4 / 0.675, 200-299 40.0 /
+                             #   0.654 -> 39.6 / 0.680; high 300-339 71.6 / 0.841 -> 72.6 /
+                             #   0.895; model detections (100 rendered scenes) 55.3 -> 54.1
+  verify_radius: 1.5         # ... pairs whose box centres are within this many mean box
+                             #   half-diagonals (1.0: 39.4 / 40.1 / 40.0 on the three mask2cad
+                             #   sets above, 54.5 on the model detections)
+  verify_max_drop: 0.1       # ... joined when, on each fragment's frames, the joint box IoU is
+                             #   at most this below the fragment's own (0.05: mask2cad 0-199
+                             #   40.5 against 40.7 with min_length 1)
   priors_first: true         # method fg: apply the floor and manhattan priors to the per-track
                              #   results before clustering them (the priors make fragments of
                              #   one object agree), and again after. Class avg. of F, off -> on:

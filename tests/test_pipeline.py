@@ -111,12 +111,13 @@ def test_short_objects_are_kept_when_their_detections_score_high(video):
     _, _, det, folder = video
     confident = parse_detections(_with_false_pairs(det, 4, score=0.9), file="d.json",
                                  base_dir=folder)
-    kept = vid2cad_fg.solve(confident).objects                   # short_min_score 0.6
-    keep_all = vid2cad_fg.solve(confident, {"merge": {"min_detections": 1}}).objects
+    alone = {"merge": {"verify": False}}     # verify may join two pairs into one 4-frame lamp
+    kept = vid2cad_fg.solve(confident, alone).objects            # short_min_score 0.7
+    keep_all = vid2cad_fg.solve(confident, {"merge": {"verify": False, "min_detections": 1}}).objects
     n_lamps = sum(o["class"] == "lamp" for o in keep_all)
     assert n_lamps > 0 and sum(o["class"] == "lamp" for o in kept) == n_lamps
-    assert all(o["n_frames"] == 2 for o in kept if o["class"] == "lamp")
-    strict = vid2cad_fg.solve(confident, {"merge": {"short_min_score": 2.0}}).objects
+    assert all(o["n_frames"] < 3 for o in kept if o["class"] == "lamp")     # all short
+    strict = vid2cad_fg.solve(confident, {"merge": {"verify": False, "short_min_score": 2.0}}).objects
     assert not any(o["class"] == "lamp" for o in strict)
 
 

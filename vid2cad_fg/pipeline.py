@@ -81,6 +81,8 @@ def solve(detections: DetectionSet, config: dict | None = None,
         if method == "fg" and cfg["merge"]["priors_first"]:
             _, results = scene_prior_pass(problems, results, cfg)   # flags: from the last pass
         problems, results = merge_fragments(detections, problems, results, cfg, solver)
+        if cfg["merge"]["verify"]:
+            problems, results = verify_fragments(detections, problems, results, cfg, solver)
         problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames))
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg)
@@ -177,6 +179,19 @@ def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
         out_p.append(merged)
         out_r.append(solver(merged, cfg))
     return out_p, out_r
+
+
+def verify_fragments(detections: DetectionSet, problems: list[ObjectProblem],
+                     results: list[ObjectResult], cfg: dict,
+                     solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Join the fragments that the 3D gates kept apart when one object explains the boxes
+    of both (:mod:`vid2cad_fg.track.verify`)."""
+    from .track.verify import VerifyGates, verified_merges
+
+    m = cfg["merge"]
+    gates = VerifyGates(radius=m["verify_radius"], max_drop=m["verify_max_drop"])
+    return verified_merges(problems, results, lambda obs: problem_for(detections, cfg, obs),
+                           lambda p: solver(p, cfg), gates, cfg["solver"]["near_clip"])
 
 
 def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,

@@ -120,7 +120,8 @@ def test_priors_before_merging_let_disagreeing_fragments_merge():
         for det in frame.detections:
             if truth[id(det)] == 0:
                 det.rotation = det.rotation @ rot_y(np.radians(25 if frame.index < 6 else -25))
-    cfg = merge(default_config(), {"floor": {"enabled": False}})
+    # merge.verify would join them too (from their boxes): off, to test the priors alone
+    cfg = merge(default_config(), {"floor": {"enabled": False}, "merge": {"verify": False}})
     split = solve(ds, merge(cfg, {"merge": {"priors_first": False}}))
     joined = solve(ds, cfg)
     assert len(split.objects) == 5 and len(joined.objects) == 4

@@ -1,0 +1,134 @@
+"""Merge-and-verify (vid2cad_fg/track/verify.py): one object seen in two fragments is joined
+although its fragment estimates are far apart; two objects are not."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from vid2cad_fg.config import default_config, merge
+from vid2cad_fg.geometry import rot_y
+from vid2cad_fg.graph.solve import solve_object
+from vid2cad_fg.pipeline import problem_for, verify_fragments
+from vid2cad_fg.track.cluster import ClusterThresholds, same_object
+from vid2cad_fg.track.verify import (
+    VerifyGates,
+    candidate_pairs,
+    join_explains,
+    mean_iou,
+    projected_boxes,
+    verified_merges,
+)
+
+from . import CORNERS, Obj, camera_at, make_video, project
+
+CFG = merge(default_config(), {"association": {"mode": "auto"}})
+NEAR = CFG["solver"]["near_clip"]
+GATES = VerifyGates()
+
+
+def observations(ds, cls: str, frames: range) -> list:
+    return [(f.index, f.camera, d) for f in ds.frames if f.index in frames
+            for d in f.detections if d.cls == cls]
+
+
+def fragments(ds, cls: str, parts: list[range]):
+    """(problems, own results) of the detections of ``cls`` in each frame range."""
+    problems = [problem_for(ds, CFG, observations(ds, cls, r)) for r in parts]
+    return problems, [solve_object(p, CFG) for p in problems]
+
+
+def moved(result, shift: np.ndarray):
+    """``result`` with its box centre (and origin) moved by ``shift`` (3,)."""
+    return replace(result, centre=result.centre + shift, t=result.t + shift)
+
+
+@pytest.fixture(scope="module")
+def one_chair():
+    """A chair seen from the left (frames 0-5) and, after a turn, from the right (6-11)."""
+    cams = ([camera_at([-1.0 + 0.1 * i, 0.0, 0.0], 0.3) for i in range(6)]
+            + [camera_at([1.0 + 0.1 * i, 0.0, 0.0], -0.3) for i in range(6)])
+    chair = Obj("chair", np.array([0.0, 0.2, 3.2]), s=np.array([0.5, 0.8, 0.6]), R=rot_y(0.4))
+    ds, _ = make_video([chair], cams)
+    return ds, chair
+
+
+def test_projected_boxes_are_the_bounding_boxes_of_the_corners(one_chair):
+    ds, _ = one_chair
+    (p,), (r,) = fragments(ds, "chair", [range(12)])
+    boxes = projected_boxes(p, r, NEAR)
+    for k, frame in enumerate(ds.frames):
+        pts, _ = project(frame.camera, r.centre + (r.R @ (r.s * CORNERS).T).T)
+        want = np.clip(np.concatenate([pts.min(0), pts.max(0)]), 0, [640, 480, 640, 480])
+        np.testing.assert_allclose(boxes[k], want, atol=1e-6)
+    assert mean_iou(p, r, NEAR) > 0.99          # noise-free: the solution fits every box
+
+
+def test_fragments_of_one_object_are_joined_when_the_gates_miss_them(one_chair):
+    ds, chair = one_chair
+    problems, results = fragments(ds, "chair", [range(6), range(6, 12)])
+    # a short fragment's depth is poor: put the second one 0.45 m further along its rays
+    ray = results[1].centre - ds.frames[9].camera.world_to_camera[:3, :3].T @ (
+        -ds.frames[9].camera.world_to_camera[:3, 3])
+    results[1] = moved(results[1], 0.45 * ray / np.linalg.norm(ray))
+    a, b = ({"class": "chair", "t": r.t, "q": r.q, "s": r.s} for r in results)
+    assert not same_object(a, b, ClusterThresholds())
+    assert candidate_pairs(problems, results, GATES) == [(0, 1)]
+    out_p, out_r = verified_merges(problems, results,
+                                   lambda obs: problem_for(ds, CFG, obs),
+                                   lambda p: solve_object(p, CFG), GATES, NEAR)
+    assert len(out_p) == 1 and out_p[0].n == 12
+    assert np.linalg.norm(out_r[0].centre - chair.t) < 0.02
+
+
+def test_two_objects_are_not_joined():
+    """Two chairs 45 cm apart (beyond the 40 cm gate), each taken from its own half of the
+    video."""
+    cams = ([camera_at([-0.8 + 0.05 * i, 0.0, 0.0], 0.0) for i in range(6)]
+            + [camera_at([0.8 + 0.05 * i, 0.0, 0.0], 0.0) for i in range(6)])
+    left = Obj("chair", np.array([-0.225, 0.2, 3.0]), s=np.array([0.5, 0.8, 0.6]))
+    right = Obj("chair", np.array([0.225, 0.2, 3.0]), s=np.array([0.5, 0.8, 0.6]))
+    ds, truth = make_video([left, right], cams)
+    problems = [problem_for(ds, CFG, [(f.index, f.camera, d) for f in ds.frames
+                                      if f.index in r for d in f.detections if truth[id(d)] == j])
+                for j, r in ((0, range(6)), (1, range(6, 12)))]
+    assert [p.n for p in problems] == [6, 6]
+    results = [solve_object(p, CFG) for p in problems]
+    assert candidate_pairs(problems, results, GATES) == [(0, 1)]     # close enough to try
+    joint = problem_for(ds, CFG, problems[0].observations + problems[1].observations)
+    result = solve_object(joint, CFG)
+    assert not join_explains(joint, result, list(zip(problems, results)), GATES, NEAR)
+    out_p, _ = verified_merges(problems, results, lambda obs: problem_for(ds, CFG, obs),
+                               lambda p: solve_object(p, CFG), GATES, NEAR)
+    assert len(out_p) == 2
+
+
+def test_fragments_with_a_shared_frame_or_another_class_are_never_tried(one_chair):
+    ds, _ = one_chair
+    problems, results = fragments(ds, "chair", [range(7), range(6, 12)])
+    assert candidate_pairs(problems, results, GATES) == []           # frame 6 in both
+    problems, results = fragments(ds, "chair", [range(6), range(6, 12)])
+    problems[1] = replace(problems[1], cls="table")
+    assert candidate_pairs(problems, results, GATES) == []
+
+
+def test_radius_gate_grows_with_the_objects(one_chair):
+    ds, _ = one_chair
+    problems, results = fragments(ds, "chair", [range(6), range(6, 12)])
+    results[1] = moved(results[1], np.array([1.0, 0.0, 0.0]))
+    assert candidate_pairs(problems, results, GATES) == []           # 1 m: too far for a chair
+    big = [replace(r, s=3 * r.s) for r in results]
+    assert candidate_pairs(problems, big, GATES) == [(0, 1)]
+
+
+def test_pipeline_step_reads_the_config(one_chair):
+    ds, _ = one_chair
+    problems, results = fragments(ds, "chair", [range(6), range(6, 12)])
+    results[1] = moved(results[1], np.array([0.0, 0.0, 0.45]))
+    joined, _ = verify_fragments(ds, problems, results, CFG, solve_object)
+    assert len(joined) == 1
+    strict = merge(CFG, {"merge": {"verify_radius": 0.01}})
+    kept, _ = verify_fragments(ds, problems, results, strict, solve_object)
+    assert len(kept) == 2
