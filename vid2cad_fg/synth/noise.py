@@ -140,7 +140,9 @@ videos found b1 insensitive to the rotation noise (yaw 25-40 degrees: 42.4-44.4;
 bias 2-12 degrees: 43.6-44.7; jitter correlation 0-0.85: 42.0-45.0; not explained: perhaps
 because duplicate removal keeps one candidate per 40-degree cluster, so noisier rotations also
 give more candidates); only fewer detections (``rare_rate`` 0.2-0.4: 52.4-43.6) lower it, and
-they lower paper-gd as well. The profile was left as fitted."""
+they lower paper-gd as well. The profile was left as fitted. paper-gd runs on the project's
+tracker, so it moves with it: on seeds 0-99 it went from 23.6 to 27.1 when merge-and-verify
+and single-detection tracks came in (b1 and b5 do not use the tracker's merging)."""
 
 PROFILES: dict[str, NoiseProfile] = {
     "clean": NoiseProfile(),
