@@ -155,8 +155,8 @@ merge:                       # fragment merging: cluster per-track results in 3D
                              #   drop them all). 0.6 -> 0.7 with track.min_length 1 (0.6 / 0.7
                              #   / 0.8, class avg. / F1@0.25: mask2cad 0-99 42.2 / 0.655, 41.8
                              #   / 0.666, 40.7 / 0.674; 100-199 40.3 / 0.653, 40.1 / 0.671,
-                             #   40.0 / 0.687). Earlier, 2 -> 0.6, class avg. / ODAM F1@0.25 of F:
-                             #   mask2cad seeds 200-229 37.5 -> 41.3 % / 0.667 -> 0.671,
+                             #   40.0 / 0.687). Earlier, 2 -> 0.6, class avg. / ODAM F1@0.25
+                             #   of F: mask2cad seeds 200-229 37.5 -> 41.3 % / 0.667 -> 0.671,
                              #   400-429 29.2 -> 32.0 / 0.591 -> 0.599; high 300-329
                              #   48.6 -> 50.0 / 0.806 -> 0.798, 400-429 69.1 -> 69.1 /
                              #   0.801 -> 0.790; medium 300-329 90.1 -> 95.0 / 0.950 -> 0.961;

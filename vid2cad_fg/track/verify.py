@@ -8,9 +8,10 @@ the fragment's own solution does. Fragments detected in the same frame are never
 detector does not see one object twice in a frame).
 
 On 100 ``mask2cad`` videos (seeds 0-99; a track belongs to the ground-truth object most of
-its detections came from), of the first candidate pairs within 2 box half-diagonals the fragments of one object
-lost a median of 0.02 box IoU to the joint solution (90th percentile 0.10), the fragments of
-two objects a median of 0.35 (10th percentile 0.12).
+its detections came from), among the first candidate pairs within 2 box half-diagonals, the
+fragments of one object lost a median of 0.02 box IoU to the joint solution (90th percentile
+0.10) and the fragments of two objects a median of 0.35 (10th percentile 0.12). Within 1.5
+half-diagonals and a drop of 0.1, 71 of the 86 same-object pairs and 1 of the 30 others pass.
 """
 
 from __future__ import annotations
