@@ -199,6 +199,11 @@ def _add_bench(sub) -> None:
     p.add_argument("--objects", type=int, default=8, help="objects per video (default 8)")
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--rows", help="comma-separated subset of rows, e.g. F,b5,paper-gd")
+    p.add_argument("--layouts",
+                   help="comma-separated Scan2CAD annotation entries: real rooms, used in turn "
+                        "instead of procedural ones (--objects is then unused)")
+    p.add_argument("--cad-index", dest="cad_index", type=Path,
+                   help="vid2cad-cad-index JSON: real CAD models (for a layout's model ids)")
     p.add_argument("--out", type=Path, default=Path("benchmarks"),
                    help="folder for bench.json, bench.md and the curve plots")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -220,9 +225,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     rows = _bench_rows(args.rows, ROWS)
     if not (1 <= args.videos <= 1000 and 1 <= args.frames <= 5000):
         raise _usage("--videos must be in 1-1000 and --frames in 1-5000")
+    layouts = tuple(_bench_file(Path(p), "--layouts")
+                    for p in (args.layouts or "").split(",") if p)
+    cad_index = _bench_file(args.cad_index, "--cad-index") if args.cad_index else None
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
-                       progress=sys.stderr.isatty())
+                       progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts)
     report["command"] = "vid2cad-fg " + " ".join(args.argv)
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
@@ -231,6 +239,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(format_report(report))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _bench_file(path: Path, option: str) -> Path:
+    if not path.is_file():
+        raise _usage(f"{option}: {path}: no such file")
+    return path.resolve()
 
 
 def _bench_rows(spec: str | None, rows: tuple) -> tuple:

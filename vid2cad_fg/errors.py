@@ -30,6 +30,11 @@ class InputError(Vid2CadError):
             msg += f", got {_short(got)}"
         super().__init__(msg)
 
+    def __reduce__(self):
+        """Pickle by the constructor's arguments, so that the error crosses a process pool
+        (an exception whose ``args`` do not rebuild it hangs ``multiprocessing.Pool``)."""
+        return (type(self), (self.file, self.path, self.expected, self.got))
+
 
 class ConfigError(Vid2CadError):
     """An unknown key or a bad value in a configuration file or ``--set`` override."""

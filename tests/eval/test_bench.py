@@ -85,3 +85,41 @@ def test_cli_rejects_bad_options(tmp_path):
                              check=False, timeout=60)
         assert out.returncode == 2 and message in out.stderr
         assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_cli_bad_layout_is_one_line_and_does_not_hang(tmp_path):
+    """A worker's InputError crosses the process pool (it pickles) and ends the run."""
+    bad = tmp_path / "layout.json"
+    bad.write_text('{"id_scan": "x"}')
+    for extra, message in ((["--layouts", str(tmp_path / "none.json")],
+                            "--layouts: " + str(tmp_path / "none.json") + ": no such file"),
+                           (["--layouts", str(bad)], "layout.json: trs: expected")):
+        out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "bench", "--videos", "1",
+                              "--profiles", "low", "--rows", "F", *extra, "--out",
+                              str(tmp_path / "out")], capture_output=True, text=True,
+                             check=False, timeout=120)
+        assert out.returncode == 2 and message in out.stderr, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_real_layouts_are_the_rooms_in_turn(tmp_path):
+    """With --layouts, video k is the k mod n-th Scan2CAD room, with its real CAD models."""
+    from tests.synth.conftest import need_data
+    from vid2cad_fg.io.scan2cad import load_scan2cad_entry
+
+    index = need_data("cads", "cads.json")
+    layouts = tuple(need_data("scan2cad", s, "full_annotations_entry.json")
+                    for s in ("scene0470_00", "scene0339_00"))
+    rows = tuple(r for r in ROWS if r.id in ("F", "a4"))
+    report = run_bench(["low"], n_videos=3, seed=5, n_frames=20, n_objects=2, rows=rows,
+                       workers=1, cad_index=index, layouts=layouts)
+    counted = [len(load_scan2cad_entry(p).objects) for p in layouts]
+    a4 = report["profiles"]["low"]["a4"]
+    assert a4["n_gt"] == 2 * counted[0] + counted[1]          # rooms 0, 1, 0; not 2 objects
+    assert a4["global_average"] > 0.8
+    s = report["settings"]
+    assert s["layouts"] == [str(p) for p in layouts] and s["objects"] is None
+    text = format_report(report)
+    assert "Rooms: the Scan2CAD layouts `scene0470_00`, `scene0339_00`, in turn" in text
+    assert "CAD models: `cads.json`" in text

@@ -84,15 +84,21 @@ class VideoRun:
 
 
 def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
-              n_objects: int | None) -> list[VideoRun]:
-    """Simulate one video and run every row on it."""
+              n_objects: int | None, cad_index: Path | None = None,
+              layout: Path | None = None) -> list[VideoRun]:
+    """Simulate one video and run every row on it.
+
+    ``cad_index`` and ``layout`` are passed to :func:`~vid2cad_fg.synth.video.synth_video`:
+    real CAD models and a Scan2CAD annotation as the room (then ``n_objects`` is unused).
+    """
     from ..pipeline import solve
     from ..synth.video import synth_video
 
     with tempfile.TemporaryDirectory() as tmp:
         kwargs = {"n_objects": n_objects} if n_objects else {}
         det_doc, scene_doc = synth_video(Path(tmp), seed=seed, n_frames=n_frames,
-                                         profile=profile, **kwargs)
+                                         profile=profile, cad_index=cad_index, layout=layout,
+                                         **kwargs)
         detections = parse_detections(det_doc, file=f"{profile}-{seed}", base_dir=Path(tmp))
         gt = parse_scene(scene_doc, file=f"{profile}-{seed}-gt")
         box_of = cad_boxes(detections)
@@ -139,9 +145,19 @@ def cad_boxes(detections: DetectionSet):
 
 def run_bench(profiles: list[str], n_videos: int, seed: int = 0, n_frames: int = 40,
               n_objects: int | None = None, rows: tuple[Row, ...] = ROWS,
-              workers: int = 0, progress: bool = False) -> dict:
-    """Run every row on ``n_videos`` seeded videos per profile; returns the report dict."""
-    jobs = [(p, seed + k, rows, n_frames, n_objects) for p in profiles for k in range(n_videos)]
+              workers: int = 0, progress: bool = False, cad_index: Path | None = None,
+              layouts: tuple[Path, ...] = ()) -> dict:
+    """Run every row on ``n_videos`` seeded videos per profile; returns the report dict.
+
+    With ``layouts`` (Scan2CAD annotation entries), video ``k`` is laid out as
+    ``layouts[k % len(layouts)]`` instead of a procedural room; ``cad_index`` supplies the
+    CAD models (a vid2cad-cad-index JSON, required by a layout's real model ids).
+    """
+    def room(k: int) -> Path | None:
+        return layouts[k % len(layouts)] if layouts else None
+
+    jobs = [(p, seed + k, rows, n_frames, n_objects, cad_index, room(k))
+            for p in profiles for k in range(n_videos)]
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="bench", unit="video", disable=not progress, leave=False)
     runs: dict[str, list[VideoRun]] = {p: [] for p in profiles}
@@ -153,7 +169,9 @@ def run_bench(profiles: list[str], n_videos: int, seed: int = 0, n_frames: int =
     bar.close()
     return {"profiles": {p: summarise(runs[p], rows) for p in profiles},
             "settings": {"videos_per_profile": n_videos, "seed": seed, "frames": n_frames,
-                         "objects": n_objects, "rows": [r.id for r in rows]}}
+                         "objects": None if layouts else n_objects, "rows": [r.id for r in rows],
+                         "cad_index": None if cad_index is None else str(cad_index),
+                         "layouts": [str(p) for p in layouts]}}
 
 
 def _run_job(job: tuple) -> list[VideoRun]:
@@ -272,12 +290,27 @@ def format_report(report: dict) -> str:
              f"Machine: {report.get('machine', '')}  ",
              (f"{s['videos_per_profile']} simulated videos per profile, {s['frames']} frames "
              f"each, seeds from {s['seed']}; accuracy in % (Scan2CAD 20 cm / 20 deg / 20 %), "
-             "ODAM F1 at 3D IoU 0.25 / 0.5, total solve time over the videos."), ""]
+             "ODAM F1 at 3D IoU 0.25 / 0.5, total solve time over the videos."), *_rooms(s),
+             ""]
     rows = next(iter(report["profiles"].values()), {})
     lines += [f"- **{rid}**: {r['label']}" for rid, r in rows.items()] + [""]
     for name, summary in report["profiles"].items():
         lines.append(format_profile(name, summary))
     return "\n".join(lines)
+
+
+def _rooms(settings: dict) -> list[str]:
+    """Report lines naming the real layouts and CAD index, if the videos used them."""
+    layouts = settings.get("layouts") or []
+    lines = []
+    if layouts:
+        names = ", ".join(f"`{Path(p).parent.name or Path(p).name}`" for p in layouts)
+        lines.append(f"Rooms: the Scan2CAD layouts {names}, in turn (video k uses layout "
+                     f"k mod {len(layouts)}).  ")
+    if settings.get("cad_index"):
+        lines.append(f"CAD models: `{Path(settings['cad_index']).name}` "
+                     f"({settings['cad_index']}).  ")
+    return lines
 
 
 def write_outputs(report: dict, out_dir: Path, plots: bool = True) -> list[Path]:
