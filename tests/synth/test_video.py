@@ -248,6 +248,18 @@ def test_mask2cad_is_high_with_harsher_rotation_box_scale_and_rare_objects():
     assert all(m2c[k] > high[k] for k in changed)
 
 
+def test_harsh_is_mask2cad_with_more_flips_false_positives_confusion_bias_and_misses(tmp_path):
+    m2c, harsh = PROFILES["mask2cad"].to_json(), PROFILES["harsh"].to_json()
+    changed = {k for k in m2c if m2c[k] != harsh[k]}
+    assert changed == {"flip_rate", "fp_rate", "confusion_rate", "scale_bias_rel", "miss_rate"}
+    assert all(harsh[k] > m2c[k] for k in changed)
+    fps = {}
+    for name in ("mask2cad", "harsh"):
+        det, _ = synth_video(tmp_path / name, seed=4, n_objects=6, n_frames=30, profile=name)
+        fps[name] = sum("track_id" not in d for f in det["frames"] for d in f["detections"])
+    assert fps["harsh"] > 1.3 * fps["mask2cad"]
+
+
 def test_mask2cad_detects_rare_objects_less_often(tmp_path):
     counts = {}
     for name in ("high", "mask2cad"):

@@ -144,12 +144,19 @@ they lower paper-gd as well. The profile was left as fitted. paper-gd runs on th
 tracker, so it moves with it: on seeds 0-99 it went from 23.6 to 27.1 when merge-and-verify
 and single-detection tracks came in (b1 and b5 do not use the tracker's merging)."""
 
+HARSH = replace(MASK2CAD, flip_rate=0.35, fp_rate=0.6, confusion_rate=0.15,
+                scale_bias_rel=0.30, miss_rate=0.10)
+"""A stress test beyond the calibration: ``mask2cad`` with more flips (0.25 -> 0.35 of the
+frames), false positives (0.35 -> 0.6 per frame), class confusions (0.10 -> 0.15), per-object
+scale bias (0.20 -> 0.30) and misses (0.05 -> 0.10). Nothing was fitted to it."""
+
 PROFILES: dict[str, NoiseProfile] = {
     "clean": NoiseProfile(),
     "low": LOW,
     "medium": MEDIUM,
     "high": HIGH,
     "mask2cad": MASK2CAD,
+    "harsh": HARSH,
     "noisy": NoiseProfile(box_px=4.0, centre_px=3.0, rot_deg=5.0, scale_rel=0.05),
     "outliers": NoiseProfile(box_px=1.0, centre_px=1.0, rot_deg=1.0, scale_rel=0.01,
                              flip_rate=0.2 / 3, box_outlier_rate=0.2 / 3,
@@ -159,7 +166,8 @@ PROFILES: dict[str, NoiseProfile] = {
 ``low`` / ``medium`` / ``high``: increasingly harsh detector errors of every kind, but even
 ``high`` is a far better per-frame network than the paper's (b1 reaches about 80 % on it, the
 real Mask2CAD 33.7 %). ``mask2cad``: the noisiest realistic profile, calibrated to the paper's
-real per-frame numbers (see ``MASK2CAD``). ``noisy`` and ``outliers``: Gaussian jitter only /
+real per-frame numbers (see ``MASK2CAD``). ``harsh``: harsher than ``mask2cad``, a stress
+test (see ``HARSH``). ``noisy`` and ``outliers``: Gaussian jitter only /
 20 % outlier frames, kept from the first simulator for the solver tests."""
 
 CONFUSABLE = {
