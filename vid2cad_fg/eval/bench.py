@@ -304,13 +304,18 @@ def _rooms(settings: dict) -> list[str]:
     layouts = settings.get("layouts") or []
     lines = []
     if layouts:
-        names = ", ".join(f"`{Path(p).parent.name or Path(p).name}`" for p in layouts)
+        names = ", ".join(f"`{_layout_name(Path(p))}`" for p in layouts)
         lines.append(f"Rooms: the Scan2CAD layouts {names}, in turn (video k uses layout "
                      f"k mod {len(layouts)}).  ")
     if settings.get("cad_index"):
         lines.append(f"CAD models: `{Path(settings['cad_index']).name}` "
                      f"({settings['cad_index']}).  ")
     return lines
+
+
+def _layout_name(path: Path) -> str:
+    """``scene0470_00`` for ``.../scene0470_00/full_annotations_entry.json``, else the name."""
+    return path.parent.name if path.name == "full_annotations_entry.json" else path.name
 
 
 def write_outputs(report: dict, out_dir: Path, plots: bool = True) -> list[Path]:
