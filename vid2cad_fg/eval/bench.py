@@ -153,10 +153,8 @@ def run_bench(profiles: list[str], n_videos: int, seed: int = 0, n_frames: int =
     ``layouts[k % len(layouts)]`` instead of a procedural room; ``cad_index`` supplies the
     CAD models (a vid2cad-cad-index JSON, required by a layout's real model ids).
     """
-    def room(k: int) -> Path | None:
-        return layouts[k % len(layouts)] if layouts else None
-
-    jobs = [(p, seed + k, rows, n_frames, n_objects, cad_index, room(k))
+    jobs = [(p, seed + k, rows, n_frames, n_objects, cad_index,
+             layouts[k % len(layouts)] if layouts else None)
             for p in profiles for k in range(n_videos)]
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="bench", unit="video", disable=not progress, leave=False)
