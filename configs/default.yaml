@@ -171,12 +171,31 @@ merge:                       # fragment merging: cluster per-track results in 3D
                              #   0.666, 100-199 39.7 / 0.631 -> 39.4 / 0.675, 200-299 40.0 /
                              #   0.654 -> 39.6 / 0.680; high 300-339 71.6 / 0.841 -> 72.6 /
                              #   0.895; model detections (100 rendered scenes) 55.3 -> 54.1
-  verify_radius: 1.5         # ... pairs whose box centres are within this many mean box
-                             #   half-diagonals (1.0: 39.4 / 40.1 / 40.0 on the three mask2cad
-                             #   sets above, 54.5 on the model detections)
+  verify_radius: 3.0         # ... pairs whose box centres are within this many mean box
+                             #   half-diagonals. 1.5 -> 3.0, class avg. / ODAM F1@0.25 of F:
+                             #   real Scan2CAD rooms, harsh, seeds 9100-9159 52.2 / 0.715 ->
+                             #   53.6 / 0.730 (3.5: 53.8), mask2cad 9100-9159 63.8 / 0.768 ->
+                             #   64.2 / 0.787; procedural mask2cad 0-99 41.8 / 0.666 -> 41.4 /
+                             #   0.677, 100-199 40.1 / 0.671 -> 40.3 / 0.677; model
+                             #   detections 53.6 -> 54.7 (earlier, 1.0 against 1.5: 39.4 /
+                             #   40.1 / 40.0 on mask2cad 0-99 / 100-199 / 200-299, 54.5 on the
+                             #   model detections)
   verify_max_drop: 0.1       # ... joined when, on each fragment's frames, the joint box IoU is
                              #   at most this below the fragment's own (0.05: mask2cad 0-199
                              #   40.5 against 40.7 with min_length 1)
+  reassign: true             # after verify, move each detection to the solved object whose
+                             #   projection fits its box much better than its own object's,
+                             #   and re-solve the objects that changed (track/reassign.py):
+                             #   the tracker now and then links a neighbour's detection. Off
+                             #   -> on (verify_radius 3.0), class avg. / F1@0.25 of F: real
+                             #   rooms harsh 9100-9159 53.6 / 0.730 -> 54.9 / 0.734, mask2cad
+                             #   9100-9159 64.2 / 0.787 -> 65.3 / 0.781; procedural mask2cad
+                             #   0-99 41.4 / 0.677 -> 41.3 / 0.676; model detections 54.7 ->
+                             #   54.3 (global 58.4 -> 58.5). Before verify instead: 54.0;
+                             #   twice: 54.5 (real harsh)
+  reassign_margin: 0.1       # ... when the other object's projection has at least this much
+                             #   more box IoU (real harsh: 0.05 / 0.15 / 0.2 gave 55.3 / 54.7 /
+                             #   54.5)
   priors_first: true         # method fg: apply the floor and manhattan priors to the per-track
                              #   results before clustering them (the priors make fragments of
                              #   one object agree), and again after. Class avg. of F, off -> on:

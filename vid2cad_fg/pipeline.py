@@ -83,6 +83,8 @@ def solve(detections: DetectionSet, config: dict | None = None,
         problems, results = merge_fragments(detections, problems, results, cfg, solver)
         if cfg["merge"]["verify"]:
             problems, results = verify_fragments(detections, problems, results, cfg, solver)
+        if cfg["merge"]["reassign"]:
+            problems, results = reassign_detections(detections, problems, results, cfg, solver)
         problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames))
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg)
@@ -192,6 +194,18 @@ def verify_fragments(detections: DetectionSet, problems: list[ObjectProblem],
     gates = VerifyGates(radius=m["verify_radius"], max_drop=m["verify_max_drop"])
     return verified_merges(problems, results, lambda obs: problem_for(detections, cfg, obs),
                            lambda p: solver(p, cfg), gates, cfg["solver"]["near_clip"])
+
+
+def reassign_detections(detections: DetectionSet, problems: list[ObjectProblem],
+                        results: list[ObjectResult], cfg: dict,
+                        solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Move detections to the solved object whose projection fits their box much better
+    (:mod:`vid2cad_fg.track.reassign`), and re-solve the objects that changed."""
+    from .track.reassign import reassigned
+
+    return reassigned(problems, results, lambda obs: problem_for(detections, cfg, obs),
+                      lambda p: solver(p, cfg), cfg["merge"]["reassign_margin"],
+                      cfg["solver"]["near_clip"])
 
 
 def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,

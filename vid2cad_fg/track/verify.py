@@ -12,6 +12,8 @@ its detections came from), among the first candidate pairs within 2 box half-dia
 fragments of one object lost a median of 0.02 box IoU to the joint solution (90th percentile
 0.10) and the fragments of two objects a median of 0.35 (10th percentile 0.12). Within 1.5
 half-diagonals and a drop of 0.1, 71 of the 86 same-object pairs and 1 of the 30 others pass.
+In real Scan2CAD rooms under ``harsh`` noise, 5 of 6 unjoined same-object pairs passed the IoU
+test but lay 1.6-3.4 half-diagonals apart, so the default radius is 3 (configs/default.yaml).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ class VerifyGates:
             box IoU is at most this much below that of the fragment's own solution.
     """
 
-    radius: float = 1.5
+    radius: float = 3.0
     max_drop: float = 0.1
 
 

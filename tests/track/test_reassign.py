@@ -1,0 +1,117 @@
+"""Reassignment (vid2cad_fg/track/reassign.py): a neighbour's detection linked into a track
+moves back to the neighbour; a detection that fits its own object stays."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from vid2cad_fg.config import default_config, merge
+from vid2cad_fg.graph.solve import solve_object
+from vid2cad_fg.pipeline import problem_for, reassign_detections
+from vid2cad_fg.track.reassign import boxes_in, proposed_moves, reassigned, row_iou
+
+from . import Obj, camera_at, make_video
+
+CFG = merge(default_config(), {"association": {"mode": "auto"}})
+NEAR = CFG["solver"]["near_clip"]
+SWAPPED = (4, 5, 6, 7)                   # the frames whose right-table detections are misfiled
+
+
+@pytest.fixture(scope="module")
+def two_tables():
+    """Two tables 1.2 m apart seen in 12 frames; the right one's detections of four frames
+    are in the left one's track (and missing from its own)."""
+    cams = [camera_at([-0.6 + 0.1 * i, -0.5, 0.0], 0.0) for i in range(12)]
+    left = Obj("table", np.array([-0.6, 0.3, 3.5]), s=np.array([1.0, 0.7, 0.8]))
+    right = Obj("table", np.array([0.6, 0.3, 3.5]), s=np.array([1.0, 0.7, 0.8]))
+    ds, truth = make_video([left, right], cams, noise=1.0, seed=3)
+    tracks = [[], []]
+    for f in ds.frames:
+        for d in f.detections:
+            j = truth[id(d)]
+            tracks[0 if (j == 0 or f.index in SWAPPED) else 1].append((f.index, f.camera, d))
+    problems = [problem_for(ds, CFG, obs) for obs in tracks]
+    results = [solve_object(p, CFG) for p in problems]
+    return ds, (left, right), problems, results, truth
+
+
+def misfiled_rows(problem, truth) -> list[int]:
+    """The rows of ``problem`` (the left track) that hold the right table's detections."""
+    return [k for k, (_, _, d) in enumerate(problem.observations) if truth[id(d)] == 1]
+
+
+def solve_all(ds, problems, results, margin=0.1):
+    return reassigned(problems, results, lambda obs: problem_for(ds, CFG, obs),
+                      lambda p: solve_object(p, CFG), margin, NEAR)
+
+
+def test_row_iou_matches_hand_values():
+    a = np.array([[0, 0, 2, 2], [0, 0, 1, 1], [0, 0, 0, 0]], float)
+    b = np.array([[1, 1, 3, 3], [0, 0, 1, 1], [0, 0, 0, 0]], float)
+    np.testing.assert_allclose(row_iou(a, b), [1 / 7, 1.0, 0.0])
+
+
+def test_boxes_in_another_objects_frames_match_its_own_projection(two_tables):
+    _, _, problems, results, _ = two_tables
+    boxes, front = boxes_in(problems[1], results[1], problems[1], NEAR)
+    assert front.all()
+    assert np.median(row_iou(boxes, problems[1].boxes)) > 0.9   # 1 px noise: a close fit
+
+
+def test_the_misfiled_detection_moves_back(two_tables):
+    ds, (left, right), problems, results, truth = two_tables
+    assert [p.n for p in problems] == [16, 8]
+    moves = proposed_moves(problems, results, 0.1, NEAR)
+    rows = misfiled_rows(problems[0], truth)
+    assert [(m.src, m.row, m.dst) for m in moves] == [(0, k, 1) for k in rows]
+    out_p, out_r = solve_all(ds, problems, results)
+    assert [p.n for p in out_p] == [12, 12]
+    for p, r, obj in zip(out_p, out_r, (0, 1)):             # unchanged order, pure tracks
+        assert {truth[id(d)] for _, _, d in p.observations} == {obj}
+        assert np.linalg.norm(r.centre - (left, right)[obj].t) < 0.02
+
+
+def test_nothing_moves_when_tracks_are_right(two_tables):
+    ds, _, problems, results, _ = two_tables
+    fixed, fixed_r = solve_all(ds, problems, results)
+    assert proposed_moves(fixed, fixed_r, 0.1, NEAR) == []
+    again, _ = solve_all(ds, fixed, fixed_r)
+    assert [p.n for p in again] == [p.n for p in fixed]
+
+
+def test_no_move_into_a_frame_the_other_object_already_has(two_tables):
+    ds, _, problems, results, truth = two_tables
+    # the right track holds a detection of the swapped frame too: nothing may go there
+    misfiled = [problems[0].observations[k] for k in misfiled_rows(problems[0], truth)]
+    right = problem_for(ds, CFG, sorted(problems[1].observations + misfiled,
+                                        key=lambda o: o[0]))
+    assert proposed_moves([problems[0], right], results, 0.1, NEAR) == []
+
+
+def test_pipeline_step_reads_the_config(two_tables):
+    ds, _, problems, results, _ = two_tables
+    out, _ = reassign_detections(ds, problems, results, CFG, solve_object)
+    assert [p.n for p in out] == [12, 12]
+    strict = merge(CFG, {"merge": {"reassign_margin": 1.01}})     # IoU gains are at most 1
+    kept, _ = reassign_detections(ds, problems, results, strict, solve_object)
+    assert [p.n for p in kept] == [16, 8]
+
+
+
+
+def test_an_object_whose_detections_all_move_is_dropped(two_tables):
+    ds, _, problems, _, truth = two_tables
+    rows = misfiled_rows(problems[0], truth)
+    misfiled = [problems[0].observations[k] for k in rows]
+    rest = [o for k, o in enumerate(problems[0].observations) if k not in rows]
+    parts = [problem_for(ds, CFG, obs) for obs in (rest, problems[1].observations, misfiled)]
+    solved = [solve_object(p, CFG) for p in parts]
+    # the four-frame fragment's own solution is poor: 0.5 m off
+    solved[2] = replace(solved[2], centre=solved[2].centre + [0.0, 0.0, 0.5])
+    assert [p.n for p in parts] == [12, 8, 4]
+    out_p, _ = solve_all(ds, parts, solved)
+    assert [p.n for p in out_p] == [12, 12]
+    assert {truth[id(d)] for _, _, d in out_p[1].observations} == {1}
