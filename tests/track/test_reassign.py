@@ -11,7 +11,8 @@ import pytest
 from vid2cad_fg.config import default_config, merge
 from vid2cad_fg.graph.solve import solve_object
 from vid2cad_fg.pipeline import problem_for, reassign_detections
-from vid2cad_fg.track.reassign import boxes_in, proposed_moves, reassigned, row_iou
+from vid2cad_fg.track.reassign import proposed_moves, reassigned, row_iou
+from vid2cad_fg.track.verify import boxes_in
 
 from . import Obj, camera_at, make_video
 

@@ -16,11 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..graph.factors.box import box_residual
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
 from .boxes import area
-from .verify import projected_boxes
+from .verify import boxes_in, projected_boxes
 
 Build = Callable[[list], ObjectProblem]
 Solve = Callable[[ObjectProblem], ObjectResult]
@@ -34,19 +33,6 @@ class Move:
     row: int
     dst: int
     gain: float
-
-
-def boxes_in(problem: ObjectProblem, result: ObjectResult, other: ObjectProblem,
-             near: float) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 4) pixel boxes of ``result`` (the solution of ``problem``) projected into the N
-    frames of ``other``, clipped to the images, and (N,) bool: its centre lies in front of the
-    camera by more than ``near``."""
-    zero = np.zeros_like(other.boxes)
-    side, _ = box_residual(result.R, result.centre, np.log(result.s), problem.verts, other.K,
-                           other.T_cw, zero, np.ones_like(zero), near, jacobians=False)
-    boxes = np.clip(side.reshape(-1, 4), 0.0, np.tile(other.size, 2))
-    depth = other.T_cw[:, 2, :3] @ result.centre + other.T_cw[:, 2, 3]
-    return boxes, depth > near
 
 
 def row_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -50,10 +50,20 @@ class VerifyGates:
 def projected_boxes(problem: ObjectProblem, result: ObjectResult, near: float) -> np.ndarray:
     """(N, 4) pixel boxes ``x0, y0, x1, y1`` of ``result``'s CAD vertex set in the problem's N
     frames, clipped to the images (vertices nearer than ``near`` metres are clamped to it)."""
-    zero = np.zeros_like(problem.boxes)
-    side, _ = box_residual(result.R, result.centre, np.log(result.s), problem.verts, problem.K,
-                           problem.T_cw, zero, np.ones_like(zero), near, jacobians=False)
-    return np.clip(side.reshape(-1, 4), 0.0, np.tile(problem.size, 2))
+    return boxes_in(problem, result, problem, near)[0]
+
+
+def boxes_in(problem: ObjectProblem, result: ObjectResult, other: ObjectProblem,
+             near: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 4) pixel boxes of ``result`` (the solution of ``problem``) projected into the N
+    frames of ``other``, clipped to the images, and (N,) bool: its centre lies in front of the
+    camera by more than ``near``."""
+    zero = np.zeros_like(other.boxes)
+    side, _ = box_residual(result.R, result.centre, np.log(result.s), problem.verts, other.K,
+                           other.T_cw, zero, np.ones_like(zero), near, jacobians=False)
+    boxes = np.clip(side.reshape(-1, 4), 0.0, np.tile(other.size, 2))
+    depth = other.T_cw[:, 2, :3] @ result.centre + other.T_cw[:, 2, 3]
+    return boxes, depth > near
 
 
 def mean_iou(problem: ObjectProblem, result: ObjectResult, near: float,
