@@ -11,7 +11,8 @@ import pytest
 from vid2cad_fg.config import default_config, merge
 from vid2cad_fg.graph.solve import solve_object
 from vid2cad_fg.pipeline import problem_for, reassign_detections
-from vid2cad_fg.track.reassign import proposed_moves, reassigned, row_iou
+from vid2cad_fg.track.boxes import row_iou
+from vid2cad_fg.track.reassign import proposed_moves, reassigned
 from vid2cad_fg.track.verify import boxes_in
 
 from . import Obj, camera_at, make_video
@@ -62,7 +63,7 @@ def test_boxes_in_another_objects_frames_match_its_own_projection(two_tables):
     assert np.median(row_iou(boxes, problems[1].boxes)) > 0.9   # 1 px noise: a close fit
 
 
-def test_the_misfiled_detection_moves_back(two_tables):
+def test_the_misfiled_detections_move_back(two_tables):
     ds, (left, right), problems, results, truth = two_tables
     assert [p.n for p in problems] == [16, 8]
     moves = proposed_moves(problems, results, 0.1, NEAR)
@@ -99,8 +100,6 @@ def test_pipeline_step_reads_the_config(two_tables):
     strict = merge(CFG, {"merge": {"reassign_margin": 1.01}})     # IoU gains are at most 1
     kept, _ = reassign_detections(ds, problems, results, strict, solve_object)
     assert [p.n for p in kept] == [16, 8]
-
-
 
 
 def test_an_object_whose_detections_all_move_is_dropped(two_tables):

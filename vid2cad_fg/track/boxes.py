@@ -25,6 +25,14 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
 
 
+def row_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N,) IoU of matching rows of two (N, 4) box arrays (0 where both are empty)."""
+    inter = np.prod(np.clip(np.minimum(a[:, 2:], b[:, 2:]) - np.maximum(a[:, :2], b[:, :2]),
+                            0.0, None), axis=1)
+    union = area(a) + area(b) - inter
+    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+
+
 def area(boxes: np.ndarray) -> np.ndarray:
     """(N,) areas of (N, 4) boxes (0 for inverted ones)."""
     return np.prod(np.clip(boxes[:, 2:] - boxes[:, :2], 0.0, None), axis=1)

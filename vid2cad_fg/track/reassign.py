@@ -18,7 +18,7 @@ import numpy as np
 
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
-from .boxes import area
+from .boxes import row_iou
 from .verify import boxes_in, projected_boxes
 
 Build = Callable[[list], ObjectProblem]
@@ -33,14 +33,6 @@ class Move:
     row: int
     dst: int
     gain: float
-
-
-def row_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N,) IoU of matching rows of two (N, 4) box arrays (0 where both are empty)."""
-    inter = np.prod(np.clip(np.minimum(a[:, 2:], b[:, 2:]) - np.maximum(a[:, :2], b[:, :2]),
-                            0.0, None), axis=1)
-    union = area(a) + area(b) - inter
-    return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
 
 
 def proposed_moves(problems: list[ObjectProblem], results: list[ObjectResult], margin: float,

@@ -26,7 +26,7 @@ import numpy as np
 from ..graph.factors.box import box_residual
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
-from .boxes import iou_matrix
+from .boxes import row_iou
 
 USABLE = ("converged", "max-iterations")
 """Statuses of a joint solution that may replace its parts."""
@@ -73,7 +73,7 @@ def mean_iou(problem: ObjectProblem, result: ObjectResult, near: float,
     rows = np.arange(problem.n) if rows is None else np.asarray(rows, dtype=int)
     if not rows.size:
         return 0.0
-    return float(np.mean([iou_matrix(proj[k], problem.boxes[k])[0, 0] for k in rows]))
+    return float(np.mean(row_iou(proj[rows], problem.boxes[rows])))
 
 
 def half_diagonal(problem: ObjectProblem, result: ObjectResult) -> float:
