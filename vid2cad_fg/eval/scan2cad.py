@@ -42,6 +42,7 @@ _ALIASES = {
 _TABLE_HEADER = (
     "bath", "bookshelf", "cabinet", "chair", "display", "sofa", "table", "trash bin", "other",
 )
+_HEADER_NAMES = dict(zip(BENCHMARK_CLASSES, _TABLE_HEADER))
 
 
 def benchmark_class(name: str | int) -> str:
@@ -108,11 +109,16 @@ class EvalResult:
     thresholds: dict[str, float] = field(
         default_factory=lambda: {"t": 0.20, "r_deg": 20.0, "s": 0.20})
     scene: str | None = None
+    protocol: str = "vid2cad-fg"
+    classes: tuple[str, ...] = BENCHMARK_CLASSES
+    predictions: list[dict] = field(default_factory=list)   # each prediction's fate
+    notes: list[str] = field(default_factory=list)          # where a script would differ
+    metrics: dict[str, float] = field(default_factory=dict)  # a protocol's own numbers (%)
 
     def per_class(self) -> dict[str, float]:
-        """Accuracy in [0, 1] of every benchmark class with ground truth, in table order."""
+        """Accuracy in [0, 1] of every class with ground truth, in table order."""
         return {c: self.n_correct.get(c, 0) / self.n_gt[c]
-                for c in BENCHMARK_CLASSES if self.n_gt.get(c, 0) > 0}
+                for c in self.classes if self.n_gt.get(c, 0) > 0}
 
     def class_average(self) -> float:
         """Mean of :meth:`per_class` (absent classes left out); nan without ground truth."""
@@ -128,22 +134,36 @@ class EvalResult:
         """Plain-JSON summary; accuracies are fractions, nan becomes None."""
         per_class = {c: {"n_gt": self.n_gt[c], "n_correct": self.n_correct.get(c, 0),
                          "accuracy": a} for c, a in self.per_class().items()}
-        return {
+        out = {
+            "protocol": self.protocol,
             "class_average": _finite_or_none(self.class_average()),
             "global_average": _finite_or_none(self.global_average()),
             "per_class": per_class,
             "objects": [o.to_json() for o in self.objects],
             "thresholds": dict(self.thresholds),
         }
+        if self.metrics:
+            out["metrics"] = {k: _finite_or_none(v) for k, v in self.metrics.items()}
+        if self.predictions:
+            out["predictions"] = [dict(p) for p in self.predictions]
+        if self.notes:
+            out["notes"] = list(self.notes)
+        return out
 
     def format_table(self, method: str = "vid2cad-fg") -> str:
         """Plain-text table in the layout of Vid2CAD's Table 2 (accuracy %, '-' if absent)."""
         acc = self.per_class()
-        cells = [f"{100 * acc[c]:.1f}" if c in acc else "-" for c in BENCHMARK_CLASSES]
-        cells += [_pct(self.class_average()), _pct(self.global_average())]
-        counts = [str(self.n_gt.get(c, 0)) for c in BENCHMARK_CLASSES]
-        counts += ["", str(sum(self.n_gt.values()))]
-        header = ["Method", *_TABLE_HEADER, "class avg.", "global avg."]
+        cells = [f"{100 * acc[c]:.1f}" if c in acc else "-" for c in self.classes]
+        counts = [str(self.n_gt.get(c, 0)) for c in self.classes]
+        names = [_HEADER_NAMES.get(c, c) for c in self.classes]
+        if self.metrics:
+            cells += [_pct(v / 100) for v in self.metrics.values()]
+            counts += [""] * (len(self.metrics) - 1) + [str(sum(self.n_gt.values()))]
+            header = ["Method", *names, *self.metrics]
+        else:
+            cells += [_pct(self.class_average()), _pct(self.global_average())]
+            counts += ["", str(sum(self.n_gt.values()))]
+            header = ["Method", *names, "class avg.", "global avg."]
         rows = [header, [method, *cells], ["#GT", *counts]]
         widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
         lines = [" | ".join(v.rjust(w) if i else v.ljust(w)
