@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -63,3 +64,53 @@ def test_roca_scenes_evaluate(roca):
     assert set(total.per_class()) == {
         "bathtub", "bookshelf", "cabinet", "chair", "display", "sofa", "table", "trashbin",
         "other"}
+
+
+
+def _roca_scene(objects: list[dict]):
+    """(labels, items, ROCA's {item position: label position}) of one scene of ROCA's file.
+
+    Only the labels ROCA matched are known; they keep annotation order. Predictions are in
+    ROCA's order (descending score). A prediction's CAD symmetry is the scene's label of that
+    CAD; where the file lacks that label it is None (no symmetry: the strictest case).
+    """
+    from vid2cad_fg.eval.roca import label_items, pred_items
+
+    known = sorted({o["match"]["index"]: o["match"]["label"] for o in objects
+                    if o["match"] is not None}.items())
+    gt = Scene([_pose(label, label["sym"]) for _, label in known])
+    pred = Scene([replace(_pose(o), score=1.0 - k / len(objects)) for k, o in enumerate(objects)])
+    labels = label_items(gt)
+    items, outside = pred_items(pred, labels)
+    assert not outside
+    pos = {idx: j for j, (idx, _) in enumerate(known)}
+    expected = {k: pos[o["match"]["index"]] for k, o in enumerate(objects) if o["match"]}
+    return labels, items, expected
+
+
+def test_roca_protocol_reproduces_every_decision(roca):
+    """ROCA's evaluator's own decisions on its 2711 predictions (after its duplicate removal
+    and top-N): none is a duplicate of a higher one, and the first passing label in annotation
+    order, symmetry only when the labels agree, is exactly the label ROCA matched, or none
+    where ROCA matched none.
+
+    Where the file lacks the label of a prediction's CAD, its symmetry is unknown: duplicate
+    removal then assumes none (the strictest, so ROCA's kept set must stay kept), and a
+    prediction ROCA matched gets its label's symmetry (the most lenient: ROCA's match must
+    still be the first to pass).
+    """
+    from vid2cad_fg.eval.roca import match, remove_duplicates
+
+    n_pred = n_match = 0
+    for scene, objects in roca.items():
+        labels, items, expected = _roca_scene(objects)
+        kept, removed = remove_duplicates(items)
+        assert not removed, scene
+        for k, it in enumerate(items):
+            if it.sym is None and k in expected:
+                it.sym = labels[expected[k]].sym
+        covered, _ = match(kept, labels)
+        assert {k: j for j, k in covered.items()} == expected, scene
+        n_pred += len(items)
+        n_match += len(covered)
+    assert (n_pred, n_match) == (2711, 778)

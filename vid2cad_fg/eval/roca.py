@@ -72,7 +72,7 @@ class _Item:
     sym: str | None
 
 
-def _label_items(gt: Scene) -> list[_Item]:
+def label_items(gt: Scene) -> list[_Item]:
     """The scene's labels of the taxonomy in annotation order (RV:82-107)."""
     out = []
     for i, obj in enumerate(gt.objects):
@@ -84,7 +84,7 @@ def _label_items(gt: Scene) -> list[_Item]:
     return out
 
 
-def _pred_items(pred: Scene, labels: list[_Item]) -> tuple[list[_Item], list[int]]:
+def pred_items(pred: Scene, labels: list[_Item]) -> tuple[list[_Item], list[int]]:
     """Predictions in descending score as float32 (RV:613-619); outside the taxonomy apart.
 
     Each takes the symmetry of the first label with its CAD (None when there is none).
@@ -181,8 +181,8 @@ def evaluate_vid2cad(pairs: list[tuple[str, Scene, Scene | None]]) -> EvalResult
 
 
 def _scene(res: EvalResult, name: str, gt: Scene, pred: Scene) -> None:
-    labels = _label_items(gt)
-    items, outside = _pred_items(pred, labels)
+    labels = label_items(gt)
+    items, outside = pred_items(pred, labels)
     missing = [it.index for it in items if it.sym is None]
     if missing:
         res.notes.append(f"{name}: predictions {missing} have a CAD missing from the scene's "
@@ -227,7 +227,7 @@ def _record(res: EvalResult, name: str, j: int, lb: _Item, kept: list[_Item],
 def _absent(res: EvalResult, name: str, gt: Scene) -> None:
     """A scene without predictions: its labels of classes already counted are missed."""
     known = set(res.n_gt)
-    for lb in _label_items(gt):
+    for lb in label_items(gt):
         cls = ROCA_TAXONOMY[lb.synset]
         if cls in known:
             res.n_gt[cls] += 1
@@ -254,5 +254,6 @@ def roca_metrics(res: EvalResult) -> dict[str, float]:
     }
 
 
-__all__ = ["NMS", "ROCA_CLASSES", "ROCA_TAXONOMY", "evaluate_vid2cad", "match",
+__all__ = ["NMS", "ROCA_CLASSES", "ROCA_TAXONOMY", "evaluate_vid2cad", "label_items", "match",
+           "pred_items",
            "remove_duplicates", "roca_metrics", "roca_synset", "top_per_class"]
