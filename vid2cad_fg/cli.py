@@ -173,10 +173,23 @@ def _add_solve(sub) -> None:
 
 def _add_eval(sub) -> None:
     p = sub.add_parser("eval", help="Scan2CAD accuracy of alignments against ground truth")
-    p.add_argument("--gt", type=Path, help="scene.json (or a Scan2CAD annotation entry)")
+    p.add_argument("--gt", type=Path, help="scene.json, a Scan2CAD annotation entry, or a "
+                                           "list of entries (full_annotations.json)")
     p.add_argument("--pred", type=Path, help="alignments.json")
-    p.add_argument("--gt-dir", type=Path, help="folder of <scene>.json ground truth files")
-    p.add_argument("--pred-dir", type=Path, help="folder of <scene>.json predictions")
+    p.add_argument("--gt-dir", type=Path, help="folder of <scene>.json ground truth files "
+                                               "(scene.json or Scan2CAD entries)")
+    p.add_argument("--pred-dir", type=Path, help="folder of <scene>.json predictions (with "
+                                                 "--gt-dir, or with --gt holding a list)")
+    p.add_argument("--protocol", choices=["vid2cad-fg", "scan2cad", "vid2cad"],
+                   default="vid2cad-fg",
+                   help="vid2cad-fg (default): this project's rules; scan2cad: the official "
+                        "Scan2CAD benchmark script's; vid2cad: ROCA's Vid2CAD evaluator's "
+                        "(docs/evaluation.md)")
+    p.add_argument("--scene", help="scene (id_scan) to pick from a list of entries "
+                                   "(default: the prediction's 'scene')")
+    p.add_argument("--cad-appearances", type=Path,
+                   help="scannet_cad_appearances.json (protocol scan2cad; default: counted "
+                        "from the ground truth)")
     p.add_argument("--json", type=Path, help="also write the result as JSON here")
     p.set_defaults(func=cmd_eval)
 
@@ -309,33 +322,39 @@ def _print_summary(objects: list[dict], output: Path, seconds: float) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    """Scan2CAD accuracy of one scene or of two folders of scenes."""
-    from .eval import evaluate, evaluate_dirs
-    from .io import load_scene, write_json_atomic
+    """Scan2CAD accuracy of one scene or of many, under one of the three protocols."""
+    from .eval.protocols import evaluate_protocol
+    from .io import write_json_atomic
+    from .io.gt_files import load_cad_appearances, pair_dirs, pair_files, pair_list
 
-    if args.gt_dir or args.pred_dir:
+    if args.pred_dir and args.gt and not args.gt_dir:
+        found = pair_list(args.gt, args.pred_dir)
+    elif args.gt_dir or args.pred_dir:
         if not (args.gt_dir and args.pred_dir):
-            raise _usage("--gt-dir and --pred-dir go together")
-        result = evaluate_dirs(args.gt_dir, args.pred_dir, load_scene)
+            raise _usage("--gt-dir and --pred-dir go together (or --gt LIST --pred-dir)")
+        found = pair_dirs(args.gt_dir, args.pred_dir)
     elif args.gt and args.pred:
-        result = evaluate(load_gt(args.gt), load_scene(args.pred))
+        found = pair_files(args.gt, args.pred, args.scene)
     else:
-        raise _usage("give --gt and --pred, or --gt-dir and --pred-dir")
-    print(result.format_table())
+        raise _usage("give --gt and --pred, --gt-dir and --pred-dir, or --gt LIST and "
+                     "--pred-dir")
+    apps = load_cad_appearances(args.cad_appearances) if args.cad_appearances else None
+    for warning in found.warnings:
+        print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
+    result = evaluate_protocol(found.pairs, args.protocol, apps)
+    print(result.format_table(args.protocol))
+    for note in result.notes:
+        print(f"note: {note}", file=sys.stderr)
     if args.json:
         write_json_atomic(args.json, result.to_json())
     return 0
 
 
 def load_gt(path: Path):
-    """A scene.json, or a Scan2CAD ``full_annotations.json`` entry (told apart by its keys)."""
-    from .io import load_scene, read_json
-    from .io.scan2cad import load_scan2cad_entry
+    """A scene.json, a Scan2CAD entry or a one-entry list (:func:`io.gt_files.load_gt`)."""
+    from .io.gt_files import load_gt as _load
 
-    doc = read_json(path)
-    if isinstance(doc, dict) and "aligned_models" in doc:
-        return load_scan2cad_entry(path)
-    return load_scene(path)
+    return _load(path)
 
 
 def _usage(message: str) -> Vid2CadError:
