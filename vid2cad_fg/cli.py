@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_detect(sub)
     _add_run(sub)
+    _add_export(sub)
     return parser
 
 
@@ -192,6 +193,69 @@ def _add_eval(sub) -> None:
                         "from the ground truth)")
     p.add_argument("--json", type=Path, help="also write the result as JSON here")
     p.set_defaults(func=cmd_eval)
+
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="alignments.json -> Scan2CAD benchmark / ROCA files")
+    p.add_argument("alignments", type=Path, nargs="+", help="alignments.json (one per scene)")
+    p.add_argument("--scan2cad-csv", type=Path, metavar="OUT",
+                   help="benchmark submission: OUT.csv for one scene, else a folder of "
+                        "<scene>.csv (centre convention of EvaluateBenchmark.py)")
+    p.add_argument("--roca-csv", type=Path, metavar="OUT.csv",
+                   help="ROCA's raw_results.csv, as its eval_csv reads it")
+    p.add_argument("--roca-json", type=Path, metavar="OUT.json",
+                   help="ROCA-style per-scene JSON {scene: [{id_cad, catid_cad, t, q, s, "
+                        "score}]}")
+    p.add_argument("--gt", type=Path, help="Scan2CAD entry or list of entries: the CADs' "
+                                           "bounding-box centres (for --scan2cad-csv)")
+    p.add_argument("--scene", help="scene name of a single alignments.json without 'scene'")
+    p.set_defaults(func=cmd_export)
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """Write the requested evaluator files; say what was left out."""
+    from .io.export import write_roca_csv, write_roca_json
+    from .io.gt_files import load_export_inputs
+
+    if not (args.scan2cad_csv or args.roca_csv or args.roca_json):
+        raise _usage("export: give at least one of --scan2cad-csv, --roca-csv, --roca-json")
+    if args.scene and len(args.alignments) > 1:
+        raise _usage("--scene names a single alignments.json")
+    scenes, centres, warnings = load_export_inputs(args.alignments, args.gt, args.scene)
+    reports = []
+    if args.scan2cad_csv:
+        reports += _export_scan2cad(args.scan2cad_csv, scenes, centres)
+    if args.roca_csv:
+        reports.append(write_roca_csv(args.roca_csv, scenes))
+    if args.roca_json:
+        reports.append(write_roca_json(args.roca_json, scenes))
+    for warning in warnings + [w for r in reports for w in r.left_out[:10]]:
+        print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
+    for rep in reports:
+        print(f"wrote {rep.written} objects to {', '.join(str(p) for p in rep.paths)}")
+    return 0
+
+
+def _export_scan2cad(out: Path, scenes: dict, centres: dict) -> list:
+    from .io.export import write_scan2cad_csv
+
+    if out.suffix == ".csv":
+        if len(scenes) != 1:
+            raise _usage("--scan2cad-csv OUT.csv takes one scene; give a folder for several")
+        (name,) = scenes
+        if out.stem != name:
+            print(f"vid2cad-fg: warning: the benchmark script reads the scan id from the file "
+                  f"name; {out.name} is not {name}.csv", file=sys.stderr)
+        paths = {name: out}
+    else:
+        paths = {name: out / f"{name}.csv" for name in scenes}
+    reports = [write_scan2cad_csv(paths[n], s, centres) for n, s in scenes.items()]
+    missing = sum(r.no_centre for r in reports)
+    if missing:
+        print(f"vid2cad-fg: warning: {missing} object(s) have no CAD centre (no 'center' key, "
+              f"not in --gt): written at the CAD origin, which the benchmark script does not "
+              f"compare", file=sys.stderr)
+    return reports
 
 
 def _add_synth(sub) -> None:

@@ -169,6 +169,34 @@ def pair_list(gt_list: Path, pred_dir: Path) -> Pairs:
     return out
 
 
+def load_export_inputs(paths: list[Path], gt: Path | None = None, scene: str | None = None
+                       ) -> tuple[dict[str, Scene], dict, list[str]]:
+    """(``{scene: alignments}``, CAD centres from ``gt``, warnings) for ``vid2cad-fg export``.
+
+    A scene is named by ``scene``, else its ``scene`` key, else its file stem; ``gt`` (a
+    Scan2CAD entry or list of entries) gives ``{(catid, id_cad): centre}``.
+
+    Raises:
+        InputError: a bad file, or two inputs naming the same scene.
+    """
+    from ..eval.official import gt_centres
+
+    scenes: dict[str, Scene] = {}
+    for path in paths:
+        s = load_scene(path)
+        name = scene or s.scene or Path(path).stem
+        if name in scenes:
+            raise InputError(path, "scene", "a scene name not used by another input", name)
+        scenes[name] = s
+    if gt is None:
+        return scenes, {}, []
+    doc = read_json(gt)
+    entries = [_entry(doc, Path(gt))] if _is_entry(doc) else list(load_entries(gt, doc).values())
+    warnings = [f"{gt} has no entry for scene {n!r}" for n in scenes
+                if n not in {e.scene for e in entries}]
+    return scenes, gt_centres(entries), warnings
+
+
 def _orphans(paths: list[Path], where: Path) -> list[str]:
     if not paths:
         return []
@@ -177,5 +205,6 @@ def _orphans(paths: list[Path], where: Path) -> list[str]:
     return [text + names]
 
 
-__all__ = ["Pairs", "load_cad_appearances", "load_entries", "load_gt", "pair_dirs",
+__all__ = ["Pairs", "load_cad_appearances", "load_entries", "load_export_inputs", "load_gt",
+           "pair_dirs",
            "pair_files", "pair_list"]

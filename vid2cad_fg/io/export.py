@@ -1,0 +1,108 @@
+"""alignments.json -> the files the field's evaluators read (docs/evaluation.md, "Files out").
+
+- Scan2CAD benchmark submission: one ``<id_scan>.csv`` per scan, no header, rows
+  ``catid, id_cad, tx, ty, tz, qw, qx, qy, qz, sx, sy, sz`` in descending score, the
+  translation where the CAD point ``-center`` lands (``EvaluateBenchmark.py`` reads the file
+  order and compares translations in that convention).
+- ROCA: ``raw_results.csv`` as its ``eval_csv`` reads it (``id_scan, objectCategory,
+  alignedModelId, tx..sz, object_score``; CAD origin, synset as an integer), and a per-scene
+  JSON ``{scene: [{id_cad, catid_cad, t, q, s, score}]}`` in the layout of the evaluation
+  info file ROCA writes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..eval.official import cad_key, submission_rows
+from ..eval.roca import roca_synset
+from .json_io import write_json_atomic, write_text_atomic
+from .types import Scene
+
+ROCA_CSV_HEADER = ("id_scan", "objectCategory", "alignedModelId", "tx", "ty", "tz", "qw", "qx",
+                   "qy", "qz", "sx", "sy", "sz", "object_score")
+
+
+@dataclass
+class ExportReport:
+    """What was written and what was left out, for the caller to tell the user."""
+
+    paths: list[Path] = field(default_factory=list)
+    written: int = 0
+    left_out: list[str] = field(default_factory=list)
+    no_centre: int = 0
+
+
+def scan2cad_csv_text(scene: Scene, centres: dict | None = None) -> tuple[str, ExportReport]:
+    """The submission CSV of one scan and a report (objects without ``cad_id`` left out).
+
+    ``centres`` maps ``(catid, id_cad)`` to the CAD's bounding-box centre (3,), used where an
+    object has no ``center`` key; CADs with neither are written at their origin (counted in
+    ``no_centre``).
+    """
+    rows, skipped = submission_rows(scene, centres)
+    rep = ExportReport(written=len(rows),
+                       left_out=[f"objects[{j}]: no cad_id" for j in skipped])
+    rep.no_centre = sum(1 for r in rows if "center" not in scene.objects[r.index].extra
+                        and (r.catid, r.id_cad) not in (centres or {}))
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(r.cells() for r in rows)
+    return buf.getvalue(), rep
+
+
+def write_scan2cad_csv(path: str | Path, scene: Scene,
+                       centres: dict | None = None) -> ExportReport:
+    """Write :func:`scan2cad_csv_text` to ``path`` atomically."""
+    text, rep = scan2cad_csv_text(scene, centres)
+    rep.paths.append(write_text_atomic(path, text))
+    return rep
+
+
+def _roca_objects(scene: Scene, rep: ExportReport) -> list[dict]:
+    """Objects ROCA can read: a taxonomy class and a ShapeNet ``synset/id`` CAD; by score."""
+    out = []
+    order = sorted(range(len(scene.objects)), key=lambda j: -(scene.objects[j].score or 0.0))
+    for j in order:
+        obj = scene.objects[j]
+        key, syn = cad_key(obj), roca_synset(obj)
+        if key is None or not key[0].isdigit() or syn is None:
+            rep.left_out.append(f"objects[{j}]: needs a ShapeNet cad_id of one of ROCA's 9 "
+                                f"classes (got class {obj.cls!r}, cad_id {obj.cad_id!r})")
+            continue
+        out.append({"id_cad": key[1], "catid_cad": int(syn),
+                    "t": np.asarray(obj.t, float).tolist(), "q": np.asarray(obj.q, float).tolist(),
+                    "s": np.asarray(obj.s, float).tolist(),
+                    "score": 1.0 if obj.score is None else float(obj.score)})
+    rep.written += len(out)
+    return out
+
+
+def write_roca_json(path: str | Path, scenes: dict[str, Scene]) -> ExportReport:
+    """``{scene: [{id_cad, catid_cad, t, q, s, score}]}`` (world frame, CAD origin)."""
+    rep = ExportReport()
+    doc = {name: _roca_objects(scene, rep) for name, scene in scenes.items()}
+    rep.paths.append(write_json_atomic(path, doc))
+    return rep
+
+
+def write_roca_csv(path: str | Path, scenes: dict[str, Scene]) -> ExportReport:
+    """ROCA's ``raw_results.csv`` (header :data:`ROCA_CSV_HEADER`), scenes in name order."""
+    rep = ExportReport()
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(ROCA_CSV_HEADER)
+    for name in sorted(scenes):
+        for o in _roca_objects(scenes[name], rep):
+            writer.writerow([name, o["catid_cad"], o["id_cad"],
+                             *(repr(v) for v in (*o["t"], *o["q"], *o["s"], o["score"]))])
+    rep.paths.append(write_text_atomic(path, buf.getvalue()))
+    return rep
+
+
+__all__ = ["ROCA_CSV_HEADER", "ExportReport", "scan2cad_csv_text", "write_roca_csv",
+           "write_roca_json", "write_scan2cad_csv"]
