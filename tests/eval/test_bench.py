@@ -33,6 +33,11 @@ def test_rows_and_metrics(report):
     # the b1 oracle (ground-truth depth and scale) places every clean detection exactly
     assert rows["b1"]["global_average"] == pytest.approx(1.0)
     assert rows["b1"]["curves"]["translation"]["class_average"][1] == pytest.approx(1.0)
+    # the same videos under the official scripts' rules (right CADs retrieved on clean input)
+    assert rows["a4"]["protocols"]["scan2cad"]["global_average"] == pytest.approx(1.0)
+    assert rows["a4"]["protocols"]["vid2cad"] == {
+        "category": 100.0, "benchmark": 100.0, "instance (all)": 100.0,
+        "instance (benchmark)": 100.0}
 
 
 def test_b1_oracle_is_exact_in_depth_and_scale_under_noise(tmp_path):
@@ -62,6 +67,8 @@ def test_b1_oracle_is_exact_in_depth_and_scale_under_noise(tmp_path):
 def test_report_and_files(report, tmp_path):
     text = format_report(report)
     assert "### profile `clean`" in text and "| F |" in text and "class avg." in text
+    assert "| id | vid2cad-fg class / global | scan2cad class / global |" in text
+    assert "| a4 | 100.0 / 100.0 | 100.0 / 100.0 | 100.0 / 100.0 / 100.0 |" in text
     b1, b5, gd = (100 * report["profiles"]["clean"][r]["class_average"]
                   for r in ("b1", "b5", "paper-gd"))
     assert (f"- b1 / b5 / paper-gd against the paper's real videos (how realistic the profile "

@@ -193,8 +193,21 @@ def summarise(runs: list[VideoRun], rows: tuple[Row, ...]) -> dict:
             "odam": aggregate_odam([r.odam for r in mine]),
             "curves": accuracy_curves([(r.gt, r.pred) for r in mine]),
             "video_counts": video_counts(per_video),
+            "protocols": protocol_summary(mine),
         }
     return out
+
+
+def protocol_summary(runs: list[VideoRun]) -> dict:
+    """The same videos under the official scripts' rules (docs/evaluation.md): Scan2CAD's
+    class / global averages and ROCA's Vid2CAD numbers (percent, rounded as ROCA does)."""
+    from .protocols import evaluate_protocol
+
+    pairs = [(f"video{k}", r.gt, r.pred) for k, r in enumerate(runs)]
+    s2c = evaluate_protocol(pairs, "scan2cad")
+    return {"scan2cad": {"class_average": s2c.class_average(),
+                         "global_average": s2c.global_average()},
+            "vid2cad": evaluate_protocol(pairs, "vid2cad").metrics}
 
 
 TABLE_CLASSES = ("bathtub", "bookshelf", "cabinet", "chair", "display", "sofa", "table",
@@ -215,7 +228,24 @@ def format_profile(name: str, summary: dict) -> str:
                   f"{r['seconds']:.2f}"]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", *[f"- {line}" for line in target_checks(summary)], ""]
+    lines += protocol_table(summary)
     return "\n".join(lines)
+
+
+def protocol_table(summary: dict) -> list[str]:
+    """Markdown lines: each row's accuracy under the three protocols (docs/evaluation.md)."""
+    rows = [(rid, r["protocols"]) for rid, r in summary.items() if r.get("protocols")]
+    if not rows:
+        return []
+    lines = [("| id | vid2cad-fg class / global | scan2cad class / global | "
+             "vid2cad (ROCA) category / benchmark / instance |"), "|---|---|---|---|"]
+    for rid, p in rows:
+        r, s, v = summary[rid], p["scan2cad"], p["vid2cad"]
+        roca = " / ".join("-" if x is None or math.isnan(x) else f"{x:.1f}" for x in (
+            v["category"], v["benchmark"], v["instance (all)"]))
+        lines.append(f"| {rid} | {_pct(r['class_average'])} / {_pct(r['global_average'])} | "
+                     f"{_pct(s['class_average'])} / {_pct(s['global_average'])} | {roca} |")
+    return [*lines, ""]
 
 
 def _pct(x: float | None) -> str:
