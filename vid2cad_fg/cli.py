@@ -30,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_detect(sub)
     _add_run(sub)
     _add_export(sub)
+    _add_import(sub)
     return parser
 
 
@@ -256,6 +257,47 @@ def _export_scan2cad(out: Path, scenes: dict, centres: dict) -> list:
               f"not in --gt): written at the CAD origin, which the benchmark script does not "
               f"compare", file=sys.stderr)
     return reports
+
+
+def _add_import(sub) -> None:
+    p = sub.add_parser("import", help="other networks' outputs -> detections.json")
+    kinds = p.add_subparsers(dest="kind", required=True)
+    c = kinds.add_parser("camera-frame", help="per-image camera-frame CAD predictions (ROCA, "
+                                              "SPARC; docs/own_network.md)")
+    c.add_argument("predictions", type=Path, help="JSON or CSV (docs/own_network.md)")
+    c.add_argument("--poses", type=Path, help="folder of <image>.txt camera-to-world 4x4 "
+                                              "(ScanNet pose/), TUM trajectory or COLMAP model "
+                                              "(default: the file's camera_to_world)")
+    c.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy' (default: the "
+                                        "file's K)")
+    c.add_argument("--size", help="image size 'WIDTH,HEIGHT' (default: the file's)")
+    c.add_argument("--scene", help="scene name to write")
+    c.add_argument("-o", "--output", type=Path, default=Path("detections.json"),
+                   help="detections.json to write (default: ./detections.json)")
+    c.set_defaults(func=cmd_import)
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    """Camera-frame predictions + cameras -> a validated detections.json."""
+    from .io import parse_detections, write_json_atomic
+    from .io.camera_frame import attach_cameras, load_camera_frame, to_detections
+
+    size = None
+    if args.size:
+        try:
+            size = tuple(int(v) for v in args.size.split(","))
+        except ValueError:
+            size = ()
+        if len(size) != 2 or min(size) < 1:
+            raise _usage(f"--size must be 'WIDTH,HEIGHT' in pixels, got {args.size!r}")
+    preds = load_camera_frame(args.predictions)
+    attach_cameras(preds, args.poses, args.intrinsics, size)
+    doc = to_detections(preds, args.scene)
+    parse_detections(doc, file=str(args.predictions))
+    write_json_atomic(args.output, doc)
+    n = sum(len(f["detections"]) for f in doc["frames"])
+    print(f"wrote {n} detections in {len(doc['frames'])} frames to {args.output}")
+    return 0
 
 
 def _add_synth(sub) -> None:
