@@ -196,3 +196,17 @@ def test_bad_csv_is_one_line(tmp_path):
     out = run("import", "camera-frame", "p.csv", "--intrinsics", "1,1,1,1", cwd=tmp_path)
     assert out.returncode == 2 and "line 2.tz" in out.stderr
     assert not (tmp_path / "detections.json").exists()
+
+
+def test_schema_agrees():
+    jsonschema = pytest.importorskip("jsonschema")
+    import vid2cad_fg.schemas
+
+    path = Path(vid2cad_fg.schemas.__file__).parent / "camera_frame.schema.json"
+    v = jsonschema.Draft202012Validator(json.loads(path.read_text()))
+    v.validate(predictions_doc())
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "own_network.md").read_text()
+    v.validate(json.loads(doc.split("```json\n", 1)[1].split("```", 1)[0]))
+    bad = predictions_doc()
+    bad["frames"][0]["predictions"][0]["s"] = [1, 0, 1]
+    assert not v.is_valid(bad)

@@ -101,6 +101,9 @@ def _read_json(path: Path) -> CameraFrameFile:
     doc = ck.obj(read_json(path), "$", f"a {FORMAT} JSON object")
     if doc.get("format", MISSING) != FORMAT:
         ck.fail("format", f"'{FORMAT}'", doc.get("format", MISSING))
+    version = doc.get("version", MISSING)
+    if isinstance(version, bool) or version != 1:
+        ck.fail("version", "version 1", version)
     boxes = doc.get("boxes", "modal")
     if boxes not in ("modal", "amodal"):
         ck.fail("boxes", "'modal' or 'amodal'", boxes)
