@@ -433,6 +433,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .io import write_json_atomic
     from .io.gt_files import load_cad_appearances, pair_dirs, pair_files, pair_list
 
+    if args.scene and args.pred_dir:
+        raise _usage("--scene picks one entry for --pred; with --pred-dir each file's name does")
     if args.pred_dir and args.gt and not args.gt_dir:
         found = pair_list(args.gt, args.pred_dir)
     elif args.gt_dir or args.pred_dir:
@@ -445,6 +447,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         raise _usage("give --gt and --pred, --gt-dir and --pred-dir, or --gt LIST and "
                      "--pred-dir")
     apps = load_cad_appearances(args.cad_appearances) if args.cad_appearances else None
+    if apps is not None and args.protocol != "scan2cad":
+        found.warnings.append("--cad-appearances is used by --protocol scan2cad only")
     for warning in found.warnings:
         print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
     result = evaluate_protocol(found.pairs, args.protocol, apps)

@@ -114,3 +114,18 @@ def test_roca_protocol_reproduces_every_decision(roca):
         n_pred += len(items)
         n_match += len(covered)
     assert (n_pred, n_match) == (2711, 778)
+
+
+def test_script_rotation_error_agrees_on_real_pairs(roca):
+    """The scripts' 2 acos|dot| over sampled symmetries equals the exact error on the 778 real
+    pairs for none / rot2 / rot4 (to 1e-3 degrees: the scripts do not normalise ROCA's float32
+    quaternions), and is within the 5-degree sampling gap for inf."""
+    from vid2cad_fg.eval.official import script_rotation_diff
+
+    for scene, _, pred, gt in _pairs(roca):
+        exact = object_errors(pred, gt)[1]
+        script = script_rotation_diff(pred.q, gt.q, gt.symmetry)
+        if gt.symmetry == "inf":
+            assert exact - 1e-3 <= script <= exact + 5.0 + 1e-3, scene
+        else:
+            assert script == pytest.approx(exact, abs=1e-3), (scene, gt.symmetry)
