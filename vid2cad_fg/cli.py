@@ -253,9 +253,9 @@ def _export_scan2cad(out: Path, scenes: dict, centres: dict) -> list:
     reports = [write_scan2cad_csv(paths[n], s, centres) for n, s in scenes.items()]
     missing = sum(r.no_centre for r in reports)
     if missing:
-        print(f"vid2cad-fg: warning: {missing} object(s) have no CAD centre (no 'center' key, "
-              f"not in --gt): written at the CAD origin, which the benchmark script does not "
-              f"compare", file=sys.stderr)
+        print(f"vid2cad-fg: warning: {missing} object(s) have no CAD centre (no 'center' or "
+              f"'box_centre' key, not in --gt): written at the CAD origin, which the benchmark "
+              f"script does not compare", file=sys.stderr)
     return reports
 
 

@@ -120,3 +120,14 @@ def test_export_bad_input(tmp_path):
     out = run("export", "al.json", "--roca-json", "r.json", cwd=tmp_path)
     assert out.returncode == 2 and "objects[0]" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.json").exists()
+
+
+def test_centre_from_the_solvers_box_centre():
+    o = obj(f"{CHAIR}/a", (1, 2, 3), 90)
+    c = np.array([0.05, -0.2, 0.1])
+    o.extra["box_centre"] = (o.t + rot_y(math.radians(90)) @ (o.s * c)).tolist()
+    text, rep = scan2cad_csv_text(Scene([o]))
+    assert rep.no_centre == 0
+    assert np.allclose(np.array(text.split(",")[2:5], float), 2 * o.t - o.extra["box_centre"])
+    with_gt, _ = scan2cad_csv_text(Scene([o]), {(CHAIR, "a"): np.zeros(3)})   # --gt wins
+    assert np.allclose(np.array(with_gt.split(",")[2:5], float), o.t)

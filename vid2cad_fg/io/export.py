@@ -21,6 +21,7 @@ import numpy as np
 
 from ..eval.official import cad_key, submission_rows
 from ..eval.roca import roca_synset
+from ..geometry import quat_to_matrix
 from .json_io import write_json_atomic, write_text_atomic
 from .types import Scene
 
@@ -42,9 +43,11 @@ def scan2cad_csv_text(scene: Scene, centres: dict | None = None) -> tuple[str, E
     """The submission CSV of one scan and a report (objects without ``cad_id`` left out).
 
     ``centres`` maps ``(catid, id_cad)`` to the CAD's bounding-box centre (3,), used where an
-    object has no ``center`` key; CADs with neither are written at their origin (counted in
-    ``no_centre``).
+    object has no ``center`` key; then the centre follows from the solver's ``box_centre``
+    (:func:`centres_from_box_centres`); CADs with none of these are written at their origin
+    (counted in ``no_centre``).
     """
+    centres = {**centres_from_box_centres(scene), **(centres or {})}
     rows, skipped = submission_rows(scene, centres)
     rep = ExportReport(written=len(rows),
                        left_out=[f"objects[{j}]: no cad_id" for j in skipped])
@@ -53,6 +56,23 @@ def scan2cad_csv_text(scene: Scene, centres: dict | None = None) -> tuple[str, E
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerows(r.cells() for r in rows)
     return buf.getvalue(), rep
+
+
+def centres_from_box_centres(scene: Scene) -> dict[tuple[str, str], np.ndarray]:
+    """``{(catid, id_cad): (3,) centre}`` in the CAD frame from alignments' ``box_centre``.
+
+    ``vid2cad-fg solve`` writes ``box_centre`` = ``t + R diag(s) c``, the world position of the
+    CAD's box centre ``c``, so ``c = diag(s)^-1 R^T (box_centre - t)``.
+    """
+    out = {}
+    for obj in scene.objects:
+        key, bc = cad_key(obj), obj.extra.get("box_centre")
+        if key is None or not isinstance(bc, list) or len(bc) != 3:
+            continue
+        R = quat_to_matrix(obj.q)
+        out[key] = (R.T @ (np.asarray(bc, float) - np.asarray(obj.t, float))) / np.asarray(
+            obj.s, float)
+    return out
 
 
 def write_scan2cad_csv(path: str | Path, scene: Scene,
@@ -104,5 +124,6 @@ def write_roca_csv(path: str | Path, scenes: dict[str, Scene]) -> ExportReport:
     return rep
 
 
-__all__ = ["ROCA_CSV_HEADER", "ExportReport", "scan2cad_csv_text", "write_roca_csv",
+__all__ = ["ROCA_CSV_HEADER", "ExportReport", "centres_from_box_centres", "scan2cad_csv_text",
+           "write_roca_csv",
            "write_roca_json", "write_scan2cad_csv"]
