@@ -189,6 +189,9 @@ def _add_eval(sub) -> None:
                         "(docs/evaluation.md)")
     p.add_argument("--scene", help="scene (id_scan) to pick from a list of entries "
                                    "(default: the prediction's 'scene')")
+    p.add_argument("--scenes", type=Path,
+                   help="with --gt LIST --pred-dir: text file of scene ids that count even "
+                        "without a prediction (e.g. ROCA's scannetv2_val.txt)")
     p.add_argument("--cad-appearances", type=Path,
                    help="scannet_cad_appearances.json (protocol scan2cad; default: counted "
                         "from the ground truth)")
@@ -433,10 +436,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .io import write_json_atomic
     from .io.gt_files import load_cad_appearances, pair_dirs, pair_files, pair_list
 
+    if args.scenes and not (args.gt and args.pred_dir and not args.gt_dir):
+        raise _usage("--scenes goes with --gt LIST --pred-dir")
     if args.scene and args.pred_dir:
         raise _usage("--scene picks one entry for --pred; with --pred-dir each file's name does")
     if args.pred_dir and args.gt and not args.gt_dir:
-        found = pair_list(args.gt, args.pred_dir)
+        found = pair_list(args.gt, args.pred_dir, args.scenes)
     elif args.gt_dir or args.pred_dir:
         if not (args.gt_dir and args.pred_dir):
             raise _usage("--gt-dir and --pred-dir go together (or --gt LIST --pred-dir)")

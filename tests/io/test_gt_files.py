@@ -102,3 +102,16 @@ def test_export_inputs(tmp_path):
     assert warnings == [f"{tmp_path / 'g.json'} has no entry for scene 'b'"]
     with pytest.raises(InputError, match="scene"):
         load_export_inputs([a, a])
+
+
+def test_pair_list_with_a_scene_list(tmp_path):
+    full = write(tmp_path / "full.json", [entry("a"), entry("b"), entry("c")])
+    (tmp_path / "pr").mkdir()
+    alignments(tmp_path / "pr" / "b.json", None)
+    (tmp_path / "val.txt").write_text("# val\na\nb\nmissing\n")
+    out = pair_list(full, tmp_path / "pr", tmp_path / "val.txt")
+    assert [(n, p is not None) for n, _, p in out.pairs] == [("b", True), ("a", False)]
+    assert "missing" in out.warnings[0]
+    (tmp_path / "empty.txt").write_text("\n")
+    with pytest.raises(InputError, match="at least one scene id"):
+        pair_list(full, tmp_path / "pr", tmp_path / "empty.txt")

@@ -149,11 +149,13 @@ def pair_dirs(gt_dir: Path, pred_dir: Path) -> Pairs:
     return out
 
 
-def pair_list(gt_list: Path, pred_dir: Path) -> Pairs:
+def pair_list(gt_list: Path, pred_dir: Path, scenes: Path | None = None) -> Pairs:
     """Predictions ``pred_dir/<scene>.json`` against the entries of a list of Scan2CAD entries.
 
-    Only scenes with a prediction are paired (a list such as ``full_annotations.json`` holds
-    every scan); a prediction whose scene has no entry is warned about.
+    Scenes with a prediction are paired (a list such as ``full_annotations.json`` holds every
+    scan), and so are the scenes named in ``scenes`` (a text file, one id per line, e.g.
+    ROCA's ``scannetv2_val.txt``), with None where they have no prediction. A prediction whose
+    scene has no entry is warned about; so are listed scenes without one.
     """
     entries = load_entries(gt_list)
     out = Pairs()
@@ -166,7 +168,30 @@ def pair_list(gt_list: Path, pred_dir: Path) -> Pairs:
             continue
         out.pairs.append((name, entries[name], p))
     out.warnings += _orphans(orphans, gt_list)
+    if scenes is not None:
+        _add_listed(out, entries, read_scene_list(scenes), gt_list)
     return out
+
+
+def read_scene_list(path: Path) -> list[str]:
+    """Scene ids of a text file, one per line (blank lines and ``#`` comments skipped)."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(path, "$", "a readable text file of scene ids", str(exc)) from None
+    names = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+    if not names:
+        raise InputError(path, "$", "at least one scene id, one per line")
+    return names
+
+
+def _add_listed(out: Pairs, entries: dict, names: list[str], gt_list: Path) -> None:
+    have = {n for n, _, _ in out.pairs}
+    missing = [n for n in names if n not in entries]
+    out.pairs += [(n, entries[n], None) for n in names if n in entries and n not in have]
+    if missing:
+        out.warnings.append(f"{len(missing)} listed scene(s) have no entry in {gt_list}: "
+                            f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}")
 
 
 def load_export_inputs(paths: list[Path], gt: Path | None = None, scene: str | None = None
@@ -206,5 +231,4 @@ def _orphans(paths: list[Path], where: Path) -> list[str]:
 
 
 __all__ = ["Pairs", "load_cad_appearances", "load_entries", "load_export_inputs", "load_gt",
-           "pair_dirs",
-           "pair_files", "pair_list"]
+           "pair_dirs", "pair_files", "pair_list", "read_scene_list"]
