@@ -189,3 +189,12 @@ def test_bad_entry_list(tmp_path, doc, path):
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and "full.json" in lines[0] and f" {path}: expected" in lines[0]
     assert not (tmp_path / "e.json").exists()
+
+
+def test_usage_errors(tmp_path):
+    out = run("eval", "--gt", "a.json", "--pred", "b.json", "--scenes", "val.txt", cwd=tmp_path)
+    assert out.returncode == 2 and "--scenes goes with --gt LIST --pred-dir" in out.stderr
+    out = run("eval", "--gt", "a.json", "--pred-dir", "p", "--scene", "x", cwd=tmp_path)
+    assert out.returncode == 2 and "--scene" in out.stderr
+    out = run("eval", "--gt", "a.json", "--pred", "b.json", "--protocol", "roca", cwd=tmp_path)
+    assert out.returncode == 2 and "invalid choice" in out.stderr
