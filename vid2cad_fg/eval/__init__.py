@@ -1,5 +1,6 @@
-"""Evaluation of CAD alignments (Scan2CAD accuracy)."""
+"""Evaluation of CAD alignments (Scan2CAD accuracy) under three protocols (docs/evaluation.md)."""
 
+from .protocols import PROTOCOLS, evaluate_protocol
 from .scan2cad import (
     BENCHMARK_CLASSES,
     SYNSET_TO_CLASS,
@@ -16,6 +17,7 @@ from .scan2cad import (
 
 __all__ = [
     "BENCHMARK_CLASSES",
+    "PROTOCOLS",
     "SYNSET_TO_CLASS",
     "EvalResult",
     "ObjectRecord",
@@ -23,6 +25,7 @@ __all__ = [
     "benchmark_class",
     "evaluate",
     "evaluate_dirs",
+    "evaluate_protocol",
     "greedy_match",
     "object_errors",
     "pair_errors",
