@@ -27,7 +27,7 @@ import numpy as np
 
 from ..geometry import normalize_symmetry, quat_to_matrix
 from ..io.types import ObjectPose, Scene
-from .scan2cad import SYNSET_TO_CLASS, EvalResult, ObjectRecord, benchmark_class
+from .scan2cad import SYNSET_TO_CLASS, EvalResult, ObjectRecord, benchmark_class, score_order
 
 CLASS_TO_SYNSET = {c: s for s, c in SYNSET_TO_CLASS.items()}
 SCRIPT_SYMMETRY_STEPS = {"rot2": 2, "rot4": 4, "inf": 36}
@@ -132,8 +132,7 @@ def submission_rows(pred: Scene, centres: dict | None = None) -> tuple[list[Subm
     ``cad_id`` cannot be submitted and are returned as left out.
     """
     rows, skipped = [], []
-    order = sorted(range(len(pred.objects)), key=lambda j: -(pred.objects[j].score or 0.0))
-    for j in order:
+    for j in score_order(pred):
         obj = pred.objects[j]
         key = cad_key(obj)
         if key is None:

@@ -33,7 +33,7 @@ import numpy as np
 from ..geometry import normalize_symmetry
 from ..io.types import ObjectPose, Scene
 from .official import cad_key, script_rotation_diff
-from .scan2cad import EvalResult, ObjectRecord
+from .scan2cad import EvalResult, ObjectRecord, score_order
 
 ROCA_TAXONOMY = {                      # roca/data/constants.py:34-44, names as ours
     "02747177": "trashbin", "02808440": "bathtub", "02818832": "bed", "02871439": "bookshelf",
@@ -90,8 +90,7 @@ def pred_items(pred: Scene, labels: list[_Item]) -> tuple[list[_Item], list[int]
     Each takes the symmetry of the first label with its CAD (None when there is none).
     """
     items, outside = [], []
-    order = sorted(range(len(pred.objects)), key=lambda j: -(pred.objects[j].score or 0.0))
-    for j in order:
+    for j in score_order(pred):
         obj = pred.objects[j]
         syn = roca_synset(obj)
         if syn is None:

@@ -214,7 +214,7 @@ def pair_errors(gt: Scene, pred: Scene) -> dict[tuple[int, int], tuple[float, fl
 
 def greedy_match(pred: Scene, err: dict, thr: tuple[float, float, float]) -> dict[int, int]:
     """``{gt index: pred index}``: greedy one-to-one matching in descending prediction score."""
-    order = sorted(range(len(pred.objects)), key=lambda j: -(pred.objects[j].score or 0.0))
+    order = score_order(pred)
     by_pred: dict[int, list[int]] = {}
     for i, j in err:
         by_pred.setdefault(j, []).append(i)
@@ -224,6 +224,11 @@ def greedy_match(pred: Scene, err: dict, thr: tuple[float, float, float]) -> dic
         if fits:
             match[min(fits, key=lambda i: err[i, j][0])] = j
     return match
+
+
+def score_order(scene: Scene) -> list[int]:
+    """Object indices in descending score (None = 0), ties in file order."""
+    return sorted(range(len(scene.objects)), key=lambda j: -(scene.objects[j].score or 0.0))
 
 
 def _record(i: int, cls: str, j: int | None, err: dict, scene: str | None) -> ObjectRecord:

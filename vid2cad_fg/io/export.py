@@ -21,6 +21,7 @@ import numpy as np
 
 from ..eval.official import cad_key, submission_rows
 from ..eval.roca import roca_synset
+from ..eval.scan2cad import score_order
 from ..geometry import quat_to_matrix
 from .json_io import write_json_atomic, write_text_atomic
 from .types import Scene
@@ -86,8 +87,7 @@ def write_scan2cad_csv(path: str | Path, scene: Scene,
 def _roca_objects(scene: Scene, rep: ExportReport) -> list[dict]:
     """Objects ROCA can read: a taxonomy class and a ShapeNet ``synset/id`` CAD; by score."""
     out = []
-    order = sorted(range(len(scene.objects)), key=lambda j: -(scene.objects[j].score or 0.0))
-    for j in order:
+    for j in score_order(scene):
         obj = scene.objects[j]
         key, syn = cad_key(obj), roca_synset(obj)
         if key is None or not key[0].isdigit() or syn is None:
