@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_detect(sub)
     _add_run(sub)
+    _add_overlay(sub)
+    _add_export(sub)
     return parser
 
 
@@ -41,7 +43,7 @@ def _add_video_input(p) -> None:
     p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
     p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
     p.add_argument("--every", type=int, help="take every k-th frame instead")
-    p.add_argument("--cads", type=Path, help="JSON list of cad_models entries (FORMATS.md; "
+    p.add_argument("--cads", type=Path, help="JSON list of cad_models entries (docs/formats.md; "
                                              "paths relative to it) for CAD retrieval; "
                                              "default: INPUT/cad_models.json if present")
     p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
@@ -63,7 +65,107 @@ def _add_run(sub) -> None:
     p.add_argument("-o", "--output", type=Path, default=Path("vid2cad_out"),
                    help="output folder (default: ./vid2cad_out)")
     p.add_argument("--gt", type=Path, help="scene.json ground truth: also evaluate")
+    p.add_argument("--overlay", action="store_true",
+                   help="also draw the result over the frames: OUTDIR/overlay/*.png")
     p.set_defaults(func=cmd_run)
+
+
+def _add_overlay(sub) -> None:
+    p = sub.add_parser("overlay", help="draw aligned CADs over the frames of a posed video")
+    p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
+    p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
+    p.add_argument("-o", "--output", type=Path, default=Path("overlay"),
+                   help="folder for <frame index>.png (default: ./overlay)")
+    p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
+    p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
+    p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
+    p.add_argument("--every", type=int, help="take every k-th frame instead")
+    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (repeatable)")
+    p.add_argument("--cads", type=Path, help="cad_models.json of the CAD meshes (default: the "
+                                             "detections' cad_models, else INPUT/cad_models.json)")
+    p.add_argument("--detections", type=Path,
+                   help="detections.json the objects were solved from (default: the one "
+                        "beside the alignments, if any)")
+    p.add_argument("--boxes", action="store_true", help="also draw the detections' boxes")
+    p.add_argument("--gt", type=Path, help="scene.json: also draw the ground truth (white)")
+    p.add_argument("--style", choices=["silhouette", "wireframe"], default="silhouette",
+                   help="filled half-transparent silhouettes (default) or mesh edges")
+    p.add_argument("--video", action="store_true", help="also write DIR/overlay.mp4")
+    p.add_argument("--fps", type=float, default=5.0, help="frame rate of the MP4 (default 5)")
+    p.set_defaults(func=cmd_overlay)
+
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="write alignments.json as a 3D scene file")
+    p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
+    p.add_argument("--glb", type=Path, required=True,
+                   help="binary glTF scene to write: one node per object")
+    p.add_argument("--cads", type=Path, help="cad_models.json of the CAD meshes (default: the "
+                                             "detections' cad_models)")
+    p.add_argument("--detections", type=Path,
+                   help="detections.json: its CAD meshes and a camera frustum per frame "
+                        "(default: the one beside the alignments, if any, without frustums)")
+    p.add_argument("--gt", type=Path, help="scene.json: also export the ground truth (grey)")
+    p.set_defaults(func=cmd_export)
+
+
+def cmd_overlay(args: argparse.Namespace) -> int:
+    """Draw the aligned CADs over the selected frames; PNGs (and an MP4 with --video)."""
+    paths = _overlay(args, _video_config(args), args.alignments, args.detections,
+                     args.output, args.boxes, args.gt)
+    print(f"wrote {len(paths)} images to {args.output}"
+          + (f" and {args.output / 'overlay.mp4'}" if args.video else ""))
+    return 0
+
+
+def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path | None,
+             out_dir: Path, boxes: bool, gt_path: Path | None) -> list[Path]:
+    from .io import load_detections, load_scene
+    from .io.video import open_video
+    from .viz.meshes import resolve_library
+    from .viz.overlay import Style, video_frames, write_overlays, write_video
+
+    scene = load_scene(al_path)
+    if det_path is None and (al_path.parent / "detections.json").is_file():
+        det_path = al_path.parent / "detections.json"
+    dets = load_detections(det_path) if det_path is not None else None
+    gt = load_gt(gt_path).objects if gt_path else ()
+    library, where = resolve_library(getattr(args, "cads", None),
+                                     dets.cad_models if dets else None, args.input)
+    print(f"overlay: {where}", file=sys.stderr)
+    frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
+                        frames=cfg["input"]["frames"], every=cfg["input"]["every"])
+    by_frame = {f.index: f.detections for f in dets.frames} if dets and boxes else None
+    style = Style(getattr(args, "style", "silhouette"))
+    paths = write_overlays(video_frames(frames), scene.objects, library, out_dir, style,
+                           by_frame, gt)
+    if getattr(args, "video", False):
+        write_video(paths, out_dir / "overlay.mp4", args.fps)
+    return paths
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """alignments.json -> a GLB scene (one node per object, optional frustums and GT)."""
+    from .io import load_detections, load_scene
+    from .viz.glb import export_glb
+    from .viz.meshes import resolve_library
+
+    scene = load_scene(args.alignments)
+    det_path = args.detections
+    if det_path is None and (args.alignments.parent / "detections.json").is_file():
+        det_path = args.alignments.parent / "detections.json"
+    dets = load_detections(det_path) if det_path is not None else None
+    library, where = resolve_library(args.cads, dets.cad_models if dets else None, None)
+    print(f"export: {where}", file=sys.stderr)
+    gt = load_gt(args.gt).objects if args.gt else ()
+    cameras = [f.camera for f in dets.frames] if dets and args.detections else []
+    path = export_glb(args.glb, scene.objects, library, gt=gt, cameras=cameras)
+    print(f"wrote {len(scene.objects)} objects"
+          + (f", {len(gt)} ground-truth objects" if gt else "")
+          + (f", {len(cameras)} cameras" if cameras else "") + f" to {path}")
+    return 0
 
 
 def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
@@ -148,12 +250,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         ev = evaluate(gt, load_scene(al_path))
         print(ev.format_table())
         write_json_atomic(args.output / "eval.json", ev.to_json())
+    if args.overlay:
+        paths = _overlay(args, cfg, al_path, det_path, args.output / "overlay", False, args.gt)
+        print(f"wrote {len(paths)} overlay images to {args.output / 'overlay'}")
     return 0
 
 
 def _add_solve(sub) -> None:
     p = sub.add_parser("solve", help="solve every object of a detections.json")
-    p.add_argument("detections", type=Path, help="detections.json (FORMATS.md)")
+    p.add_argument("detections", type=Path, help="detections.json (docs/formats.md)")
     p.add_argument("-o", "--output", type=Path, default=Path("alignments.json"),
                    help="alignments.json to write (default: ./alignments.json)")
     p.add_argument("--association", choices=["auto", "given"],

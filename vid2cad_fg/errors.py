@@ -14,7 +14,7 @@ class Vid2CadError(Exception):
 
 
 class InputError(Vid2CadError):
-    """A user-supplied file or value breaks the contract of FORMATS.md.
+    """A user-supplied file or value breaks the contract of docs/formats.md.
 
     The message names the file, the JSON path of the bad value and what was expected,
     e.g. ``detections.json: frames[12].detections[3].box: expected x0 < x1, got [5, 0, 4, 9]``.

@@ -1,7 +1,7 @@
 """Small rotation and projection helpers shared by every stage.
 
 Quaternions are ``[w, x, y, z]``; rotations act on column vectors. Symmetries are rotations
-about the CAD's +y axis applied on the right (FORMATS.md).
+about the CAD's +y axis applied on the right (docs/formats.md).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Groups detections into objects (given association: by ``track_id``), picks each object's class
 and CAD by vote, solves every object's factor graph (in parallel across cores for large
-videos), and returns results in the alignments.json form of FORMATS.md.
+videos), and returns results in the alignments.json form of docs/formats.md.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ class SolveResult:
     problems: list[ObjectProblem] = field(default_factory=list, repr=False)
 
     def to_json(self) -> dict:
-        """The alignments.json document (FORMATS.md), with the resolved config embedded."""
+        """The alignments.json document (docs/formats.md), with the resolved config embedded."""
         return {"format": "vid2cad-alignments", "version": 1, "scene": self.scene,
                 "objects": self.objects, "config": self.config,
                 "solver": {"seconds": round(self.seconds, 6)}}
@@ -249,7 +249,7 @@ def _solve_one(args: tuple[Solver, ObjectProblem, dict]) -> ObjectResult:
 
 
 def object_json(i: int, p: ObjectProblem, r: ObjectResult, cfg: dict) -> dict:
-    """One alignments.json object (FORMATS.md keys plus solver diagnostics)."""
+    """One alignments.json object (docs/formats.md keys plus solver diagnostics)."""
     out = {
         "id": i, "class": p.cls, "cad_id": p.cad_id, "symmetry": p.symmetry,
         "score": float(p.scores.mean()),

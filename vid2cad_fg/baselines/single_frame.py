@@ -54,7 +54,7 @@ def single_frame_objects(detections: DetectionSet, cfg: dict, variant: str,
             ground-truth object; detections whose track id is not in it are skipped.
 
     Returns:
-        Object dicts (FORMATS.md keys plus ``n_frames``, ``frames``, ``cost``, ``iterations``,
+        Object dicts (docs/formats.md keys plus ``n_frames``, ``frames``, ``cost``, ``iterations``,
         ``status`` ``single-frame``, ``box_centre``, ``track_ids``; ``cost`` is a_sb times
         the L1 box residual at the chosen depth), in descending score with duplicate removal,
         else in frame order.

@@ -1,6 +1,6 @@
 """CAD meshes reduced to what the solver needs: a box and a few hull vertices.
 
-A model is kept in its canonical frame (the file's frame, FORMATS.md). Its *box* is the
+A model is kept in its canonical frame (the file's frame, docs/formats.md). Its *box* is the
 axis-aligned bounding box of all vertices; the vertex set used for box reprojection is a
 deterministic farthest-point subset of the convex hull that always contains the six
 axis-extreme vertices, so the subset's box equals the mesh's box.

@@ -1,6 +1,6 @@
 """Image -> model input: letterbox or stretch resize, normalisation, and the exact inverse.
 
-Pixel coordinates follow FORMATS.md: origin at the top-left *corner* of the top-left pixel,
+Pixel coordinates follow docs/formats.md: origin at the top-left *corner* of the top-left pixel,
 +x right, +y down. In these continuous coordinates ``cv2.resize`` from ``w`` to ``w'`` pixels
 is exactly ``x' = x * w' / w`` (its sampling grid is pixel centres, ``(x + 0.5) w / w' - 0.5``),
 so a resize + pad is the affine map ``x_in = sx * x + px``, ``y_in = sy * y + py`` and its

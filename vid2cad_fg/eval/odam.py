@@ -77,7 +77,7 @@ def odam_metrics(gt: Scene, pred: Scene, box_of: BoxOf | None = None,
     """Counts and precision / recall / F1 at each IoU threshold for one scene.
 
     ``box_of(obj) -> (lo, hi)`` gives an object's canonical box (default: the unit-diagonal
-    cube of FORMATS.md, for CAD-less objects).
+    cube of docs/formats.md, for CAD-less objects).
     """
     box_of = box_of or (lambda _o: UNIT_BOX)
     iou = _iou_matrix(gt, pred, box_of)

@@ -1,4 +1,4 @@
-"""Scan2CAD alignment accuracy (FORMATS.md, "Scan2CAD accuracy").
+"""Scan2CAD alignment accuracy (docs/formats.md, "Scan2CAD accuracy").
 
 A ground-truth object is found when an unused prediction of the same benchmark class is within
 0.20 m (CAD origins), 20 degrees (minimised over the GT's symmetry) and 20 % scale error

@@ -1,7 +1,7 @@
 """The scene's up direction and floor height from the solved objects, for the support prior
 (:mod:`.factors.floor`).
 
-Nothing in the input says which way is up (FORMATS.md: any world frame), so both come from
+Nothing in the input says which way is up (docs/formats.md: any world frame), so both come from
 the objects: every CAD's +y is its up axis, so the objects' up axes lifted to the world agree
 on the world's up direction; the floor is the (detection-weighted) median height of the
 lowest points of the objects of classes that stand on the floor.

@@ -1,4 +1,4 @@
-"""Reading and writing the interchange files of FORMATS.md (detections, scene, alignments)."""
+"""Reading and writing the interchange files of docs/formats.md (detections, scene, alignments)."""
 
 from .detections import load_detections, parse_detections
 from .json_io import read_json, write_json_atomic

@@ -1,6 +1,6 @@
-"""Parser and validator of ``detections.json`` (FORMATS.md, version 1).
+"""Parser and validator of ``detections.json`` (docs/formats.md, version 1).
 
-Every rule of FORMATS.md is checked; a bad value raises :class:`InputError` naming the file,
+Every rule of docs/formats.md is checked; a bad value raises :class:`InputError` naming the file,
 the JSON path (``frames[12].detections[3].box``) and what was expected. Unknown keys are
 ignored with one logged warning per key name. Optional keys given as ``null`` count as absent.
 """
@@ -40,7 +40,7 @@ def load_detections(path: str | Path) -> DetectionSet:
     """Read and validate the detections.json at ``path``; CAD paths resolve against its folder.
 
     Raises:
-        InputError: unreadable file, not JSON, or any rule of FORMATS.md broken.
+        InputError: unreadable file, not JSON, or any rule of docs/formats.md broken.
     """
     path = Path(path)
     ds = parse_detections(read_json(path), file=str(path), base_dir=path.parent)
@@ -58,7 +58,7 @@ def parse_detections(doc: dict, file: str = "<input>",
         base_dir: folder that ``cad_models[].path`` is relative to (default: the working dir).
 
     Raises:
-        InputError: any rule of FORMATS.md broken.
+        InputError: any rule of docs/formats.md broken.
     """
     ck = Checker(file, logger)
     doc = ck.obj(doc, "$", "a JSON object (a vid2cad-detections document)")
@@ -91,6 +91,16 @@ def _check_header(ck: Checker, doc: dict) -> None:
 
 
 # --- cad_models ------------------------------------------------------------------------------
+
+def load_cad_models(path: str | Path) -> list[CadModelRef]:
+    """Read a cad_models.json (a JSON list of ``cad_models`` entries, paths relative to it).
+
+    Raises:
+        InputError: unreadable file, not JSON, a bad entry or a missing mesh file.
+    """
+    path = Path(path)
+    return _cad_models(Checker(str(path), logger), read_json(path), path.parent)
+
 
 def _cad_models(ck: Checker, value: object, base: Path) -> list[CadModelRef]:
     """``cad_models``: optional list of unique-id model entries."""

@@ -23,7 +23,7 @@ from ..geometry import is_rotation, normalize_symmetry
 QUAT_NORM_TOL = 2e-2
 """A quaternion is accepted when its norm is within this of 1 (then renormalised).
 
-Not 1e-3: the examples of FORMATS.md itself write quaternions rounded to two decimals
+Not 1e-3: the examples of docs/formats.md itself write quaternions rounded to two decimals
 (``[0.98, 0, 0.17, 0]`` has norm 0.9946, ``[0.99, 0.01, 0.03, -0.01]`` 0.9906), and the
 contract requires every such file to be accepted. Two-decimal rounding moves the norm by at
 most 0.01; 0.02 still rejects vectors that are no rotation (zero, ``[1, 1, 0, 0]``, ...).

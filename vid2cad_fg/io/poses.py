@@ -6,7 +6,7 @@
   TX TY TZ CAMERA_ID NAME``, **world-to-camera**, each followed by a POINTS2D line).
 * Text matrices (ScanNet ``pose/*.txt``, ``intrinsic_color.txt``) and ``"fx,fy,cx,cy"`` strings.
 
-Every camera is in the OpenCV convention (FORMATS.md). Bad input raises :class:`InputError`
+Every camera is in the OpenCV convention (docs/formats.md). Bad input raises :class:`InputError`
 naming the file, the place in it (``line 12``) and what was expected.
 """
 

@@ -1,6 +1,6 @@
 """Reader and writer of ``scene.json`` (ground truth) and ``alignments.json`` (prediction).
 
-Both formats share one object schema (FORMATS.md): a prediction file is a valid ground-truth
+Both formats share one object schema (docs/formats.md): a prediction file is a valid ground-truth
 file, ``score`` is optional in either. Object keys other than the standard ones are kept in
 :attr:`ObjectPose.extra` and written back verbatim.
 """
@@ -30,7 +30,7 @@ def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene.json or alignments.json.
 
     Raises:
-        InputError: unreadable file, not JSON, or any rule of FORMATS.md broken.
+        InputError: unreadable file, not JSON, or any rule of docs/formats.md broken.
     """
     path = Path(path)
     scene = parse_scene(read_json(path), file=str(path))
@@ -42,7 +42,7 @@ def parse_scene(doc: dict, file: str = "<input>") -> Scene:
     """Validate an already-parsed scene / alignments document and convert it to a Scene.
 
     Raises:
-        InputError: any rule of FORMATS.md broken.
+        InputError: any rule of docs/formats.md broken.
     """
     ck = Checker(file, logger)
     doc = ck.obj(doc, "$", "a JSON object (a vid2cad-scene or vid2cad-alignments document)")

@@ -1,4 +1,4 @@
-"""In-memory form of the interchange files of FORMATS.md.
+"""In-memory form of the interchange files of docs/formats.md.
 
 Everything here is already validated: arrays are finite float64 of the documented shapes,
 rotations are proper 3x3 matrices, poses are rigid. Parsers live in ``detections.py`` and

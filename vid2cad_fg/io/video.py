@@ -1,7 +1,7 @@
 """Posed videos -> frames for the detector (the ``input:`` section of the config).
 
 :func:`open_video` reads one of three inputs and returns the selected frames, each with its
-intrinsics and camera-to-world pose (OpenCV camera, FORMATS.md):
+intrinsics and camera-to-world pose (OpenCV camera, docs/formats.md):
 
 * a **ScanNet scene folder** (found by its layout): ``color/<n>.jpg``, ``pose/<n>.txt``
   (4x4 camera-to-world) and ``intrinsic/intrinsic_color.txt`` (4x4, top-left 3x3 is K);
