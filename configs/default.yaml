@@ -278,3 +278,12 @@ detect:                      # the ONNX per-frame detector (vid2cad_fg/detect)
 input:                       # reading a video for `vid2cad-fg detect` / `run`
   frames: 40                 # N frames spread uniformly over the video (the paper's 40)
   every: 0                   # > 0: take every k-th frame instead of N uniform ones
+  strict_poses: false        # true: a ScanNet frame with a non-finite pose (-inf where tracking
+                             #   was lost) is an error; false: such frames are skipped, named
+                             #   in a warning
+  match: auto                # TUM poses: time (nearest within time_tol), order (pose k for
+                             #   image k), auto (time when the frame times overlap the
+                             #   trajectory's, else order when the counts agree)
+  time_offset: 0.0           # seconds added to the frame times before matching TUM times
+  time_tol: 0.02             # seconds between a frame and its TUM pose, at most (TUM
+                             #   associate.py's default)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 from pathlib import Path
@@ -16,6 +17,8 @@ from . import __version__
 from .errors import Vid2CadError
 
 EXIT_USAGE = 2
+CONFIG_HELP = ("YAML file over configs/default.yaml, or the name of a packaged one "
+               "(e.g. paper)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,7 +34,36 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_overlay(sub)
     _add_export(sub)
+    for p in sub.choices.values():
+        _add_verbosity(p)
     return parser
+
+
+def _add_verbosity(p: argparse.ArgumentParser) -> None:
+    """``-v`` (more: each dropped group, info messages) and ``-q`` (no summary, no warnings)."""
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("-v", "--verbose", action="store_true",
+                       help="say more: every dropped group of detections, info messages")
+    group.add_argument("-q", "--quiet", action="store_true",
+                       help="no progress bar, summary or warnings (errors only)")
+
+
+class _Formatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"vid2cad-fg: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def _setup_logging(args: argparse.Namespace) -> None:
+    """Library log records to stderr: warnings by default, info with -v, errors with -q."""
+    logger = logging.getLogger("vid2cad_fg")
+    for h in [h for h in logger.handlers if getattr(h, "_vid2cad_cli", False)]:
+        logger.removeHandler(h)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    handler._vid2cad_cli = True
+    logger.addHandler(handler)
+    quiet, verbose = getattr(args, "quiet", False), getattr(args, "verbose", False)
+    logger.setLevel(logging.ERROR if quiet else logging.INFO if verbose else logging.WARNING)
 
 
 def _add_video_input(p) -> None:
@@ -41,14 +73,27 @@ def _add_video_input(p) -> None:
     p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model "
                                               "(not needed for a ScanNet folder)")
     p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
-    p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
-    p.add_argument("--every", type=int, help="take every k-th frame instead")
+    _add_frame_options(p)
     p.add_argument("--cads", type=Path, help="JSON list of cad_models entries (docs/formats.md; "
                                              "paths relative to it) for CAD retrieval; "
                                              "default: INPUT/cad_models.json if present")
-    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key (repeatable)")
+
+
+def _add_frame_options(p) -> None:
+    p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
+    p.add_argument("--every", type=int, help="take every k-th frame instead")
+    p.add_argument("--strict-poses", dest="strict_poses", action="store_true",
+                   help="a ScanNet frame with a non-finite pose is an error (default: skipped "
+                        "with a warning)")
+    p.add_argument("--match", choices=["auto", "time", "order"],
+                   help="TUM poses by time, or in order (pose k for image k); auto (default): "
+                        "by time when the frame times overlap the trajectory's")
+    p.add_argument("--time-offset", dest="time_offset", type=float, metavar="SECONDS",
+                   help="add this to the frame times before matching TUM times (e.g. the "
+                        "first pose's Unix time)")
 
 
 def _add_detect(sub) -> None:
@@ -67,6 +112,7 @@ def _add_run(sub) -> None:
     p.add_argument("--gt", type=Path, help="scene.json ground truth: also evaluate")
     p.add_argument("--overlay", action="store_true",
                    help="also draw the result over the frames: OUTDIR/overlay/*.png")
+    _add_solver_flags(p)
     p.set_defaults(func=cmd_run)
 
 
@@ -78,9 +124,8 @@ def _add_overlay(sub) -> None:
                    help="folder for <frame index>.png (default: ./overlay)")
     p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
     p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
-    p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
-    p.add_argument("--every", type=int, help="take every k-th frame instead")
-    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    _add_frame_options(p)
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key (repeatable)")
     p.add_argument("--cads", type=Path, help="cad_models.json of the CAD meshes (default: the "
@@ -123,7 +168,7 @@ def cmd_overlay(args: argparse.Namespace) -> int:
 def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path | None,
              out_dir: Path, boxes: bool, gt_path: Path | None) -> list[Path]:
     from .io import load_detections, load_scene
-    from .io.video import open_video
+    from .io.video import open_video, video_options
     from .viz.meshes import resolve_library
     from .viz.overlay import Style, video_frames, write_overlays, write_video
 
@@ -136,7 +181,7 @@ def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path 
                                      dets.cad_models if dets else None, args.input)
     print(f"overlay: {where}", file=sys.stderr)
     frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
-                        frames=cfg["input"]["frames"], every=cfg["input"]["every"])
+                        **video_options(cfg["input"]))
     by_frame = {f.index: f.detections for f in dets.frames} if dets and boxes else None
     style = Style(getattr(args, "style", "silhouette"))
     paths = write_overlays(video_frames(frames), scene.objects, library, out_dir, style,
@@ -171,13 +216,43 @@ def cmd_export(args: argparse.Namespace) -> int:
 def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
     from .config import load_config
 
-    overrides = list(args.overrides)
+    overrides = list(args.overrides) + _flag_overrides(args)
     for key, value in (("frames", args.frames), ("every", args.every)):
         if value is not None:
             if not 0 <= value <= 100_000:
                 raise _usage(f"--{key} must be in 0-100000, got {value}")
             overrides.append(f"input.{key}={value}")
+    if args.strict_poses:
+        overrides.append("input.strict_poses=true")
+    if args.match:
+        overrides.append(f"input.match={args.match}")
+    if args.time_offset is not None:
+        overrides.append(f"input.time_offset={args.time_offset!r}")
     return load_config(args.config, overrides, base=base)
+
+
+def _flag_overrides(args: argparse.Namespace) -> list[str]:
+    """``--association``, ``--method``, ``--covariance`` as config overrides (they win over
+    --config and --set)."""
+    out = []
+    if getattr(args, "association", None):
+        out.append(f"association.mode={args.association}")
+    if getattr(args, "method", None):
+        out.append(f"solver.method={args.method}")
+    if getattr(args, "covariance", False):
+        out.append("solver.covariance=true")
+    return out
+
+
+def _add_solver_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--association", choices=["auto", "given"],
+                   help="auto (default): track detections and merge fragments in 3D; "
+                        "given: group detections by their track_id")
+    p.add_argument("--method", choices=["fg", "paper-gd", "single-frame", "single-frame-avg"],
+                   help="fg (default): the factor graph; the others are the paper's "
+                        "baselines, for comparison")
+    p.add_argument("--covariance", action="store_true",
+                   help="add the marginal covariance of (R, t, s) to every object")
 
 
 def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
@@ -186,7 +261,7 @@ def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
 
     doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,
                        intrinsics=args.intrinsics, cad_models=_cad_models(args, output.parent),
-                       progress=sys.stderr.isatty())
+                       progress=not args.quiet and sys.stderr.isatty())
     _relocate_images(doc, args.input, output.parent)
     return write_json_atomic(output, doc)
 
@@ -202,6 +277,8 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
         path = args.input / "cad_models.json"
     if path is None:
         return None
+    if not getattr(args, "quiet", False):
+        print(f"CAD library: {path}", file=sys.stderr)
     entries = read_json(path)
     if not isinstance(entries, list):
         raise InputError(path, "$", "a list of cad_models entries")
@@ -226,8 +303,19 @@ def _relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
 
 def cmd_detect(args: argparse.Namespace) -> int:
     """Detect objects in every selected frame; write detections.json."""
+    from .diagnose import detection_summary
+    from .io import read_json
+
     path = _detect(args, _video_config(args), args.output)
-    print(f"wrote {path}")
+    if not args.quiet:
+        doc = read_json(path)
+        if not any(m.get("path") for m in doc.get("cad_models", [])):
+            print("vid2cad-fg: warning: CAD library: the detector's built-in code table (ids "
+                  "only, no meshes: objects will be solved as boxes; --cads cad_models.json "
+                  "gives meshes)", file=sys.stderr)
+        for line in detection_summary(doc):
+            print(f"  {line}")
+        print(f"wrote {path}")
     return 0
 
 
@@ -240,15 +328,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = _video_config(args)
     gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
     det_path = _detect(args, cfg, args.output / "detections.json")
+    if args.verbose:
+        from .diagnose import detection_summary
+        from .io import read_json
+
+        for line in detection_summary(read_json(det_path)):
+            print(f"  {line}")
     detections = load_detections(det_path)
     if detections.solver_config:           # the detector's recommendation, under the user's
-        cfg = _video_config(args, base=_recommended(detections, det_path, False))
-    result = solve(detections, cfg, progress=sys.stderr.isatty())
-    al_path = write_json_atomic(args.output / "alignments.json", result.to_json())
-    _print_summary(result.objects, al_path, result.seconds)
+        cfg = _video_config(args, base=_recommended(detections, det_path, args.quiet))
+    result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
+    al_path = result.save(args.output / "alignments.json")
+    if not args.quiet:
+        _print_summary(result.objects, al_path, result.seconds)
+        _print_diagnostics(result, args.verbose)
     if gt is not None:
-        ev = evaluate(gt, load_scene(al_path))
-        print(ev.format_table())
+        pred = load_scene(al_path)
+        ev = evaluate(gt, pred)
+        if not args.quiet:
+            print(ev.format_table())
+            _print_eval_misses(ev, pred)
         write_json_atomic(args.output / "eval.json", ev.to_json())
     if args.overlay:
         paths = _overlay(args, cfg, al_path, det_path, args.output / "overlay", False, args.gt)
@@ -261,18 +360,10 @@ def _add_solve(sub) -> None:
     p.add_argument("detections", type=Path, help="detections.json (docs/formats.md)")
     p.add_argument("-o", "--output", type=Path, default=Path("alignments.json"),
                    help="alignments.json to write (default: ./alignments.json)")
-    p.add_argument("--association", choices=["auto", "given"],
-                   help="auto (default): track detections and merge fragments in 3D; "
-                        "given: group detections by their track_id")
-    p.add_argument("--method", choices=["fg", "paper-gd", "single-frame", "single-frame-avg"],
-                   help="fg (default): the factor graph; the others are the paper's "
-                        "baselines, for comparison")
-    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    _add_solver_flags(p)
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key, e.g. solver.centre_term=paper (repeatable)")
-    p.add_argument("--covariance", action="store_true",
-                   help="add the marginal covariance of (R, t, s) to every object")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     p.set_defaults(func=cmd_solve)
 
 
@@ -333,6 +424,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     layouts = tuple(_bench_file(Path(p), "--layouts")
                     for p in (args.layouts or "").split(",") if p)
     cad_index = _bench_file(args.cad_index, "--cad-index") if args.cad_index else None
+    plots = not args.no_plots and _have_matplotlib(args.quiet)
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
                        progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts)
@@ -340,10 +432,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
                          f"{time.perf_counter() - start:.0f} s wall")
-    paths = write_outputs(report, args.out, plots=not args.no_plots)
+    paths = write_outputs(report, args.out, plots=plots)
     print(format_report(report))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _have_matplotlib(quiet: bool) -> bool:
+    """Whether matplotlib imports; if not, say before the bench starts that plots are off."""
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is not None:
+        return True
+    if not quiet:
+        print("vid2cad-fg: warning: matplotlib is not installed: no curve plots (pip install "
+              "-e \".[plot]\"; --no-plots silences this)", file=sys.stderr)
+    return False
 
 
 def _bench_file(path: Path, option: str) -> Path:
@@ -382,15 +486,9 @@ def _recommended(detections, file: Path, quiet: bool) -> dict:
 def cmd_solve(args: argparse.Namespace) -> int:
     """Load, solve, write alignments.json atomically, print a summary."""
     from .config import load_config
-    from .io import load_detections, write_json_atomic
+    from .io import load_detections
 
-    overrides = list(args.overrides)       # flags given explicitly win over --config/--set
-    if args.association:
-        overrides.append(f"association.mode={args.association}")
-    if args.method:
-        overrides.append(f"solver.method={args.method}")
-    if args.covariance:
-        overrides.append("solver.covariance=true")
+    overrides = list(args.overrides) + _flag_overrides(args)   # flags win over --config/--set
     cfg = load_config(args.config, overrides)
     detections = load_detections(args.detections)
     if detections.solver_config:           # the detector's recommendation, under the user's
@@ -399,10 +497,28 @@ def cmd_solve(args: argparse.Namespace) -> int:
     from .pipeline import solve  # gtsam is imported only once the input is known to be good
 
     result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
-    write_json_atomic(args.output, result.to_json())
+    result.save(args.output)
     if not args.quiet:
         _print_summary(result.objects, args.output, result.seconds)
+        _print_diagnostics(result, args.verbose)
     return 0
+
+
+def _print_diagnostics(result, verbose: bool) -> None:
+    """A line per class; every dropped group with -v, or when nothing was solved."""
+    from .diagnose import class_summary, describe_drop
+
+    for line in class_summary(result.objects, result.dropped):
+        print(f"  {line}")
+    if not result.dropped:
+        return
+    if verbose or not result.objects:
+        print("no object was solved:" if not result.objects else "dropped:")
+        for record in result.dropped:
+            print(f"  {describe_drop(record, result.config)}")
+    else:
+        print(f"{len(result.dropped)} groups of detections dropped (-v lists them; "
+              "alignments.json 'dropped' keeps them)")
 
 
 def _print_summary(objects: list[dict], output: Path, seconds: float) -> None:
@@ -421,15 +537,36 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.gt_dir or args.pred_dir:
         if not (args.gt_dir and args.pred_dir):
             raise _usage("--gt-dir and --pred-dir go together")
-        result = evaluate_dirs(args.gt_dir, args.pred_dir, load_scene)
+        result, pred = evaluate_dirs(args.gt_dir, args.pred_dir, load_scene), None
     elif args.gt and args.pred:
-        result = evaluate(load_gt(args.gt), load_scene(args.pred))
+        pred = load_scene(args.pred)
+        result = evaluate(load_gt(args.gt), pred)
     else:
         raise _usage("give --gt and --pred, or --gt-dir and --pred-dir")
-    print(result.format_table())
+    if not args.quiet:
+        print(result.format_table())
+        _print_eval_misses(result, pred)
     if args.json:
         write_json_atomic(args.json, result.to_json())
     return 0
+
+
+def _print_eval_misses(result, pred) -> None:
+    """The missed ground-truth objects (with the nearest same-class prediction's errors) and,
+    for one scene, the predictions that matched nothing."""
+    missed = [o for o in result.objects if o.pred_index is None]
+    for o in missed:
+        where = f"{o.scene} " if o.scene and pred is None else ""
+        near = ("no prediction of its class" if o.t_err is None else
+                f"nearest prediction off by t {o.t_err:.2f} m, r {o.r_err:.1f} deg, "
+                f"s {100 * o.s_err:.0f} % (limits {result.thresholds['t']:.2f} m, "
+                f"{result.thresholds['r_deg']:.0f} deg, {100 * result.thresholds['s']:.0f} %)")
+        print(f"missed: {where}ground truth {o.gt_index} ({o.cls}): {near}")
+    if pred is not None:
+        used = {o.pred_index for o in result.objects}
+        for j, p in enumerate(pred.objects):
+            if j not in used:
+                print(f"unmatched prediction {p.id if p.id is not None else j} ({p.cls})")
 
 
 def load_gt(path: Path):
@@ -452,6 +589,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
+    _setup_logging(args)
     try:
         return args.func(args)
     except Vid2CadError as exc:

@@ -103,14 +103,37 @@ def parse_override(item: str) -> dict:
     return out
 
 
+def packaged_configs() -> list[str]:
+    """Names of the packaged configuration files (``default``, ``paper``, ...)."""
+    return sorted(p.stem for p in default_config_path().parent.glob("*.yaml"))
+
+
+def config_path(path: str | Path) -> Path:
+    """``path`` itself when it is a file, else the packaged ``configs/<path>.yaml``.
+
+    Raises:
+        ConfigError: neither exists.
+    """
+    path = Path(path)
+    if path.is_file():
+        return path
+    packaged = default_config_path().parent / f"{path.name.removesuffix('.yaml')}.yaml"
+    if path.parent == Path(".") and packaged.is_file():
+        return packaged
+    raise ConfigError(f"{path}: no such config file, and no packaged config of that name "
+                      f"({', '.join(packaged_configs())})")
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
                 base: dict | None = None) -> dict:
     """Resolve the configuration: defaults, then ``base`` (e.g. the overrides a detector
-    recommends), then the YAML file at ``path``, then ``overrides`` (``KEY=VALUE``)."""
+    recommends), then the YAML file at ``path`` (or a packaged config's name, e.g.
+    ``paper``: :func:`config_path`), then ``overrides`` (``KEY=VALUE``)."""
     cfg = default_config()
     if base:
         cfg = merge(cfg, base)
     if path is not None:
+        path = config_path(path)
         try:
             user = yaml.safe_load(Path(path).read_text()) or {}
         except (OSError, yaml.YAMLError) as exc:

@@ -14,6 +14,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -40,6 +41,8 @@ class SolveResult:
         objects: one alignments.json object dict per solved object.
         config: the resolved configuration.
         seconds: wall time of the solve.
+        dropped: one record per group of detections that became no object (docs/formats.md,
+            alignments.json ``dropped``: stage, reason code, class, detections, frames).
     """
 
     objects: list[dict]
@@ -47,24 +50,37 @@ class SolveResult:
     scene: str | None = None
     seconds: float = 0.0
     problems: list[ObjectProblem] = field(default_factory=list, repr=False)
+    dropped: list[dict] = field(default_factory=list)
 
     def to_json(self) -> dict:
         """The alignments.json document (docs/formats.md), with the resolved config embedded."""
         return {"format": "vid2cad-alignments", "version": 1, "scene": self.scene,
                 "objects": self.objects, "config": self.config,
-                "solver": {"seconds": round(self.seconds, 6)}}
+                "solver": {"seconds": round(self.seconds, 6)}, "dropped": self.dropped}
+
+    def save(self, path: str | Path) -> Path:
+        """Write the alignments.json document atomically to ``path``; returns the path.
+
+        Raises:
+            OutputError: the file cannot be written.
+        """
+        from .io import write_json_atomic
+
+        return write_json_atomic(path, self.to_json())
 
 
-def solve(detections: DetectionSet, config: dict | None = None,
+def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | None = None,
           progress: bool = False) -> SolveResult:
     """Solve every object of a video.
 
     Args:
-        detections: a validated detections.json (see :func:`vid2cad_fg.io.load_detections`).
+        detections: a validated detections.json (see :func:`vid2cad_fg.io.load_detections`),
+            a detections.json document (dict), or the path of one.
         config: a full or partial configuration, merged over the defaults and the
             detections' ``solver_config`` (what their detector recommends).
         progress: show a tqdm progress bar on stderr.
     """
+    detections = as_detections(detections)
     cfg = merge(merge(default_config(), detections.solver_config), config or {})
     start = time.perf_counter()
     method = cfg["solver"]["method"]
@@ -72,10 +88,12 @@ def solve(detections: DetectionSet, config: dict | None = None,
         from .baselines.single_frame import single_frame_objects
 
         objects = single_frame_objects(detections, cfg, SINGLE_FRAME_METHODS[method])
+        _log_diagnostics(detections, objects, [])
         return SolveResult(objects=objects, config=cfg, scene=detections.scene,
                            seconds=time.perf_counter() - start)
     solver = object_solver(method)
-    problems = build_problems(detections, cfg, associate(detections, cfg))
+    dropped: list[dict] = []
+    problems = build_problems(detections, cfg, associate(detections, cfg, dropped))
     results = _solve_all(problems, cfg, progress, solver)
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
         if method == "fg" and cfg["merge"]["priors_first"]:
@@ -85,16 +103,46 @@ def solve(detections: DetectionSet, config: dict | None = None,
             problems, results = verify_fragments(detections, problems, results, cfg, solver)
         if cfg["merge"]["reassign"]:
             problems, results = reassign_detections(detections, problems, results, cfg, solver)
-        problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames))
+        problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames),
+                                       dropped)
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg)
     objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
+    _log_diagnostics(detections, objects, dropped)
     return SolveResult(objects=objects, config=cfg, scene=detections.scene,
-                       seconds=time.perf_counter() - start, problems=problems)
+                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped)
+
+
+def _log_diagnostics(detections: DetectionSet, objects: list[dict], dropped: list[dict]) -> None:
+    """Log the dropped groups (info) and the warnings of :mod:`vid2cad_fg.diagnose`."""
+    from .diagnose import solve_warnings
+
+    if dropped:
+        log.info("%d groups of detections dropped (SolveResult.dropped)", len(dropped))
+    for warning in solve_warnings(detections, objects):
+        log.warning("%s", warning)
 
 
 SINGLE_FRAME_METHODS = {"single-frame": "pred", "single-frame-avg": "avg"}
 Solver = Callable[[ObjectProblem, dict], ObjectResult]
+
+
+def as_detections(value: object) -> DetectionSet:
+    """A :class:`DetectionSet` from itself, a detections.json document (dict) or a path.
+
+    Raises:
+        InputError: anything else, or a document / file that breaks docs/formats.md.
+    """
+    from .io import load_detections, parse_detections
+
+    if isinstance(value, DetectionSet):
+        return value
+    if isinstance(value, dict):
+        return parse_detections(value)
+    if isinstance(value, (str, os.PathLike)):
+        return load_detections(value)
+    raise InputError(None, "detections", "a DetectionSet, a detections.json document (dict) "
+                     "or a path to one", type(value).__name__)
 
 
 def object_solver(method: str) -> Solver:
@@ -109,15 +157,17 @@ def object_solver(method: str) -> Solver:
                       "single-frame-avg)")
 
 
-def associate(detections: DetectionSet, cfg: dict) -> list[list[Observation]]:
-    """Observation lists of the objects: by ``track_id`` (given) or by the tracker (auto)."""
+def associate(detections: DetectionSet, cfg: dict,
+              dropped: list[dict] | None = None) -> list[list[Observation]]:
+    """Observation lists of the objects: by ``track_id`` (given) or by the tracker (auto,
+    which records the tracks it drops in ``dropped``)."""
     mode = cfg["association"]["mode"]
     if mode == "given":
         return list(group_by_track(detections).values())
     if mode == "auto":
         from .track.tracker import track_detections
 
-        return track_detections(detections, cfg)
+        return track_detections(detections, cfg, dropped)
     raise ConfigError(f"unknown association.mode '{mode}' (auto or given)")
 
 
@@ -209,15 +259,22 @@ def reassign_detections(detections: DetectionSet, problems: list[ObjectProblem],
 
 
 def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,
-               n_frames: int) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+               n_frames: int, dropped: list[dict] | None = None,
+               ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Drop the merged objects with fewer than ``min_detections`` detections (or than the
     video's frame count, if it is shorter) whose mean detection score is below
     ``short_min_score``: short tracks are kept for merging, but a weak one that joined nothing
-    is most likely a false positive."""
+    is most likely a false positive. Each dropped object is recorded in ``dropped``
+    (reason ``short-weak``)."""
+    from .track.tracker import drop_record
+
     need = min(int(merge_cfg["min_detections"]), n_frames)
     score = float(merge_cfg["short_min_score"])
     keep = [i for i, p in enumerate(problems)
             if p.n >= need or float(np.mean(p.scores)) >= score]
+    if dropped is not None:
+        dropped += [drop_record("merge", "short-weak", p.cls, p.observations)
+                    for i, p in enumerate(problems) if i not in set(keep)]
     return [problems[i] for i in keep], [results[i] for i in keep]
 
 

@@ -164,8 +164,34 @@ def test_scannet_bad_pose(tmp_path, bad):
         T[:] = -np.inf                                            # ScanNet's lost tracking
     root = scannet_folder(tmp_path / "scene", 3, {0: pose(0), 1: T, 2: pose(2)})
     with raises_naming(root / "pose" / "1.txt", "rigid"):
-        open_video(root)
+        open_video(root, strict_poses=True)
     assert [f.index for f in open_video(root, every=2)] == [0, 2]  # unselected: no error
+    if bad == "scaled":                                           # corrupt: always an error
+        with raises_naming(root / "pose" / "1.txt", "rigid"):
+            open_video(root)
+
+
+def test_scannet_non_finite_pose_is_skipped_with_a_warning(tmp_path, caplog):
+    T = np.full((4, 4), -np.inf)                                  # ScanNet's lost tracking
+    root = scannet_folder(tmp_path / "scene", 4, {0: pose(0), 1: T, 2: T, 3: pose(3)})
+    with caplog.at_level("WARNING", logger="vid2cad_fg"):
+        frames = open_video(root)
+    assert [f.index for f in frames] == [0, 3]
+    assert "skipped 2 selected frames with a non-finite pose" in caplog.text
+    assert "1.txt, 2.txt" in caplog.text
+    only_bad = scannet_folder(tmp_path / "bad", 2, {0: T, 1: T})
+    with raises_naming(only_bad / "pose", "finite pose", "2 non-finite"):
+        open_video(only_bad)
+
+
+def test_intrinsics_of_another_image_size_are_warned_about(tmp_path, caplog):
+    root = scannet_folder(tmp_path / "scene", 2)
+    with caplog.at_level("WARNING", logger="vid2cad_fg"):
+        open_video(root)
+    assert "intrinsics" not in caplog.text                        # K fits 32x24
+    with caplog.at_level("WARNING", logger="vid2cad_fg"):
+        open_video(root, intrinsics="50,50,4,12")                 # cx far left
+    assert "principal point (4.0, 12.0)" in caplog.text and "32x24" in caplog.text
 
 
 def test_scannet_missing_intrinsics_and_extra_poses(tmp_path):
@@ -217,6 +243,40 @@ def test_image_folder_in_order_natural_sort_and_count_mismatch(tmp_path):
                       [pose(k) for k in range(11)])
     with raises_naming(short, "12 images", "11 poses"):
         open_video(folder, short, K_TEXT)
+
+
+def test_frame_numbers_with_a_unix_time_trajectory(tmp_path):
+    """Images 0.png .. 5.png and a TUM file in Unix time: auto matches in order; time
+    matching names the Unix time and the offset; --time-offset makes it work."""
+    folder = image_folder(tmp_path / "rgb", [f"{k}.png" for k in range(6)])
+    t0 = 1305031102.175304
+    traj = write_tum(tmp_path / "traj.txt", [t0 + k for k in range(6)],
+                     [pose(k) for k in range(6)])
+    frames = open_video(folder, traj, K_TEXT)
+    np.testing.assert_allclose(frames[4].camera_to_world, pose(4), atol=1e-8)
+    with raises_naming(traj, "Unix time", "--time-offset 1305031102.175304",
+                       "--match order"):
+        open_video(folder, traj, K_TEXT, match="time")
+    shifted = open_video(folder, traj, K_TEXT, match="time", time_offset=t0)
+    assert shifted[2].time == pytest.approx(t0 + 2)
+    np.testing.assert_allclose(shifted[2].camera_to_world, pose(2), atol=1e-8)
+    with raises_naming(traj, "one pose per frame", "5 images", "6 poses"):
+        open_video(image_folder(tmp_path / "seven", [f"{k}.png" for k in range(5)]), traj,
+                   K_TEXT, match="order")
+
+
+def test_match_order_overrides_timestamps(tmp_path):
+    times = [100.0 + 0.1 * k for k in range(4)]
+    folder = image_folder(tmp_path / "rgb", [f"{t:.6f}.png" for t in times])
+    traj = write_tum(tmp_path / "traj.txt", [5.0 * k for k in range(4)],
+                     [pose(k) for k in range(4)])
+    frames = open_video(folder, traj, K_TEXT, match="order")
+    np.testing.assert_allclose(frames[3].camera_to_world, pose(3), atol=1e-8)
+    names = image_folder(tmp_path / "named", [f"img{k}.png" for k in range(4)])
+    with raises_naming(traj, "not named by timestamps", "--match order"):
+        open_video(names, traj, K_TEXT, match="time")
+    with pytest.raises(ConfigError, match="input.match"):
+        open_video(names, traj, K_TEXT, match="nearest")
 
 
 def test_image_folder_unreadable_images(tmp_path):

@@ -8,7 +8,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..errors import ConfigError
-from ..io.video import VideoFrame, open_video
+from ..io.video import VideoFrame, open_video, video_options
 from .runner import Detector, detections_frames
 
 DEFAULT_MODEL = "default_detector.onnx"
@@ -43,7 +43,7 @@ def detect_video(source: str | Path, cfg: dict, model: str | Path | None = None,
     model = model or cfg["detect"]["model"] or default_model_path()
     detector = Detector.from_config(cfg["detect"], model_path=model)
     frames = open_video(source, poses=poses, intrinsics=intrinsics,
-                        frames=cfg["input"]["frames"], every=cfg["input"]["every"])
+                        **video_options(cfg["input"]))
     out = []
     bar = tqdm(total=len(frames), desc="detect", unit="frame", disable=not progress,
                leave=False)

@@ -22,7 +22,8 @@ logger = logging.getLogger(__name__)
 
 SCENE_KINDS = ("vid2cad-scene", "vid2cad-alignments")
 VERSION = 1
-TOP_KEYS = frozenset({"format", "version", "scene", "objects"})
+TOP_KEYS = frozenset({"format", "version", "scene", "objects",
+                      "config", "solver", "dropped"})   # the last three: what solve adds
 OBJECT_KEYS = ("id", "class", "cad_id", "symmetry", "score", "t", "q", "s")
 
 

@@ -23,6 +23,7 @@ one sequential pass on the first load and cached.
 
 from __future__ import annotations
 
+import logging
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -49,6 +50,7 @@ __all__ = ["TIME_TOL", "VideoFrame", "frames_skeleton", "open_video", "read_rgb"
            "select_frames"]
 
 
+logger = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 TIME_TOL = 0.02
 """Seconds between a frame and the nearest TUM pose, at most (TUM ``associate.py``'s default)."""
@@ -56,6 +58,22 @@ INPUT_KINDS = ("a ScanNet scene folder (color/, pose/, intrinsic/), a folder of 
                "images or a video file")
 TIMESTAMP = re.compile(r"\d+(\.\d*)?")
 """A file stem that is a timestamp in seconds (``1305031102.175304``, ``17``)."""
+MATCHES = ("auto", "time", "order")
+PRINCIPAL_TOL = 0.15
+"""Largest distance of the principal point from the image centre, as a fraction of the image
+size, before the intrinsics are warned about (ScanNet's depth K on its colour images: 0.25)."""
+UNIX_TIME = 1.0e8
+"""Seconds: trajectory times above this, against frame times below it, are Unix times."""
+
+
+@dataclass(frozen=True)
+class TumMatch:
+    """How frames find their TUM poses: ``mode`` (auto, time, order), ``tol`` seconds and
+    ``offset`` seconds added to the frame times."""
+
+    mode: str = "auto"
+    tol: float = TIME_TOL
+    offset: float = 0.0
 
 
 @dataclass(eq=False)
@@ -142,6 +160,12 @@ def select_frames(count: int, frames: int = 40, every: int = 0) -> list[int]:
     return [int(np.floor(i * step + 0.5)) for i in range(frames)]
 
 
+def video_options(section: dict) -> dict:
+    """The :func:`open_video` keywords of a config's ``input`` section."""
+    keys = ("frames", "every", "strict_poses", "match", "time_offset", "time_tol")
+    return {k: section[k] for k in keys if k in section}
+
+
 def _check_selection(frames: object, every: object) -> None:
     """``input.frames`` a positive integer, ``input.every`` a non-negative one."""
     for name, value, low in (("frames", frames, 1), ("every", every, 0)):
@@ -152,7 +176,8 @@ def _check_selection(frames: object, every: object) -> None:
 
 def open_video(path: str | Path, poses: str | Path | None = None,
                intrinsics: str | Path | None = None, frames: int = 40, every: int = 0, *,
-               time_tol: float = TIME_TOL) -> list[VideoFrame]:
+               time_tol: float = TIME_TOL, strict_poses: bool = False, match: str = "auto",
+               time_offset: float = 0.0) -> list[VideoFrame]:
     """Read a posed video and select its frames (see the module docstring for the inputs).
 
     Parameters
@@ -162,6 +187,12 @@ def open_video(path: str | Path, poses: str | Path | None = None,
     intrinsics : ``"fx,fy,cx,cy"`` or a 3x3 / 4x4 text matrix file; replaces the input's K.
     frames, every : the selection (``input.frames``, ``input.every``).
     time_tol : seconds between a frame and its TUM pose, at most.
+    strict_poses : a ScanNet frame with a non-finite pose (``-inf``, lost tracking) is an
+        error; by default such frames are skipped with a warning naming them.
+    match : TUM poses by ``time`` (nearest within ``time_tol``), by ``order`` (pose k for
+        image k) or ``auto``: by time when the frame times overlap the trajectory's, else in
+        order when the counts agree (see :func:`match_mode`).
+    time_offset : seconds added to the frame times before matching them to TUM times.
 
     Returns
     -------
@@ -180,13 +211,48 @@ def open_video(path: str | Path, poses: str | Path | None = None,
     path = Path(path)
     if not path.exists():
         raise InputError(path, "$", INPUT_KINDS, "no such file or directory")
+    if match not in MATCHES:
+        raise ConfigError(f"input.match: expected one of {', '.join(MATCHES)}, got {match!r}")
+    tum = TumMatch(match, time_tol, float(time_offset))
     if (path / "color").is_dir() and (path / "pose").is_dir():
-        return _open_scannet(path, poses, intrinsics, frames, every)
-    if path.is_dir():
-        return _open_image_folder(path, poses, intrinsics, frames, every, time_tol)
-    if path.suffix.lower() in IMAGE_SUFFIXES:
+        out = _open_scannet(path, poses, intrinsics, frames, every, strict_poses)
+    elif path.is_dir():
+        out = _open_image_folder(path, poses, intrinsics, frames, every, tum)
+    elif path.suffix.lower() in IMAGE_SUFFIXES:
         raise InputError(path, "$", INPUT_KINDS, "a single image")
-    return _open_video_file(path, poses, intrinsics, frames, every, time_tol)
+    else:
+        out = _open_video_file(path, poses, intrinsics, frames, every, tum)
+    if out:
+        _warn_intrinsics(out[0], path)
+    return out
+
+
+def _warn_intrinsics(frame: VideoFrame, source: Path) -> None:
+    """Log a warning when K does not fit the image size (see :func:`intrinsics_problem`)."""
+    problem = intrinsics_problem(frame.K, frame.width, frame.height)
+    if problem:
+        logger.warning("%s: the intrinsics do not fit the %dx%d images: %s", source,
+                       frame.width, frame.height, problem)
+
+
+def intrinsics_problem(K: np.ndarray, width: int, height: int,
+                       tol: float = PRINCIPAL_TOL) -> str | None:
+    """Why (3, 3) ``K`` looks wrong for ``width`` x ``height`` images, or None.
+
+    A principal point further than ``tol`` of the image size from the image centre (the
+    usual sign of intrinsics of another image size, e.g. ScanNet's depth intrinsics on its
+    colour images), or a field of view wider than 160 or narrower than 5 degrees.
+    """
+    cx, cy, fx = float(K[0, 2]), float(K[1, 2]), float(K[0, 0])
+    dx, dy = abs(cx - width / 2) / width, abs(cy - height / 2) / height
+    if max(dx, dy) > tol:
+        return (f"principal point ({cx:.1f}, {cy:.1f}) is {100 * max(dx, dy):.0f} % of the "
+                f"image size from its centre ({width / 2:.1f}, {height / 2:.1f}); intrinsics "
+                "of another image size (e.g. ScanNet's intrinsic_depth.txt)?")
+    fov = float(np.degrees(2 * np.arctan(width / (2 * fx))))
+    if not 5.0 <= fov <= 160.0:
+        return f"horizontal field of view {fov:.1f} deg (fx {fx:.1f} px)"
+    return None
 
 
 # --- sources of poses and intrinsics ---------------------------------------------------------
@@ -215,7 +281,7 @@ def _pose(traj: Trajectory, row: int) -> np.ndarray:
 # --- ScanNet ---------------------------------------------------------------------------------
 
 def _open_scannet(root: Path, poses: object, intrinsics: str | Path | None, frames: int,
-                  every: int) -> list[VideoFrame]:
+                  every: int, strict: bool = False) -> list[VideoFrame]:
     """Frames of a ScanNet scene folder (``color/``, ``pose/``, ``intrinsic/``)."""
     if poses is not None:
         raise InputError(poses, "poses", "no poses= for a ScanNet scene folder (its pose/*.txt "
@@ -230,11 +296,21 @@ def _open_scannet(root: Path, poses: object, intrinsics: str | Path | None, fram
     K = _scannet_K(root, intrinsics)
     numbers = sorted(colors)
     width, height = _image_size(colors[numbers[0]])
-    out = []
+    out, skipped = [], []
     for k in select_frames(len(numbers), frames, every):
         n = numbers[k]
-        c2w = _scannet_pose(root, pose_files.get(n), n, colors[n].name)
+        c2w = _scannet_pose(root, pose_files.get(n), n, colors[n].name, strict)
+        if c2w is None:
+            skipped.append(pose_files[n].name)
+            continue
         out.append(VideoFrame(n, str(colors[n]), None, K, c2w, width, height))
+    if skipped:
+        logger.warning("%s: skipped %d selected frame%s with a non-finite pose (lost "
+                       "tracking; --strict-poses makes it an error): %s", root / "pose",
+                       len(skipped), "s" if len(skipped) > 1 else "", ", ".join(skipped))
+    if not out:
+        raise InputError(root / "pose", "$", "at least one selected frame with a finite pose",
+                         f"{len(skipped)} non-finite")
     return out
 
 
@@ -249,12 +325,17 @@ def _scannet_K(root: Path, intrinsics: str | Path | None) -> np.ndarray:
     return intrinsics_matrix(read_matrix(file, ((3, 3), (4, 4))), file)
 
 
-def _scannet_pose(root: Path, file: Path | None, n: int, image: str) -> np.ndarray:
-    """(4, 4) camera-to-world of frame ``n`` from its ``pose/<n>.txt``, checked rigid."""
+def _scannet_pose(root: Path, file: Path | None, n: int, image: str,
+                  strict: bool = True) -> np.ndarray | None:
+    """(4, 4) camera-to-world of frame ``n`` from its ``pose/<n>.txt``, checked rigid; None
+    for a non-finite pose unless ``strict``."""
     if file is None:
         raise InputError(root / "pose" / f"{n}.txt", "$", f"the camera-to-world pose of "
                          f"color/{image} (a selected frame)", "no such file")
-    return check_rigid(read_matrix(file, ((4, 4),)), file)
+    T = read_matrix(file, ((4, 4),))
+    if not strict and not np.all(np.isfinite(T)):
+        return None
+    return check_rigid(T, file)
 
 
 def _numbered(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
@@ -275,7 +356,7 @@ def _numbered(folder: Path, suffixes: tuple[str, ...]) -> dict[int, Path]:
 # --- image folders ---------------------------------------------------------------------------
 
 def _open_image_folder(folder: Path, poses: str | Path | None, intrinsics: str | Path | None,
-                       frames: int, every: int, tol: float) -> list[VideoFrame]:
+                       frames: int, every: int, tum: TumMatch) -> list[VideoFrame]:
     """Frames of a folder of images posed by a TUM trajectory or a COLMAP model."""
     images, times = _list_images(folder)
     if not images:
@@ -286,7 +367,7 @@ def _open_image_folder(folder: Path, poses: str | Path | None, intrinsics: str |
         K = parse_intrinsics(intrinsics) if intrinsics is not None else None
         return _colmap_frames(folder, images, times, chosen, read_colmap(source), K)
     K = _require_K(intrinsics, folder)
-    return _tum_image_frames(folder, images, times, chosen, read_tum(source), K, tol)
+    return _tum_image_frames(folder, images, times, chosen, read_tum(source), K, tum)
 
 
 def _list_images(folder: Path) -> tuple[list[Path], list[float] | None]:
@@ -303,21 +384,64 @@ def _list_images(folder: Path) -> tuple[list[Path], list[float] | None]:
 
 def _tum_image_frames(folder: Path, images: list[Path], times: list[float] | None,
                       chosen: list[int], traj: Trajectory, K: np.ndarray,
-                      tol: float) -> list[VideoFrame]:
-    """Frames at ``chosen`` positions; poses by timestamp, or in order without timestamps."""
-    if times is None and len(traj) != len(images):
-        raise InputError(traj.file, "$", f"one pose per image of {folder} ({len(images)} "
-                         "images; their names are not timestamps, so poses go in order)",
-                         f"{len(traj)} poses")
+                      tum: TumMatch) -> list[VideoFrame]:
+    """Frames at ``chosen`` positions; poses by timestamp or in order (:func:`match_mode`)."""
+    shifted = None if times is None else [t + tum.offset for t in times]
+    mode = match_mode(tum, shifted, traj, len(images), f"the images of {folder}")
     width, height = _image_size(images[0])
     out = []
     for k in chosen:
-        if times is None:
+        if mode == "order":
             row, t = k, float(traj.times[k])
         else:
-            row, t = traj.nearest(times[k], tol, f"image {images[k].name}"), times[k]
+            row, t = traj.nearest(shifted[k], tum.tol, f"image {images[k].name}"), shifted[k]
         out.append(VideoFrame(k, str(images[k]), t, K, _pose(traj, row), width, height))
     return out
+
+
+def match_mode(tum: TumMatch, times: list[float] | None, traj: Trajectory, count: int,
+               what: str, unit: str = "images") -> str:
+    """``time`` or ``order``: how ``count`` frames with (offset) ``times`` (None: unknown)
+    take their poses from ``traj``.
+
+    ``auto`` is ``time`` when the frame times overlap the trajectory's span, else ``order``
+    when there is one pose per frame. Raises InputError for a match that cannot work:
+    ``order`` with other counts, ``time`` without frame times or without overlap (naming
+    Unix-time trajectories and the offset that would align them).
+    """
+    overlap = times is not None and _overlaps(times, traj, tum.tol)
+    mode = tum.mode
+    if mode == "auto":
+        mode = "time" if overlap or (times is not None and len(traj) != count) else "order"
+        if mode == "order" and times is not None:
+            logger.info("%s: the frame times (%.3f .. %.3f s) miss the trajectory's (%.3f .. "
+                        "%.3f s): poses matched in order", traj.file, times[0], times[-1],
+                        traj.times[0], traj.times[-1])
+    if mode == "order" and len(traj) != count:
+        raise InputError(traj.file, "$", f"one pose per frame of {what} ({count} {unit}; "
+                         "poses go in order)", f"{len(traj)} poses")
+    if mode == "time" and times is None:
+        raise InputError(traj.file, "$", f"frame times to match ({what} are not named by "
+                         "timestamps): use --match order", "names that are not numbers")
+    if mode == "time" and not overlap:
+        raise _time_mismatch(traj, times)
+    return mode
+
+
+def _overlaps(times: list[float], traj: Trajectory, tol: float) -> bool:
+    """Whether the span of ``times`` meets the trajectory's span (within ``tol``)."""
+    return min(times) <= traj.times[-1] + tol and max(times) >= traj.times[0] - tol
+
+
+def _time_mismatch(traj: Trajectory, times: list[float]) -> InputError:
+    """The error of frame times that miss the trajectory, with the likely fix."""
+    t0, p0 = min(times), float(traj.times[0])
+    fix = f"--time-offset {p0 - t0:.6f}"
+    if p0 > UNIX_TIME > max(times):
+        fix = f"the trajectory is in Unix time: {fix}, or --match order"
+    return InputError(traj.file, "times", f"poses at the frame times {t0:.3f} .. "
+                      f"{max(times):.3f} s ({fix})",
+                      f"{p0:.3f} .. {float(traj.times[-1]):.3f} s")
 
 
 def _colmap_frames(folder: Path, images: list[Path], times: list[float] | None,
@@ -347,7 +471,7 @@ def _image_size(path: Path) -> tuple[int, int]:
 # --- video files -----------------------------------------------------------------------------
 
 def _open_video_file(path: Path, poses: str | Path | None, intrinsics: str | Path | None,
-                     frames: int, every: int, tol: float) -> list[VideoFrame]:
+                     frames: int, every: int, tum: TumMatch) -> list[VideoFrame]:
     """Frames of a video file posed by a TUM trajectory (frame k at k / fps seconds)."""
     count, fps, width, height = _probe_video(path)
     kind, source = _require_poses(poses, path)
@@ -360,11 +484,13 @@ def _open_video_file(path: Path, poses: str | Path | None, intrinsics: str | Pat
         raise InputError(path, "fps", "a video with a frame rate (frame k is at k / fps s, to "
                          "match the TUM poses)", fps)
     chosen = select_frames(count, frames, every)
+    times = [k / fps + tum.offset for k in range(count)]
+    mode = match_mode(tum, times, traj, count, f"the video {path.name}", "frames")
     video = _VideoSource(path, chosen if every == 0 else ())
     out = []
     for k in chosen:
-        row = traj.nearest(k / fps, tol, f"video frame {k}")
-        out.append(VideoFrame(k, None, k / fps, K, _pose(traj, row), width, height, video))
+        row = k if mode == "order" else traj.nearest(times[k], tum.tol, f"video frame {k}")
+        out.append(VideoFrame(k, None, times[k], K, _pose(traj, row), width, height, video))
     return out
 
 

@@ -125,7 +125,8 @@ class Track:
                                        p.min_depth, motion.MAX_CENTRE_ERROR)
 
 
-def track_detections(detections: DetectionSet, cfg: dict) -> list[list[Observation]]:
+def track_detections(detections: DetectionSet, cfg: dict,
+                     dropped: list[dict] | None = None) -> list[list[Observation]]:
     """Group the detections of a video into tracks of one physical object each.
 
     Parameters
@@ -133,6 +134,8 @@ def track_detections(detections: DetectionSet, cfg: dict) -> list[list[Observati
     detections : the video; frames in temporal order.
     cfg : the resolved configuration (``track`` section; ``degenerate`` and
         ``solver.min_depth`` for the 3D prediction).
+
+    dropped : when given, a :func:`drop_record` is appended for every track dropped.
 
     Returns
     -------
@@ -153,18 +156,39 @@ def track_detections(detections: DetectionSet, cfg: dict) -> list[list[Observati
                 tracks.append(Track([], pos))
                 tracks[-1].add(obs, pos, p)
     p = replace(p, min_length=min(p.min_length, len(detections.frames)))
-    return [t.obs for t in tracks if keep(t, p)]
+    return [t.obs for t in tracks if keep(t, p, dropped)]
 
 
-def keep(track: Track, p: TrackParams) -> bool:
+def keep(track: Track, p: TrackParams, dropped: list[dict] | None = None) -> bool:
     """Whether a finished track is kept: long enough, confident enough, and (with ``use_3d``)
     consistent with a static object -- its centres reproject within :data:`MAX_STATIC_ERROR`
-    of one 3D point (:func:`~.motion.static_error`)."""
-    if len(track.obs) < p.min_length or track.mean_score < p.min_mean_score:
-        return False
+    of one 3D point (:func:`~.motion.static_error`). A dropped track is recorded in
+    ``dropped`` with its reason (``too-short``, ``low-score``, ``not-static``)."""
+    if len(track.obs) < p.min_length:
+        return _drop(dropped, "too-short", track.cls, track.obs)
+    if track.mean_score < p.min_mean_score:
+        return _drop(dropped, "low-score", track.cls, track.obs)
     if not p.use_3d or MAX_STATIC_ERROR is None:
         return True
-    return static_error(track.obs, p.min_baseline, p.min_depth) <= MAX_STATIC_ERROR
+    if static_error(track.obs, p.min_baseline, p.min_depth) <= MAX_STATIC_ERROR:
+        return True
+    return _drop(dropped, "not-static", track.cls, track.obs)
+
+
+def drop_record(stage: str, reason: str, cls: str, obs: list[Observation]) -> dict:
+    """A JSON-ready record of detections that became no object (alignments.json ``dropped``):
+    ``stage`` (track, merge), ``reason`` code, ``class``, ``n_detections``, ``frames``,
+    ``mean_score``."""
+    return {"stage": stage, "reason": reason, "class": cls, "n_detections": len(obs),
+            "frames": sorted({int(k) for k, _, _ in obs}),
+            "mean_score": round(float(np.mean([d.score for _, _, d in obs])), 4)}
+
+
+def _drop(dropped: list[dict] | None, reason: str, cls: str, obs: list[Observation]) -> bool:
+    """Record a dropped track (when ``dropped`` is a list); always False."""
+    if dropped is not None:
+        dropped.append(drop_record("track", reason, cls, obs))
+    return False
 
 
 def link(tracks: list[Track], dets: list[Detection], camera: Camera,

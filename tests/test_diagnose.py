@@ -1,0 +1,148 @@
+"""Diagnostics: drop records, summaries and the warnings about likely-wrong input."""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vid2cad_fg
+from vid2cad_fg.diagnose import (
+    class_summary,
+    describe_drop,
+    detection_summary,
+    poses_look_inverted,
+)
+from vid2cad_fg.io import parse_detections
+from vid2cad_fg.io.detections import rigid_inverse
+from vid2cad_fg.synth.video import synth_video
+
+
+def one_detection_doc(score: float = 0.4) -> dict:
+    """Five frames of a static camera, one chair detection in frame 2."""
+    K = [[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]
+    frames = [{"index": k, "width": 640, "height": 480, "K": K,
+               "camera_to_world": np.eye(4).tolist(), "detections": []} for k in range(5)]
+    frames[2]["detections"] = [{"class": "chair", "score": score, "box": [300, 200, 360, 300],
+                                "scale": [0.5, 0.8, 0.5]}]
+    return {"format": "vid2cad-detections", "version": 1, "frames": frames}
+
+
+def inverted(doc: dict) -> dict:
+    out = copy.deepcopy(doc)
+    for f in out["frames"]:
+        f["camera_to_world"] = rigid_inverse(np.array(f["camera_to_world"])).tolist()
+    return out
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_one_detection_video_records_why_nothing_was_solved() -> None:
+    result = vid2cad_fg.solve(one_detection_doc())
+    assert result.objects == []
+    assert result.dropped == [{"stage": "merge", "reason": "short-weak", "class": "chair",
+                               "n_detections": 1, "frames": [2], "mean_score": 0.4}]
+    text = describe_drop(result.dropped[0], result.config)
+    assert "frame 2" in text and "merge.min_detections=3" in text
+    assert result.to_json()["dropped"] == result.dropped
+    assert class_summary([], result.dropped) == ["chair: 0 objects; dropped short-weak 1"]
+
+
+def test_tracker_records_low_score_tracks() -> None:
+    result = vid2cad_fg.solve(one_detection_doc(score=0.25))    # track.min_mean_score 0.3
+    assert [(d["stage"], d["reason"]) for d in result.dropped] == [("track", "low-score")]
+    strict = vid2cad_fg.solve(one_detection_doc(), {"track": {"min_length": 2}})
+    assert [(d["stage"], d["reason"]) for d in strict.dropped] == [("track", "too-short")]
+
+
+def test_inverted_poses_are_told_apart(caplog) -> None:
+    det, _ = synth_video(None, seed=0, n_objects=4, n_frames=40, profile="medium")
+    poses = [np.array(f["camera_to_world"]) for f in det["frames"]]
+    assert not poses_look_inverted(poses)[0]
+    assert poses_look_inverted([rigid_inverse(T) for T in poses])[0]
+    assert not poses_look_inverted([rigid_inverse(T) for T in poses[:4]])[0]   # too few
+    with caplog.at_level(logging.WARNING, logger="vid2cad_fg"):
+        vid2cad_fg.solve(det)
+    assert "inverted" not in caplog.text
+    with caplog.at_level(logging.WARNING, logger="vid2cad_fg"):
+        vid2cad_fg.solve(inverted(det))
+    assert "camera poses look inverted" in caplog.text
+
+
+def test_solve_accepts_a_set_a_dict_or_a_path(tmp_path: Path) -> None:
+    doc = one_detection_doc(score=0.9)                     # 0.9 >= short_min_score: kept
+    path = tmp_path / "d.json"
+    path.write_text(json.dumps(doc))
+    counts = {len(vid2cad_fg.solve(x).objects)
+              for x in (doc, path, str(path), parse_detections(doc))}
+    assert counts == {1}
+    with pytest.raises(vid2cad_fg.InputError, match="a DetectionSet, a detections.json"):
+        vid2cad_fg.solve([doc])
+    saved = vid2cad_fg.solve(doc).save(tmp_path / "out" / "al.json")
+    assert json.loads(saved.read_text())["format"] == "vid2cad-alignments"
+
+
+def test_detection_summary() -> None:
+    lines = detection_summary(one_detection_doc())
+    assert lines == ["chair: 1 detections in 1 of 5 frames, best score 0.40",
+                     "4 of 5 frames without a detection"]
+
+
+def test_cli_reports_drops_warnings_and_is_quiet_with_q(tmp_path: Path) -> None:
+    (tmp_path / "one.json").write_text(json.dumps(one_detection_doc()))
+    out = cli("solve", "one.json", "-o", "al.json", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "wrote 0 objects" in out.stdout and "no object was solved:" in out.stdout
+    assert "chair: 1 detection (frame 2, mean score 0.40) dropped by fragment merging" \
+        in out.stdout
+    quiet = cli("solve", "one.json", "-o", "al.json", "-q", cwd=tmp_path)
+    assert quiet.returncode == 0 and quiet.stdout == "" and quiet.stderr == ""
+    det, _ = synth_video(None, seed=0, n_objects=4, n_frames=40, profile="medium")
+    (tmp_path / "inv.json").write_text(json.dumps(inverted(det)))
+    inv = cli("solve", "inv.json", "-o", "inv_al.json", cwd=tmp_path)
+    assert inv.returncode == 0
+    assert "vid2cad-fg: warning: the camera poses look inverted" in inv.stderr
+
+
+def test_cli_eval_lists_misses_and_unmatched(tmp_path: Path) -> None:
+    obj = {"class": "chair", "t": [0, 0, 0], "q": [1, 0, 0, 0], "s": [1, 1, 1]}
+    gt = {"format": "vid2cad-scene", "version": 1,
+          "objects": [obj, {**obj, "t": [3, 0, 0]}]}
+    pred = {"format": "vid2cad-alignments", "version": 1,
+            "objects": [{**obj, "id": 0, "t": [0.05, 0, 0]}, {**obj, "id": 1, "t": [3.5, 0, 0]},
+                        {**obj, "id": 2, "class": "sofa"}]}
+    (tmp_path / "gt.json").write_text(json.dumps(gt))
+    (tmp_path / "p.json").write_text(json.dumps(pred))
+    out = cli("eval", "--gt", "gt.json", "--pred", "p.json", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "missed: ground truth 1 (chair): nearest prediction off by t 0.50 m" in out.stdout
+    assert "unmatched prediction 1 (chair)" in out.stdout
+    assert "unmatched prediction 2 (sofa)" in out.stdout
+    assert "unmatched prediction 0" not in out.stdout
+
+
+def test_cli_config_by_name_and_run_flags(tmp_path: Path) -> None:
+    (tmp_path / "one.json").write_text(json.dumps(one_detection_doc(score=0.9)))
+    out = cli("solve", "one.json", "-o", "al.json", "--config", "paper", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    cfg = json.loads((tmp_path / "al.json").read_text())["config"]
+    assert cfg["weights"]["t"] == 20.0                     # configs/paper.yaml
+    bad = cli("solve", "one.json", "--config", "nonesuch", cwd=tmp_path)
+    assert bad.returncode == 2 and "no packaged config of that name (default, paper)" \
+        in bad.stderr
+    example = Path(__file__).resolve().parents[1] / "examples" / "rendered_room"
+    run = cli("run", str(example), "-o", "out", "--frames", "6", "--method", "single-frame",
+              "--covariance", "-q", cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    cfg = json.loads((tmp_path / "out" / "alignments.json").read_text())["config"]
+    assert cfg["solver"]["method"] == "single-frame" and cfg["solver"]["covariance"]
+    assert run.stdout == ""
