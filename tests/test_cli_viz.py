@@ -97,3 +97,18 @@ def test_run_overlay_on_the_example(tmp_path: Path) -> None:
         assert original.shape == drawn.shape
         if frame["index"] in seen:                    # a frame that observed an object
             assert np.mean(np.any(original != drawn, axis=2)) > 0.01
+
+
+def test_overlay_skips_a_non_finite_pose_unless_strict(tmp_path: Path) -> None:
+    scene = scannet_folder(tmp_path / "scene")
+    np.savetxt(scene / "pose" / "1.txt", np.full((4, 4), -np.inf))
+    al = alignments(tmp_path / "al.json")
+    out = run("overlay", str(scene), str(al), "-o", "ov", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "skipped 1 selected frame with a non-finite pose" in out.stderr
+    assert "1.txt" in out.stderr
+    assert sorted(p.name for p in (tmp_path / "ov").glob("*.png")) == ["000000.png",
+                                                                       "000002.png"]
+    strict = run("overlay", str(scene), str(al), "-o", "ov2", "--strict-poses", cwd=tmp_path)
+    assert strict.returncode == 2 and "1.txt" in strict.stderr
+    assert not (tmp_path / "ov2").exists()

@@ -120,8 +120,8 @@ def config_path(path: str | Path) -> Path:
     packaged = default_config_path().parent / f"{path.name.removesuffix('.yaml')}.yaml"
     if path.parent == Path(".") and packaged.is_file():
         return packaged
-    raise ConfigError(f"{path}: no such config file, and no packaged config of that name "
-                      f"({', '.join(packaged_configs())})")
+    raise ConfigError(f"{path}: cannot read config: no such file, and no packaged config of "
+                      f"that name ({', '.join(packaged_configs())})")
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None,

@@ -97,6 +97,16 @@ def test_real_scannet_scene():
     assert len(parse_detections(doc).frames) == 3
 
 
+@pytest.mark.skipif(not SCENE.is_dir(), reason=f"real ScanNet sample absent ({SCENE})")
+def test_real_scannet_depth_intrinsics_on_colour_images_warn(caplog):
+    with caplog.at_level("WARNING", logger="vid2cad_fg"):
+        open_video(SCENE)
+    assert "intrinsics" not in caplog.text
+    with caplog.at_level("WARNING", logger="vid2cad_fg"):
+        open_video(SCENE, intrinsics=SCENE / "intrinsic" / "intrinsic_depth.txt")
+    assert "do not fit the 1296x968 images" in caplog.text and "intrinsic_depth" in caplog.text
+
+
 # --- frame selection -------------------------------------------------------------------------
 
 @pytest.mark.parametrize("count, n", [(100, 40), (41, 40), (1000, 40), (10, 3), (5, 2)])
