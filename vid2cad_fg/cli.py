@@ -34,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub)
     _add_overlay(sub)
     _add_export(sub)
+    _add_view(sub)
     for p in sub.choices.values():
         _add_verbosity(p)
     return parser
@@ -156,6 +157,66 @@ def _add_export(sub) -> None:
     p.set_defaults(func=cmd_export)
 
 
+def _add_view(sub) -> None:
+    p = sub.add_parser("view", help="frames, cameras, detections and objects in the rerun "
+                                    "viewer (pip install -e \".[viewer]\")")
+    p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
+    p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
+    p.add_argument("--save", type=Path, metavar="OUT.rrd",
+                   help="write a rerun recording here instead of opening the viewer")
+    p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
+    p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
+    _add_frame_options(p)
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (repeatable)")
+    p.add_argument("--cads", type=Path, help="cad_models.json of the CAD meshes (default: the "
+                                             "detections' cad_models, else INPUT/cad_models.json)")
+    p.add_argument("--detections", type=Path,
+                   help="detections.json of the boxes (default: the one beside the alignments)")
+    p.add_argument("--gt", type=Path, help="scene.json: also show the ground truth (grey)")
+    p.set_defaults(func=cmd_view)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Log the video, its detections and the aligned objects to rerun (or an .rrd file)."""
+    from .io.video import open_video, video_options
+    from .viz.overlay import video_frames
+    from .viz.rerun_view import close, log_frames, log_objects, recording, require_rerun
+
+    require_rerun()                        # before any work: the optional dependency
+    cfg = _video_config(args)
+    scene, dets, library, gt = _viz_inputs(args, args.alignments, args.detections, args.gt)
+    frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
+                        **video_options(cfg["input"]))
+    rec = recording(args.save)
+    log_objects(rec, scene.objects, library, gt)
+    boxes = {f.index: f.detections for f in dets.frames} if dets else None
+    n = log_frames(rec, video_frames(frames), boxes)
+    close(rec)
+    if args.save is not None and not args.quiet:
+        print(f"wrote {n} frames and {len(scene.objects)} objects to {args.save}")
+    return 0
+
+
+def _viz_inputs(args: argparse.Namespace, al_path: Path, det_path: Path | None,
+                gt_path: Path | None):
+    """(alignments scene, detections or None, mesh library, ground-truth objects)."""
+    from .io import load_detections, load_scene
+    from .viz.meshes import resolve_library
+
+    scene = load_scene(al_path)
+    if det_path is None and (al_path.parent / "detections.json").is_file():
+        det_path = al_path.parent / "detections.json"
+    dets = load_detections(det_path) if det_path is not None else None
+    gt = load_gt(gt_path).objects if gt_path else ()
+    library, where = resolve_library(getattr(args, "cads", None),
+                                     dets.cad_models if dets else None, args.input)
+    if not getattr(args, "quiet", False):
+        print(f"{args.command}: {where}", file=sys.stderr)
+    return scene, dets, library, gt
+
+
 def cmd_overlay(args: argparse.Namespace) -> int:
     """Draw the aligned CADs over the selected frames; PNGs (and an MP4 with --video)."""
     paths = _overlay(args, _video_config(args), args.alignments, args.detections,
@@ -167,19 +228,10 @@ def cmd_overlay(args: argparse.Namespace) -> int:
 
 def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path | None,
              out_dir: Path, boxes: bool, gt_path: Path | None) -> list[Path]:
-    from .io import load_detections, load_scene
     from .io.video import open_video, video_options
-    from .viz.meshes import resolve_library
     from .viz.overlay import Style, video_frames, write_overlays, write_video
 
-    scene = load_scene(al_path)
-    if det_path is None and (al_path.parent / "detections.json").is_file():
-        det_path = al_path.parent / "detections.json"
-    dets = load_detections(det_path) if det_path is not None else None
-    gt = load_gt(gt_path).objects if gt_path else ()
-    library, where = resolve_library(getattr(args, "cads", None),
-                                     dets.cad_models if dets else None, args.input)
-    print(f"overlay: {where}", file=sys.stderr)
+    scene, dets, library, gt = _viz_inputs(args, al_path, det_path, gt_path)
     frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
                         **video_options(cfg["input"]))
     by_frame = {f.index: f.detections for f in dets.frames} if dets and boxes else None

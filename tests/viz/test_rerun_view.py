@@ -1,0 +1,65 @@
+"""``vid2cad-fg view --save``: a rerun recording of frames, cameras, boxes and objects."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.test_cli_viz import alignments, scannet_folder
+
+HAVE_RERUN = importlib.util.find_spec("rerun") is not None
+
+
+def run(*args: str, cwd: Path, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
+                          capture_output=True, text=True, timeout=300, env=env)
+
+
+def detections(path: Path, n: int) -> Path:
+    frames = [{"index": k, "width": 320, "height": 240, "image": f"scene/color/{k}.png",
+               "K": [[250, 0, 160], [0, 250, 120], [0, 0, 1]],
+               "camera_to_world": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+               "detections": [{"class": "chair", "score": 0.8, "box": [120, 80, 200, 160]}]}
+              for k in range(n)]
+    path.write_text(json.dumps({"format": "vid2cad-detections", "version": 1,
+                                "frames": frames}))
+    return path
+
+
+@pytest.mark.skipif(not HAVE_RERUN, reason="rerun-sdk not installed (the viewer extra)")
+def test_view_saves_a_recording(tmp_path: Path) -> None:
+    scene = scannet_folder(tmp_path / "scene", n=3)
+    alignments(tmp_path / "al.json")
+    detections(tmp_path / "detections.json", 3)
+    out = run("view", str(scene), "al.json", "--save", "rec/v.rrd", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "wrote 3 frames and 1 objects to rec/v.rrd" in out.stdout
+    dump = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print", "rec/v.rrd"],
+                          check=True, cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120).stdout
+    rows = {m.group(2): int(m.group(1)) for m in
+            re.finditer(r"with (\d+) rows? \([^)]*\) - (/\S+) -", dump)}
+    assert rows["/world/camera"] == 3 and rows["/world/camera/image/detections"] == 3
+    assert "/world/objects/0_chair" in rows
+
+
+def test_view_without_rerun_is_one_line(tmp_path: Path) -> None:
+    fake = tmp_path / "fake"
+    (fake / "rerun").mkdir(parents=True)
+    (fake / "rerun" / "__init__.py").write_text("raise ImportError('no rerun')\n")
+    scene = scannet_folder(tmp_path / "scene", n=1)
+    alignments(tmp_path / "al.json")
+    root = str(Path(__file__).resolve().parents[2])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(fake), root])}
+    out = run("view", str(scene), "al.json", "--save", "v.rrd", cwd=tmp_path, env=env)
+    assert out.returncode == 2
+    assert out.stderr.strip() == ('vid2cad-fg: error: view needs rerun: pip install -e '
+                                  '".[viewer]" (rerun-sdk)')
+    assert not (tmp_path / "v.rrd").exists()
