@@ -78,6 +78,18 @@ def test_inverted_poses_are_told_apart(caplog) -> None:
     assert "camera poses look inverted" in caplog.text
 
 
+def test_intrinsics_of_another_size_warn_on_solve(caplog) -> None:
+    doc = one_detection_doc(score=0.9)
+    with caplog.at_level(logging.WARNING, logger="vid2cad_fg"):
+        vid2cad_fg.solve(doc)
+    assert "intrinsics" not in caplog.text
+    for f in doc["frames"]:
+        f["K"] = [[500.0, 0, 160], [0, 500, 120], [0, 0, 1]]   # K of a 320x240 camera
+    with caplog.at_level(logging.WARNING, logger="vid2cad_fg"):
+        vid2cad_fg.solve(doc)
+    assert "the intrinsics do not fit the 640x480 images: principal point (160.0" in caplog.text
+
+
 def test_solve_accepts_a_set_a_dict_or_a_path(tmp_path: Path) -> None:
     doc = one_detection_doc(score=0.9)                     # 0.9 >= short_min_score: kept
     path = tmp_path / "d.json"

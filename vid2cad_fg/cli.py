@@ -211,7 +211,8 @@ def _viz_inputs(args: argparse.Namespace, al_path: Path, det_path: Path | None,
     dets = load_detections(det_path) if det_path is not None else None
     gt = load_gt(gt_path).objects if gt_path else ()
     library, where = resolve_library(getattr(args, "cads", None),
-                                     dets.cad_models if dets else None, args.input)
+                                     dets.cad_models if dets else None,
+                                     getattr(args, "input", None))
     if not getattr(args, "quiet", False):
         print(f"{args.command}: {where}", file=sys.stderr)
     return scene, dets, library, gt
@@ -245,23 +246,15 @@ def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path 
 
 def cmd_export(args: argparse.Namespace) -> int:
     """alignments.json -> a GLB scene (one node per object, optional frustums and GT)."""
-    from .io import load_detections, load_scene
     from .viz.glb import export_glb
-    from .viz.meshes import resolve_library
 
-    scene = load_scene(args.alignments)
-    det_path = args.detections
-    if det_path is None and (args.alignments.parent / "detections.json").is_file():
-        det_path = args.alignments.parent / "detections.json"
-    dets = load_detections(det_path) if det_path is not None else None
-    library, where = resolve_library(args.cads, dets.cad_models if dets else None, None)
-    print(f"export: {where}", file=sys.stderr)
-    gt = load_gt(args.gt).objects if args.gt else ()
+    scene, dets, library, gt = _viz_inputs(args, args.alignments, args.detections, args.gt)
     cameras = [f.camera for f in dets.frames] if dets and args.detections else []
     path = export_glb(args.glb, scene.objects, library, gt=gt, cameras=cameras)
-    print(f"wrote {len(scene.objects)} objects"
-          + (f", {len(gt)} ground-truth objects" if gt else "")
-          + (f", {len(cameras)} cameras" if cameras else "") + f" to {path}")
+    if not args.quiet:
+        print(f"wrote {len(scene.objects)} objects"
+              + (f", {len(gt)} ground-truth objects" if gt else "")
+              + (f", {len(cameras)} cameras" if cameras else "") + f" to {path}")
     return 0
 
 

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .io.poses import intrinsics_problem
 from .io.types import DetectionSet
 
 INVERTED_MARGIN = 0.1   # the inverted poses' down axes must agree this much better (resultant
@@ -47,8 +48,8 @@ def poses_look_inverted(camera_to_world: Sequence[np.ndarray]) -> tuple[bool, fl
 
 
 def solve_warnings(detections: DetectionSet, objects: Sequence[dict]) -> list[str]:
-    """One-line warnings about a solved video: inverted poses, most objects behind the
-    cameras, and a CAD library without meshes."""
+    """One-line warnings about a solved video: inverted poses, intrinsics that do not fit
+    the image size, most objects behind the cameras, and a CAD library without meshes."""
     out = []
     inverted, given, inverse = poses_look_inverted(
         [f.camera.camera_to_world for f in detections.frames])
@@ -56,6 +57,12 @@ def solve_warnings(detections: DetectionSet, objects: Sequence[dict]) -> list[st
         out.append(f"the camera poses look inverted: their down axes agree {given:.2f}, their "
                    f"inverses' {inverse:.2f} (1 = level camera); are they world-to-camera "
                    "where camera-to-world is expected? (docs/formats.md, Conventions)")
+    if detections.frames:
+        cam = detections.frames[0].camera
+        problem = intrinsics_problem(cam.K, cam.width, cam.height)
+        if problem:
+            out.append(f"the intrinsics do not fit the {cam.width}x{cam.height} images: "
+                       f"{problem}")
     behind = sum(o.get("status") == "behind-cameras" for o in objects)
     if objects and behind * 2 >= len(objects) and behind:
         out.append(f"{behind} of {len(objects)} objects are behind the cameras: check that "

@@ -29,6 +29,7 @@ __all__ = [
     "Trajectory",
     "check_rigid",
     "intrinsics_matrix",
+    "intrinsics_problem",
     "parse_intrinsics",
     "pose_source_kind",
     "read_colmap",
@@ -42,6 +43,9 @@ TUM_FIELDS = "8 numbers: timestamp tx ty tz qx qy qz qw"
 COLMAP_IMAGE_FIELDS = "IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME"
 COLMAP_CAMERA_FIELDS = "CAMERA_ID MODEL WIDTH HEIGHT PARAMS..."
 INTRINSICS_FORMS = "'fx,fy,cx,cy' (4 numbers) or a 3x3 / 4x4 matrix text file"
+PRINCIPAL_TOL = 0.15
+"""Largest distance of the principal point from the image centre, as a fraction of the image
+size, before the intrinsics are warned about (ScanNet's depth K on its colour images: 0.25)."""
 COLMAP_MODELS = {  # model -> (focal parameters: 1 = f, 2 = fx fy; number of parameters)
     "SIMPLE_PINHOLE": (1, 3),
     "PINHOLE": (2, 4),
@@ -118,6 +122,26 @@ def intrinsics_matrix(M: np.ndarray, file: str | Path | None, path: str = "$") -
         raise InputError(file, path, "an intrinsics matrix with finite values, positive focal "
                          "lengths and last row [0, 0, 1]", K.tolist())
     return K
+
+
+def intrinsics_problem(K: np.ndarray, width: int, height: int,
+                       tol: float = PRINCIPAL_TOL) -> str | None:
+    """Why (3, 3) ``K`` looks wrong for ``width`` x ``height`` images, or None.
+
+    A principal point further than ``tol`` of the image size from the image centre (the
+    usual sign of intrinsics of another image size, e.g. ScanNet's depth intrinsics on its
+    colour images), or a field of view wider than 160 or narrower than 5 degrees.
+    """
+    cx, cy, fx = float(K[0, 2]), float(K[1, 2]), float(K[0, 0])
+    dx, dy = abs(cx - width / 2) / width, abs(cy - height / 2) / height
+    if max(dx, dy) > tol:
+        return (f"principal point ({cx:.1f}, {cy:.1f}) is {100 * max(dx, dy):.0f} % of the "
+                f"image size from its centre ({width / 2:.1f}, {height / 2:.1f}); intrinsics "
+                "of another image size (e.g. ScanNet's intrinsic_depth.txt)?")
+    fov = float(np.degrees(2 * np.arctan(width / (2 * fx))))
+    if not 5.0 <= fov <= 160.0:
+        return f"horizontal field of view {fov:.1f} deg (fx {fx:.1f} px)"
+    return None
 
 
 def parse_intrinsics(spec: str | Path) -> np.ndarray:

@@ -39,6 +39,7 @@ from .poses import (
     Trajectory,
     check_rigid,
     intrinsics_matrix,
+    intrinsics_problem,
     parse_intrinsics,
     pose_source_kind,
     read_colmap,
@@ -59,9 +60,6 @@ INPUT_KINDS = ("a ScanNet scene folder (color/, pose/, intrinsic/), a folder of 
 TIMESTAMP = re.compile(r"\d+(\.\d*)?")
 """A file stem that is a timestamp in seconds (``1305031102.175304``, ``17``)."""
 MATCHES = ("auto", "time", "order")
-PRINCIPAL_TOL = 0.15
-"""Largest distance of the principal point from the image centre, as a fraction of the image
-size, before the intrinsics are warned about (ScanNet's depth K on its colour images: 0.25)."""
 UNIX_TIME = 1.0e8
 """Seconds: trajectory times above this, against frame times below it, are Unix times."""
 
@@ -233,26 +231,6 @@ def _warn_intrinsics(frame: VideoFrame, source: Path) -> None:
     if problem:
         logger.warning("%s: the intrinsics do not fit the %dx%d images: %s", source,
                        frame.width, frame.height, problem)
-
-
-def intrinsics_problem(K: np.ndarray, width: int, height: int,
-                       tol: float = PRINCIPAL_TOL) -> str | None:
-    """Why (3, 3) ``K`` looks wrong for ``width`` x ``height`` images, or None.
-
-    A principal point further than ``tol`` of the image size from the image centre (the
-    usual sign of intrinsics of another image size, e.g. ScanNet's depth intrinsics on its
-    colour images), or a field of view wider than 160 or narrower than 5 degrees.
-    """
-    cx, cy, fx = float(K[0, 2]), float(K[1, 2]), float(K[0, 0])
-    dx, dy = abs(cx - width / 2) / width, abs(cy - height / 2) / height
-    if max(dx, dy) > tol:
-        return (f"principal point ({cx:.1f}, {cy:.1f}) is {100 * max(dx, dy):.0f} % of the "
-                f"image size from its centre ({width / 2:.1f}, {height / 2:.1f}); intrinsics "
-                "of another image size (e.g. ScanNet's intrinsic_depth.txt)?")
-    fov = float(np.degrees(2 * np.arctan(width / (2 * fx))))
-    if not 5.0 <= fov <= 160.0:
-        return f"horizontal field of view {fov:.1f} deg (fx {fx:.1f} px)"
-    return None
 
 
 # --- sources of poses and intrinsics ---------------------------------------------------------
