@@ -54,17 +54,22 @@ class _Formatter(logging.Formatter):
         return f"vid2cad-fg: {record.levelname.lower()}: {record.getMessage()}"
 
 
-def _setup_logging(args: argparse.Namespace) -> None:
-    """Library log records to stderr: warnings by default, info with -v, errors with -q."""
+def _setup_logging(args: argparse.Namespace):
+    """Library log records to stderr: warnings by default, info with -v, errors with -q.
+
+    Returns a function that undoes it (for callers of :func:`main` inside a process)."""
     logger = logging.getLogger("vid2cad_fg")
-    for h in [h for h in logger.handlers if getattr(h, "_vid2cad_cli", False)]:
-        logger.removeHandler(h)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(_Formatter())
-    handler._vid2cad_cli = True
+    level = logger.level
     logger.addHandler(handler)
     quiet, verbose = getattr(args, "quiet", False), getattr(args, "verbose", False)
     logger.setLevel(logging.ERROR if quiet else logging.INFO if verbose else logging.WARNING)
+
+    def undo() -> None:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    return undo
 
 
 def _add_video_input(p) -> None:
@@ -634,7 +639,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
-    _setup_logging(args)
+    undo_logging = _setup_logging(args)
     try:
         return args.func(args)
     except Vid2CadError as exc:
@@ -643,6 +648,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("vid2cad-fg: interrupted", file=sys.stderr)
         return 130
+    finally:
+        undo_logging()
 
 
 if __name__ == "__main__":
