@@ -273,8 +273,9 @@ def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge
     keep = [i for i, p in enumerate(problems)
             if p.n >= need or float(np.mean(p.scores)) >= score]
     if dropped is not None:
+        kept = set(keep)
         dropped += [drop_record("merge", "short-weak", p.cls, p.observations)
-                    for i, p in enumerate(problems) if i not in set(keep)]
+                    for i, p in enumerate(problems) if i not in kept]
     return [problems[i] for i in keep], [results[i] for i in keep]
 
 
