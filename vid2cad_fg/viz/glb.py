@@ -2,8 +2,8 @@
 
 One node per object, named ``<id>_<class>``, whose transform is the object's 9-DoF pose
 ``[R diag(s) | t]`` and whose mesh is its CAD in the canonical frame, coloured per object;
-ground-truth objects as ``gt_<index>_<class>`` in grey; camera frustums as ``camera_<index>``
-line sets. The world frame is the input's (no axis swap to glTF's +y up).
+ground-truth objects as ``gt_<index>_<class>`` in grey; camera frustums as ``camera_<k>``
+line sets (k-th frame from 0). The world frame is the input's (no axis swap to glTF's +y up).
 """
 
 from __future__ import annotations
