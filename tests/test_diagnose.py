@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import logging
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -158,3 +159,17 @@ def test_cli_config_by_name_and_run_flags(tmp_path: Path) -> None:
     cfg = json.loads((tmp_path / "out" / "alignments.json").read_text())["config"]
     assert cfg["solver"]["method"] == "single-frame" and cfg["solver"]["covariance"]
     assert run.stdout == ""
+
+
+def test_cli_detect_prints_detections_per_class(tmp_path: Path) -> None:
+    example = Path(__file__).resolve().parents[1] / "examples" / "rendered_room"
+    out = cli("detect", str(example), "--frames", "3", "-o", "d.json", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "d.json").read_text())
+    classes = sorted({d["class"] for f in doc["frames"] for d in f["detections"]})
+    assert classes
+    for cls in classes:
+        assert re.search(rf"^  {cls}: \d+ detections in \d of 3 frames, best score 0\.\d\d$",
+                         out.stdout, flags=re.MULTILINE), out.stdout
+    assert "frames without a detection" in out.stdout
+    assert f"CAD library: {example / 'cad_models.json'}" in out.stderr

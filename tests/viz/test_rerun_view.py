@@ -8,6 +8,7 @@ import os
 import re
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -44,10 +45,13 @@ def test_view_saves_a_recording(tmp_path: Path) -> None:
     dump = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print", "rec/v.rrd"],
                           check=True, cwd=tmp_path, capture_output=True, text=True,
                           timeout=120).stdout
-    rows = {m.group(2): int(m.group(1)) for m in
-            re.finditer(r"with (\d+) rows? \([^)]*\) - (/\S+) -", dump)}
-    assert rows["/world/camera"] == 3 and rows["/world/camera/image/detections"] == 3
-    assert "/world/objects/0_chair" in rows
+    rows: Counter = Counter()              # an entity's rows may come in several chunks
+    for m in re.finditer(r"with (\d+) rows? \([^)]*\) - (/\S+) - data columns: \[(\S+)", dump):
+        rows[m.group(2), m.group(3).split(":")[0]] += int(m.group(1))
+    assert rows["/world/camera", "Transform3D"] == 3
+    assert rows["/world/camera/image/detections", "Boxes2D"] == 3
+    assert rows["/world/camera/image", "EncodedImage"] == 3
+    assert rows["/world/objects/0_chair", "Mesh3D"] == 1
 
 
 def test_view_without_rerun_is_one_line(tmp_path: Path) -> None:
