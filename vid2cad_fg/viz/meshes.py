@@ -23,6 +23,7 @@ PALETTE = np.array([  # RGB, one per object id (tab10, then tab10 darkened)
     [31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189],
     [140, 86, 75], [227, 119, 194], [127, 127, 127], [188, 189, 34], [23, 190, 207],
 ], dtype=np.uint8)
+FEATURE_ANGLE = 10.0   # degrees: wireframes draw the edges where faces meet at more than this
 
 
 @dataclass(frozen=True)
@@ -57,20 +58,28 @@ def canonical_box_mesh() -> Mesh:
 
 
 def _mesh(tm) -> Mesh:
-    """A :class:`Mesh` of a ``trimesh.Trimesh``; its edges are the face edges that are not
-    between two coplanar faces, so a box shows 12, not 18."""
-    edges = tm.face_adjacency_edges[tm.face_adjacency_angles > np.radians(1.0)]
-    boundary = tm.edges[_boundary(tm)]
-    edges = np.concatenate([edges, boundary]) if len(boundary) else edges
+    """A :class:`Mesh` of a ``trimesh.Trimesh`` with its feature edges (:func:`feature_edges`)."""
     return Mesh(np.asarray(tm.vertices, dtype=float), np.asarray(tm.faces, dtype=np.int64),
-                np.asarray(edges, dtype=np.int64).reshape(-1, 2))
+                feature_edges(tm))
 
 
-def _boundary(tm) -> np.ndarray:
-    """Indices into ``tm.edges`` of the edges that belong to one face only."""
-    groups = tm.edges_sorted
-    _, inverse, counts = np.unique(groups, axis=0, return_inverse=True, return_counts=True)
-    return np.flatnonzero(counts[inverse.reshape(-1)] == 1)
+def feature_edges(tm, angle_deg: float = FEATURE_ANGLE) -> np.ndarray:
+    """(E, 2) vertex indices of the edges worth drawing: those of one face only (borders) and
+    those whose faces meet at more than ``angle_deg`` (normals compared up to sign, so the
+    two sides of a double-sided ShapeNet panel count as one face and a box shows 12 edges)."""
+    es, ef = np.asarray(tm.edges_sorted), np.asarray(tm.edges_face)
+    if not len(es):
+        return np.zeros((0, 2), dtype=np.int64)
+    order = np.lexsort((es[:, 1], es[:, 0]))
+    es, ef = es[order], ef[order]
+    new = np.r_[True, np.any(es[1:] != es[:-1], axis=1)]
+    starts = np.flatnonzero(new)
+    normals = np.asarray(tm.face_normals)[ef]
+    first = normals[starts][np.cumsum(new) - 1]
+    agree = np.minimum.reduceat(np.abs(np.sum(normals * first, axis=1)), starts)
+    single = np.diff(np.r_[starts, len(es)]) == 1
+    keep = single | (agree < np.cos(np.radians(angle_deg)))
+    return es[starts][keep].astype(np.int64)
 
 
 def load_mesh(path: Path) -> Mesh:
