@@ -16,7 +16,11 @@ from .io.poses import intrinsics_problem
 from .io.types import DetectionSet
 
 INVERTED_MARGIN = 0.1   # the inverted poses' down axes must agree this much better (resultant
-                        #   length, 0..1) than the given ones before the poses are called inverted
+                        #   length, 0..1) than the given ones before the poses are called
+                        #   inverted. Simulated handheld videos, seeds 100-159 (none used to
+                        #   choose it): 0 of 60 correct trajectories flagged, 34 of 60 inverted
+                        #   ones (the others turn too little to tell); examples/rendered_room:
+                        #   0.93 given vs 0.32 inverted (python tools/check_inverted_poses.py)
 MIN_POSE_FRAMES = 5     # fewer frames: no judgement on the poses
 DEGENERATE = ("single-frame", "static-camera", "collinear-views", "behind-cameras")
 
