@@ -16,6 +16,7 @@ import pytest
 import vid2cad_fg
 from vid2cad_fg.diagnose import (
     class_summary,
+    describe_degenerate,
     describe_drop,
     detection_summary,
     poses_look_inverted,
@@ -102,6 +103,14 @@ def test_solve_accepts_a_set_a_dict_or_a_path(tmp_path: Path) -> None:
         vid2cad_fg.solve([doc])
     saved = vid2cad_fg.solve(doc).save(tmp_path / "out" / "al.json")
     assert json.loads(saved.read_text())["format"] == "vid2cad-alignments"
+
+
+def test_degenerate_objects_are_explained() -> None:
+    result = vid2cad_fg.solve(one_detection_doc(score=0.9))
+    assert [o["status"] for o in result.objects] == ["single-frame"]
+    assert describe_degenerate(result.objects[0]) == \
+        "0 chair: single-frame (seen in one frame: depth from its box and predicted scale only)"
+    assert describe_degenerate({"id": 1, "class": "sofa", "status": "converged"}) is None
 
 
 def test_detection_summary() -> None:

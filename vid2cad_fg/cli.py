@@ -556,10 +556,15 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
 def _print_diagnostics(result, verbose: bool) -> None:
     """A line per class; every dropped group with -v, or when nothing was solved."""
-    from .diagnose import class_summary, describe_drop
+    from .diagnose import class_summary, describe_degenerate, describe_drop
 
     for line in class_summary(result.objects, result.dropped):
         print(f"  {line}")
+    degenerate = [d for d in map(describe_degenerate, result.objects) if d]
+    if verbose and degenerate:
+        print("degenerate (solved from what is observable):")
+        for line in degenerate:
+            print(f"  {line}")
     if not result.dropped:
         return
     if verbose or not result.objects:

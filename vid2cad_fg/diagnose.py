@@ -100,6 +100,22 @@ def describe_drop(record: dict, cfg: dict) -> str:
             f"{record['mean_score']:.2f}) dropped by {stage}: {drop_reason(record, cfg)}")
 
 
+DEGENERATE_TEXT = {
+    "single-frame": "seen in one frame: depth from its box and predicted scale only",
+    "static-camera": "the camera did not move while it was seen: no triangulation",
+    "collinear-views": "no parallax on it: depth from its box and predicted scale only",
+    "behind-cameras": "its centre rays meet behind the cameras (poses inverted?)",
+}
+
+
+def describe_degenerate(obj: dict) -> str | None:
+    """``3 chair: single-frame (seen in one frame: ...)`` for a degenerate object, else None."""
+    text = DEGENERATE_TEXT.get(obj.get("status"))
+    if text is None:
+        return None
+    return f"{obj['id']} {obj['class']}: {obj['status']} ({text})"
+
+
 def class_summary(objects: Sequence[dict], dropped: Sequence[dict]) -> list[str]:
     """One line per class: objects by status, and groups dropped by reason."""
     classes = sorted({o["class"] for o in objects} | {d["class"] for d in dropped})
