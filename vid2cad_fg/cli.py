@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 from pathlib import Path
@@ -16,6 +17,8 @@ from . import __version__
 from .errors import Vid2CadError
 
 EXIT_USAGE = 2
+CONFIG_HELP = ("YAML file over configs/default.yaml, or the name of a packaged one "
+               "(e.g. paper)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,9 +32,45 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_detect(sub)
     _add_run(sub)
+    _add_overlay(sub)
     _add_export(sub)
     _add_import(sub)
+    _add_view(sub)
+    for p in sub.choices.values():
+        _add_verbosity(p)
     return parser
+
+
+def _add_verbosity(p: argparse.ArgumentParser) -> None:
+    """``-v`` (more: each dropped group, info messages) and ``-q`` (no summary, no warnings)."""
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("-v", "--verbose", action="store_true",
+                       help="say more: every dropped group of detections, info messages")
+    group.add_argument("-q", "--quiet", action="store_true",
+                       help="no progress bar, summary or warnings (errors only)")
+
+
+class _Formatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"vid2cad-fg: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def _setup_logging(args: argparse.Namespace):
+    """Library log records to stderr: warnings by default, info with -v, errors with -q.
+
+    Returns a function that undoes it (for callers of :func:`main` inside a process)."""
+    logger = logging.getLogger("vid2cad_fg")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    level = logger.level
+    logger.addHandler(handler)
+    quiet, verbose = getattr(args, "quiet", False), getattr(args, "verbose", False)
+    logger.setLevel(logging.ERROR if quiet else logging.INFO if verbose else logging.WARNING)
+
+    def undo() -> None:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+    return undo
 
 
 def _add_video_input(p) -> None:
@@ -41,14 +80,27 @@ def _add_video_input(p) -> None:
     p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model "
                                               "(not needed for a ScanNet folder)")
     p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
-    p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
-    p.add_argument("--every", type=int, help="take every k-th frame instead")
-    p.add_argument("--cads", type=Path, help="JSON list of cad_models entries (FORMATS.md; "
+    _add_frame_options(p)
+    p.add_argument("--cads", type=Path, help="JSON list of cad_models entries (docs/formats.md; "
                                              "paths relative to it) for CAD retrieval; "
                                              "default: INPUT/cad_models.json if present")
-    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key (repeatable)")
+
+
+def _add_frame_options(p) -> None:
+    p.add_argument("--frames", type=int, help="N frames spread uniformly (default 40)")
+    p.add_argument("--every", type=int, help="take every k-th frame instead")
+    p.add_argument("--strict-poses", dest="strict_poses", action="store_true",
+                   help="a ScanNet frame with a non-finite pose is an error (default: skipped "
+                        "with a warning)")
+    p.add_argument("--match", choices=["auto", "time", "order"],
+                   help="TUM poses by time, or in order (pose k for image k); auto (default): "
+                        "by time when the frame times overlap the trajectory's")
+    p.add_argument("--time-offset", dest="time_offset", type=float, metavar="SECONDS",
+                   help="add this to the frame times before matching TUM times (e.g. the "
+                        "first pose's Unix time)")
 
 
 def _add_detect(sub) -> None:
@@ -65,19 +117,180 @@ def _add_run(sub) -> None:
     p.add_argument("-o", "--output", type=Path, default=Path("vid2cad_out"),
                    help="output folder (default: ./vid2cad_out)")
     p.add_argument("--gt", type=Path, help="scene.json ground truth: also evaluate")
+    p.add_argument("--overlay", action="store_true",
+                   help="also draw the result over the frames: OUTDIR/overlay/*.png")
+    _add_solver_flags(p)
     p.set_defaults(func=cmd_run)
+
+
+def _add_overlay(sub) -> None:
+    p = sub.add_parser("overlay", help="draw aligned CADs over the frames of a posed video")
+    p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
+    p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
+    p.add_argument("-o", "--output", type=Path, default=Path("overlay"),
+                   help="folder for <frame index>.png (default: ./overlay)")
+    p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
+    p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
+    _add_frame_options(p)
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (repeatable)")
+    p.add_argument("--cads", type=Path, help="cad_models.json of the CAD meshes (default: the "
+                                             "detections' cad_models, else INPUT/cad_models.json)")
+    p.add_argument("--detections", type=Path,
+                   help="detections.json the objects were solved from (default: the one "
+                        "beside the alignments, if any)")
+    p.add_argument("--boxes", action="store_true", help="also draw the detections' boxes")
+    p.add_argument("--gt", type=Path, help="scene.json: also draw the ground truth (white)")
+    p.add_argument("--style", choices=["silhouette", "wireframe"], default="silhouette",
+                   help="filled half-transparent silhouettes (default) or mesh edges")
+    p.add_argument("--video", action="store_true", help="also write DIR/overlay.mp4")
+    p.add_argument("--fps", type=float, default=5.0, help="frame rate of the MP4 (default 5)")
+    p.set_defaults(func=cmd_overlay)
+
+
+def _add_view(sub) -> None:
+    p = sub.add_parser("view", help="frames, cameras, detections and objects in the rerun "
+                                    "viewer (pip install -e \".[viewer]\")")
+    p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
+    p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
+    p.add_argument("--save", type=Path, metavar="OUT.rrd",
+                   help="write a rerun recording here instead of opening the viewer")
+    p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
+    p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
+    _add_frame_options(p)
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (repeatable)")
+    p.add_argument("--cads", type=Path, help="cad_models.json of the CAD meshes (default: the "
+                                             "detections' cad_models, else INPUT/cad_models.json)")
+    p.add_argument("--detections", type=Path,
+                   help="detections.json of the boxes (default: the one beside the alignments)")
+    p.add_argument("--gt", type=Path, help="scene.json: also show the ground truth (grey)")
+    p.set_defaults(func=cmd_view)
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """Log the video, its detections and the aligned objects to rerun (or an .rrd file)."""
+    from .io.video import open_video, video_options
+    from .viz.overlay import video_frames
+    from .viz.rerun_view import close, log_frames, log_objects, recording, require_rerun
+
+    require_rerun()                        # before any work: the optional dependency
+    cfg = _video_config(args)
+    scene, dets, library, gt = _viz_inputs(args, args.alignments, args.detections, args.gt)
+    frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
+                        **video_options(cfg["input"]))
+    rec = recording(args.save)
+    log_objects(rec, scene.objects, library, gt)
+    boxes = {f.index: f.detections for f in dets.frames} if dets else None
+    n = log_frames(rec, video_frames(frames), boxes)
+    close(rec)
+    if args.save is not None and not args.quiet:
+        print(f"wrote {n} frames and {len(scene.objects)} objects to {args.save}")
+    return 0
+
+
+def _viz_inputs(args: argparse.Namespace, al_path: Path, det_path: Path | None,
+                gt_path: Path | None):
+    """(alignments scene, detections or None, mesh library, ground-truth objects)."""
+    from .io import load_detections, load_scene
+    from .viz.meshes import resolve_library
+
+    scene = load_scene(al_path)
+    if det_path is None and (al_path.parent / "detections.json").is_file():
+        det_path = al_path.parent / "detections.json"
+    dets = load_detections(det_path) if det_path is not None else None
+    gt = load_gt(gt_path).objects if gt_path else ()
+    library, where = resolve_library(getattr(args, "cads", None),
+                                     dets.cad_models if dets else None,
+                                     getattr(args, "input", None))
+    if not getattr(args, "quiet", False):
+        print(f"{args.command}: {where}", file=sys.stderr)
+    return scene, dets, library, gt
+
+
+def cmd_overlay(args: argparse.Namespace) -> int:
+    """Draw the aligned CADs over the selected frames; PNGs (and an MP4 with --video)."""
+    paths = _overlay(args, _video_config(args), args.alignments, args.detections,
+                     args.output, args.boxes, args.gt)
+    print(f"wrote {len(paths)} images to {args.output}"
+          + (f" and {args.output / 'overlay.mp4'}" if args.video else ""))
+    return 0
+
+
+def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path | None,
+             out_dir: Path, boxes: bool, gt_path: Path | None) -> list[Path]:
+    from .io.video import open_video, video_options
+    from .viz.overlay import Style, video_frames, write_overlays, write_video
+
+    scene, dets, library, gt = _viz_inputs(args, al_path, det_path, gt_path)
+    frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
+                        **video_options(cfg["input"]))
+    by_frame = {f.index: f.detections for f in dets.frames} if dets and boxes else None
+    style = Style(getattr(args, "style", "silhouette"))
+    paths = write_overlays(video_frames(frames), scene.objects, library, out_dir, style,
+                           by_frame, gt)
+    if getattr(args, "video", False):
+        write_video(paths, out_dir / "overlay.mp4", args.fps)
+    return paths
+
+
+def _export_glb(args: argparse.Namespace) -> None:
+    """alignments.json -> a GLB scene (one node per object, optional frustums and GT)."""
+    from .viz.glb import export_glb
+
+    if len(args.alignments) > 1:
+        raise _usage("--glb takes one alignments.json")
+    scene, dets, library, gt = _viz_inputs(args, args.alignments[0], args.detections, args.gt)
+    cameras = [f.camera for f in dets.frames] if dets and args.detections else []
+    path = export_glb(args.glb, scene.objects, library, gt=gt, cameras=cameras)
+    if not args.quiet:
+        print(f"wrote {len(scene.objects)} objects"
+              + (f", {len(gt)} ground-truth objects" if gt else "")
+              + (f", {len(cameras)} cameras" if cameras else "") + f" to {path}")
 
 
 def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
     from .config import load_config
 
-    overrides = list(args.overrides)
+    overrides = list(args.overrides) + _flag_overrides(args)
     for key, value in (("frames", args.frames), ("every", args.every)):
         if value is not None:
             if not 0 <= value <= 100_000:
                 raise _usage(f"--{key} must be in 0-100000, got {value}")
             overrides.append(f"input.{key}={value}")
+    if args.strict_poses:
+        overrides.append("input.strict_poses=true")
+    if args.match:
+        overrides.append(f"input.match={args.match}")
+    if args.time_offset is not None:
+        overrides.append(f"input.time_offset={args.time_offset!r}")
     return load_config(args.config, overrides, base=base)
+
+
+def _flag_overrides(args: argparse.Namespace) -> list[str]:
+    """``--association``, ``--method``, ``--covariance`` as config overrides (they win over
+    --config and --set)."""
+    out = []
+    if getattr(args, "association", None):
+        out.append(f"association.mode={args.association}")
+    if getattr(args, "method", None):
+        out.append(f"solver.method={args.method}")
+    if getattr(args, "covariance", False):
+        out.append("solver.covariance=true")
+    return out
+
+
+def _add_solver_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--association", choices=["auto", "given"],
+                   help="auto (default): track detections and merge fragments in 3D; "
+                        "given: group detections by their track_id")
+    p.add_argument("--method", choices=["fg", "paper-gd", "single-frame", "single-frame-avg"],
+                   help="fg (default): the factor graph; the others are the paper's "
+                        "baselines, for comparison")
+    p.add_argument("--covariance", action="store_true",
+                   help="add the marginal covariance of (R, t, s) to every object")
 
 
 def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
@@ -86,7 +299,7 @@ def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
 
     doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,
                        intrinsics=args.intrinsics, cad_models=_cad_models(args, output.parent),
-                       progress=sys.stderr.isatty())
+                       progress=not args.quiet and sys.stderr.isatty())
     _relocate_images(doc, args.input, output.parent)
     return write_json_atomic(output, doc)
 
@@ -102,6 +315,8 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
         path = args.input / "cad_models.json"
     if path is None:
         return None
+    if not getattr(args, "quiet", False):
+        print(f"CAD library: {path}", file=sys.stderr)
     entries = read_json(path)
     if not isinstance(entries, list):
         raise InputError(path, "$", "a list of cad_models entries")
@@ -126,8 +341,19 @@ def _relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
 
 def cmd_detect(args: argparse.Namespace) -> int:
     """Detect objects in every selected frame; write detections.json."""
+    from .diagnose import detection_summary
+    from .io import read_json
+
     path = _detect(args, _video_config(args), args.output)
-    print(f"wrote {path}")
+    if not args.quiet:
+        doc = read_json(path)
+        if not any(m.get("path") for m in doc.get("cad_models", [])):
+            print("vid2cad-fg: warning: CAD library: the detector's built-in code table (ids "
+                  "only, no meshes: objects will be solved as boxes; --cads cad_models.json "
+                  "gives meshes)", file=sys.stderr)
+        for line in detection_summary(doc):
+            print(f"  {line}")
+        print(f"wrote {path}")
     return 0
 
 
@@ -140,36 +366,42 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = _video_config(args)
     gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
     det_path = _detect(args, cfg, args.output / "detections.json")
+    if args.verbose:
+        from .diagnose import detection_summary
+        from .io import read_json
+
+        for line in detection_summary(read_json(det_path)):
+            print(f"  {line}")
     detections = load_detections(det_path)
     if detections.solver_config:           # the detector's recommendation, under the user's
-        cfg = _video_config(args, base=_recommended(detections, det_path, False))
-    result = solve(detections, cfg, progress=sys.stderr.isatty())
-    al_path = write_json_atomic(args.output / "alignments.json", result.to_json())
-    _print_summary(result.objects, al_path, result.seconds)
+        cfg = _video_config(args, base=_recommended(detections, det_path, args.quiet))
+    result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
+    al_path = result.save(args.output / "alignments.json")
+    if not args.quiet:
+        _print_summary(result.objects, al_path, result.seconds)
+        _print_diagnostics(result, args.verbose)
     if gt is not None:
-        ev = evaluate(gt, load_scene(al_path))
-        print(ev.format_table())
+        pred = load_scene(al_path)
+        ev = evaluate(gt, pred)
+        if not args.quiet:
+            print(ev.format_table())
+            _print_eval_misses(ev, pred)
         write_json_atomic(args.output / "eval.json", ev.to_json())
+    if args.overlay:
+        paths = _overlay(args, cfg, al_path, det_path, args.output / "overlay", False, args.gt)
+        print(f"wrote {len(paths)} overlay images to {args.output / 'overlay'}")
     return 0
 
 
 def _add_solve(sub) -> None:
     p = sub.add_parser("solve", help="solve every object of a detections.json")
-    p.add_argument("detections", type=Path, help="detections.json (FORMATS.md)")
+    p.add_argument("detections", type=Path, help="detections.json (docs/formats.md)")
     p.add_argument("-o", "--output", type=Path, default=Path("alignments.json"),
                    help="alignments.json to write (default: ./alignments.json)")
-    p.add_argument("--association", choices=["auto", "given"],
-                   help="auto (default): track detections and merge fragments in 3D; "
-                        "given: group detections by their track_id")
-    p.add_argument("--method", choices=["fg", "paper-gd", "single-frame", "single-frame-avg"],
-                   help="fg (default): the factor graph; the others are the paper's "
-                        "baselines, for comparison")
-    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    _add_solver_flags(p)
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key, e.g. solver.centre_term=paper (repeatable)")
-    p.add_argument("--covariance", action="store_true",
-                   help="add the marginal covariance of (R, t, s) to every object")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     p.set_defaults(func=cmd_solve)
 
 
@@ -200,8 +432,16 @@ def _add_eval(sub) -> None:
 
 
 def _add_export(sub) -> None:
-    p = sub.add_parser("export", help="alignments.json -> Scan2CAD benchmark / ROCA files")
+    p = sub.add_parser("export", help="alignments.json -> a GLB scene, Scan2CAD benchmark / "
+                                      "ROCA files")
     p.add_argument("alignments", type=Path, nargs="+", help="alignments.json (one per scene)")
+    p.add_argument("--glb", type=Path,
+                   help="binary glTF scene to write: one node per object (one alignments.json)")
+    p.add_argument("--cads", type=Path, help="--glb: cad_models.json of the CAD meshes "
+                                             "(default: the detections' cad_models)")
+    p.add_argument("--detections", type=Path,
+                   help="--glb: detections.json: its CAD meshes and a camera frustum per frame "
+                        "(default: the one beside the alignments, if any, without frustums)")
     p.add_argument("--scan2cad-csv", type=Path, metavar="OUT",
                    help="benchmark submission: OUT.csv for one scene, else a folder of "
                         "<scene>.csv (centre convention of EvaluateBenchmark.py)")
@@ -210,21 +450,32 @@ def _add_export(sub) -> None:
     p.add_argument("--roca-json", type=Path, metavar="OUT.json",
                    help="ROCA-style per-scene JSON {scene: [{id_cad, catid_cad, t, q, s, "
                         "score}]}")
-    p.add_argument("--gt", type=Path, help="Scan2CAD entry or list of entries: the CADs' "
-                                           "bounding-box centres (for --scan2cad-csv)")
+    p.add_argument("--gt", type=Path, help="scene.json, Scan2CAD entry or list of entries: "
+                                           "drawn in grey by --glb; the CADs' bounding-box "
+                                           "centres for --scan2cad-csv")
     p.add_argument("--scene", help="scene name of a single alignments.json without 'scene'")
     p.set_defaults(func=cmd_export)
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """Write the requested evaluator files; say what was left out."""
+    """Write the requested scene and evaluator files; say what was left out."""
+    if not (args.glb or args.scan2cad_csv or args.roca_csv or args.roca_json):
+        raise _usage("export: give at least one of --glb, --scan2cad-csv, --roca-csv, "
+                     "--roca-json")
+    if args.scene and len(args.alignments) > 1:
+        raise _usage("--scene names a single alignments.json")
+    if args.glb:
+        _export_glb(args)
+    if args.scan2cad_csv or args.roca_csv or args.roca_json:
+        _export_tables(args)
+    return 0
+
+
+def _export_tables(args: argparse.Namespace) -> None:
+    """--scan2cad-csv / --roca-csv / --roca-json."""
     from .io.export import write_roca_csv, write_roca_json
     from .io.gt_files import load_export_inputs
 
-    if not (args.scan2cad_csv or args.roca_csv or args.roca_json):
-        raise _usage("export: give at least one of --scan2cad-csv, --roca-csv, --roca-json")
-    if args.scene and len(args.alignments) > 1:
-        raise _usage("--scene names a single alignments.json")
     scenes, centres, warnings = load_export_inputs(args.alignments, args.gt, args.scene)
     reports = []
     if args.scan2cad_csv:
@@ -236,8 +487,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     for warning in warnings + [w for r in reports for w in r.left_out[:10]]:
         print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
     for rep in reports:
-        print(f"wrote {rep.written} objects to {', '.join(str(p) for p in rep.paths)}")
-    return 0
+        if not args.quiet:
+            print(f"wrote {rep.written} objects to {', '.join(str(p) for p in rep.paths)}")
 
 
 def _export_scan2cad(out: Path, scenes: dict, centres: dict) -> list:
@@ -350,6 +601,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     layouts = tuple(_bench_file(Path(p), "--layouts")
                     for p in (args.layouts or "").split(",") if p)
     cad_index = _bench_file(args.cad_index, "--cad-index") if args.cad_index else None
+    plots = not args.no_plots and _have_matplotlib(args.quiet)
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
                        progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts)
@@ -357,10 +609,22 @@ def cmd_bench(args: argparse.Namespace) -> int:
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
                          f"{time.perf_counter() - start:.0f} s wall")
-    paths = write_outputs(report, args.out, plots=not args.no_plots)
+    paths = write_outputs(report, args.out, plots=plots)
     print(format_report(report))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _have_matplotlib(quiet: bool) -> bool:
+    """Whether matplotlib imports; if not, say before the bench starts that plots are off."""
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is not None:
+        return True
+    if not quiet:
+        print("vid2cad-fg: warning: matplotlib is not installed: no curve plots (pip install "
+              "-e \".[plot]\"; --no-plots silences this)", file=sys.stderr)
+    return False
 
 
 def _bench_file(path: Path, option: str) -> Path:
@@ -399,15 +663,9 @@ def _recommended(detections, file: Path, quiet: bool) -> dict:
 def cmd_solve(args: argparse.Namespace) -> int:
     """Load, solve, write alignments.json atomically, print a summary."""
     from .config import load_config
-    from .io import load_detections, write_json_atomic
+    from .io import load_detections
 
-    overrides = list(args.overrides)       # flags given explicitly win over --config/--set
-    if args.association:
-        overrides.append(f"association.mode={args.association}")
-    if args.method:
-        overrides.append(f"solver.method={args.method}")
-    if args.covariance:
-        overrides.append("solver.covariance=true")
+    overrides = list(args.overrides) + _flag_overrides(args)   # flags win over --config/--set
     cfg = load_config(args.config, overrides)
     detections = load_detections(args.detections)
     if detections.solver_config:           # the detector's recommendation, under the user's
@@ -416,10 +674,33 @@ def cmd_solve(args: argparse.Namespace) -> int:
     from .pipeline import solve  # gtsam is imported only once the input is known to be good
 
     result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
-    write_json_atomic(args.output, result.to_json())
+    result.save(args.output)
     if not args.quiet:
         _print_summary(result.objects, args.output, result.seconds)
+        _print_diagnostics(result, args.verbose)
     return 0
+
+
+def _print_diagnostics(result, verbose: bool) -> None:
+    """A line per class; every dropped group with -v, or when nothing was solved."""
+    from .diagnose import class_summary, describe_degenerate, describe_drop
+
+    for line in class_summary(result.objects, result.dropped):
+        print(f"  {line}")
+    degenerate = [d for d in map(describe_degenerate, result.objects) if d]
+    if verbose and degenerate:
+        print("degenerate (solved from what is observable):")
+        for line in degenerate:
+            print(f"  {line}")
+    if not result.dropped:
+        return
+    if verbose or not result.objects:
+        print("no object was solved:" if not result.objects else "dropped:")
+        for record in result.dropped:
+            print(f"  {describe_drop(record, result.config)}")
+    else:
+        print(f"{len(result.dropped)} groups of detections dropped (-v lists them; "
+              "alignments.json 'dropped' keeps them)")
 
 
 def _print_summary(objects: list[dict], output: Path, seconds: float) -> None:
@@ -457,12 +738,32 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for warning in found.warnings:
         print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
     result = evaluate_protocol(found.pairs, args.protocol, apps)
-    print(result.format_table(args.protocol))
+    if not args.quiet:
+        print(result.format_table(args.protocol))
+        _print_eval_misses(result, found.pairs[0][2] if len(found.pairs) == 1 else None)
     for note in result.notes:
         print(f"note: {note}", file=sys.stderr)
     if args.json:
         write_json_atomic(args.json, result.to_json())
     return 0
+
+
+def _print_eval_misses(result, pred) -> None:
+    """The missed ground-truth objects (with the nearest same-class prediction's errors) and,
+    for one scene, the predictions that matched nothing."""
+    missed = [o for o in result.objects if o.pred_index is None]
+    for o in missed:
+        where = f"{o.scene} " if o.scene and pred is None else ""
+        near = ("no prediction of its class" if o.t_err is None else
+                f"nearest prediction off by t {o.t_err:.2f} m, r {o.r_err:.1f} deg, "
+                f"s {100 * o.s_err:.0f} % (limits {result.thresholds['t']:.2f} m, "
+                f"{result.thresholds['r_deg']:.0f} deg, {100 * result.thresholds['s']:.0f} %)")
+        print(f"missed: {where}ground truth {o.gt_index} ({o.cls}): {near}")
+    if pred is not None:
+        used = {o.pred_index for o in result.objects}
+        for j, p in enumerate(pred.objects):
+            if j not in used:
+                print(f"unmatched prediction {p.id if p.id is not None else j} ({p.cls})")
 
 
 def load_gt(path: Path):
@@ -481,6 +782,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     args.argv = argv
+    undo_logging = _setup_logging(args)
     try:
         return args.func(args)
     except Vid2CadError as exc:
@@ -489,6 +791,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("vid2cad-fg: interrupted", file=sys.stderr)
         return 130
+    finally:
+        undo_logging()
 
 
 if __name__ == "__main__":
