@@ -3,7 +3,7 @@
 Single-image CAD networks predict, per image, a class, a score, a box and a camera-frame pose
 ``x_cam = t + R diag(s) v`` of a retrieved CAD. This module reads such predictions (the layout
 of docs/own_network.md, JSON or CSV), attaches each image's camera, and writes what
-``vid2cad-fg solve`` reads: ``rotation`` = ``R`` (CAD -> camera, FORMATS.md), ``scale`` = ``s``,
+``vid2cad-fg solve`` reads: ``rotation`` = ``R`` (CAD -> camera, docs/formats.md), ``scale`` = ``s``,
 ``center`` = the projection of the object's box centre ``t + R diag(s) c`` (``c`` the CAD's
 box centre, ``cad_center``, default the CAD origin), ``box``, ``class``, ``score``, ``cad_id``.
 The camera-frame depth is not kept: the multi-view solve finds it.
