@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_detect(sub)
     _add_run(sub)
+    _add_batch(sub)
     return parser
 
 
@@ -149,6 +150,76 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(ev.format_table())
         write_json_atomic(args.output / "eval.json", ev.to_json())
     return 0
+
+
+def _add_batch(sub) -> None:
+    p = sub.add_parser("batch", help="solve many videos: resumable, on local processes or Ray")
+    p.add_argument("input", type=Path, help="folder of videos (sub-folders with a "
+                   "detections.json, or scene folders that 'run' accepts) or a text file "
+                   "listing them, one path a line")
+    p.add_argument("-o", "--output", type=Path, default=Path("vid2cad_batch"),
+                   help="output folder: <name>/alignments.json per video, failures.json "
+                        "(default: ./vid2cad_batch)")
+    p.add_argument("--workers", type=int, help="processes (local) or CPUs of the local Ray "
+                                               "(default: one per core)")
+    p.add_argument("--engine", choices=["local", "ray"], default="local",
+                   help="local (default): processes on this machine; ray: one Ray task per "
+                        "video (pip install 'vid2cad-fg[ray]')")
+    p.add_argument("--address", help="Ray cluster to use with --engine ray (auto, HOST:PORT "
+                                     "or ray://HOST:10001; default: start a local Ray)")
+    p.add_argument("--force", action="store_true", help="redo every video, even up-to-date ones")
+    p.add_argument("--gt-dir", type=Path, help="ground truth, <name>.json or <name>/scene.json "
+                                               "per video: evaluate the batch into eval.json")
+    p.add_argument("--model", type=Path, help="ONNX detector for scene folders")
+    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+    p.set_defaults(func=cmd_batch)
+
+
+def cmd_batch(args: argparse.Namespace) -> int:
+    """Every video of INPUT into OUT/<name>/; exit 0 all good, 1 some failed, 2 bad arguments."""
+    from .batch import BatchSettings, discover, run_batch
+
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    if not 1 <= workers <= 1024:
+        raise _usage(f"--workers must be in 1-1024, got {workers}")
+    if args.address and args.engine != "ray":
+        raise _usage("--address goes with --engine ray")
+    if args.gt_dir is not None and not args.gt_dir.is_dir():
+        raise _usage(f"--gt-dir {args.gt_dir}: no such folder")
+    plan = discover(args.input)
+    settings = BatchSettings(out_dir=args.output.resolve(), overrides=tuple(args.overrides),
+                             config=args.config.resolve() if args.config else None,
+                             model=args.model.resolve() if args.model else None)
+    report = run_batch(plan, settings, args.engine, workers, args.address, args.force,
+                       progress=not args.quiet and sys.stderr.isatty())
+    if not args.quiet:
+        _print_batch(report, args.output)
+    if args.gt_dir is not None:
+        _eval_batch(plan, args)
+    return report.exit_status
+
+
+def _print_batch(report, out: Path) -> None:
+    for failure in report.failures:
+        print(f"failed: {failure['name']}: {failure['error']}", file=sys.stderr)
+    print(f"{len(report.solved)} solved, {len(report.skipped)} up to date, "
+          f"{len(report.failures)} failed; outputs in {out}/ ({report.seconds:.1f} s)")
+
+
+def _eval_batch(plan, args: argparse.Namespace) -> None:
+    from .batch.evaluate import evaluate_batch
+    from .io import write_json_atomic
+
+    names = sorted([j.name for j in plan.jobs] + [n for n, _ in plan.missing])
+    result, doc = evaluate_batch(names, args.output, args.gt_dir, load_gt)
+    path = write_json_atomic(args.output / "eval.json", doc)
+    if not args.quiet:
+        print(result.format_table())
+        print(f"wrote {path} ({len(doc['scenes'])} scenes; {len(doc['no_gt'])} without "
+              "ground truth)")
 
 
 def _add_solve(sub) -> None:

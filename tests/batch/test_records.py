@@ -1,0 +1,80 @@
+"""Input / configuration hashes and the record beside each output."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+from vid2cad_fg.batch.jobs import Job
+from vid2cad_fg.batch.records import (
+    RECORD_FILE,
+    clear_outputs,
+    config_digest,
+    input_digest,
+    input_files,
+    is_up_to_date,
+    remove_stale_tmp,
+    write_outputs,
+)
+from vid2cad_fg.config import default_config
+
+
+def _video(tmp_path):
+    folder = tmp_path / "v"
+    (folder / "cads").mkdir(parents=True)
+    (folder / "cads" / "m.obj").write_text("v 0 0 0\n")
+    doc = {"format": "vid2cad-detections", "version": 1, "frames": [],
+           "cad_models": [{"id": "m", "class": "chair", "path": "cads/m.obj"}]}
+    (folder / "detections.json").write_text(json.dumps(doc))
+    return Job("v", "detections", folder / "detections.json")
+
+
+def _digest(job):
+    return input_digest(input_files(job, default_config(), None))
+
+
+def test_input_hash_follows_detections_and_cad_bytes(tmp_path):
+    job = _video(tmp_path)
+    first = _digest(job)
+    (job.path.parent / "notes.txt").write_text("unrelated")
+    assert _digest(job) == first
+    (job.path.parent / "cads" / "m.obj").write_text("v 0 0 1\n")
+    second = _digest(job)
+    assert second != first
+    job.path.write_text(job.path.read_text() + " ")
+    assert _digest(job) not in (first, second)
+
+
+def test_config_hash_follows_every_key():
+    cfg = default_config()
+    other = default_config()
+    other["solver"]["max_iterations"] += 1
+    assert config_digest(cfg) == config_digest(default_config())
+    assert config_digest(cfg) != config_digest(other)
+    assert config_digest(cfg) != config_digest(cfg, model="/m.onnx")
+
+
+def test_record_matches_only_unchanged_outputs(tmp_path):
+    out = tmp_path / "out" / "v"
+    write_outputs(out, {"alignments.json": {"objects": []}}, {"input_sha256": "i",
+                                                             "config_sha256": "c"})
+    assert is_up_to_date(out, "i", "c")
+    assert not is_up_to_date(out, "j", "c") and not is_up_to_date(out, "i", "d")
+    (out / "alignments.json").write_text('{"objects": [1]}')
+    assert not is_up_to_date(out, "i", "c")
+    clear_outputs(out, ["alignments.json"])
+    assert not (out / RECORD_FILE).exists() and not (out / "alignments.json").exists()
+    assert not is_up_to_date(out, "i", "c")
+
+
+def test_stale_tmp_files_of_dead_processes_go(tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    stale = tmp_path / f".alignments.json.{dead.stdout.strip()}.0123456789ab.tmp"
+    mine = tmp_path / f".alignments.json.{os.getpid()}.0123456789ab.tmp"
+    for path in (stale, mine, tmp_path / "alignments.json"):
+        path.write_text("{")
+    assert remove_stale_tmp(tmp_path) == [stale]
+    assert mine.exists() and (tmp_path / "alignments.json").exists()
