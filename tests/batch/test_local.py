@@ -29,10 +29,9 @@ def test_two_workers_give_what_one_gives(jobs, tmp_path):
     one = {o.name: o for o in local.run_local(jobs, settings, 1)}
     two = {o.name: o for o in local.run_local(jobs, settings, 2)}
     assert sorted(one) == sorted(two) == [j.name for j in jobs]
-    for name in one:
-        assert one[name].error is None and two[name].error is None
-        assert_same_alignments(one[name].docs["alignments.json"],
-                               two[name].docs["alignments.json"])
+    for name, first in one.items():
+        assert first.error is None and two[name].error is None
+        assert_same_alignments(first.docs["alignments.json"], two[name].docs["alignments.json"])
     assert {o.worker for o in one.values()} == {f"{os.uname().nodename}:{os.getpid()}"}
     assert all(o.worker.split(":")[1] != str(os.getpid()) for o in two.values())
 

@@ -130,9 +130,9 @@ def _from_list(file: Path) -> Plan:
             jobs.append(job)
             continue
         why = "no such file or directory" if not path.exists() else "no video"
-        missing.append((path.stem if path.suffix == ".json" else path.name,
-                        f"{path}: expected a folder with {DETECTIONS_FILE}, a detections "
-                        f"file or a ScanNet scene folder, got {why}"))
+        error = (f"{path}: expected a folder with {DETECTIONS_FILE}, a detections file or a "
+                 f"ScanNet scene folder, got {why}")
+        missing.append((path.stem if path.suffix == ".json" else path.name, error))
     return Plan(jobs, missing, [])
 
 
