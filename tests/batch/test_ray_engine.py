@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 import logging
 import os
+import socket
 import sys
 
 import pytest
 
 from vid2cad_fg.batch import BatchSettings, discover, run_batch
-from vid2cad_fg.batch.ray_engine import import_ray
+from vid2cad_fg.batch.ray_engine import check_reachable, import_ray
 from vid2cad_fg.errors import Vid2CadError
 
 from .videos import assert_same_alignments, make_videos
@@ -57,3 +58,13 @@ def test_without_ray_the_engine_says_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(Vid2CadError, match=r"pip install 'vid2cad-fg\[ray\]'"):
         import_ray()
+
+
+def test_an_address_nobody_listens_on_fails_fast():
+    with socket.socket() as s:            # a port that was free a moment ago
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        with pytest.raises(Vid2CadError, match=f"--address {address}: cannot reach Ray there"):
+            check_reachable(address, timeout=2)
+    check_reachable("auto")               # left to Ray

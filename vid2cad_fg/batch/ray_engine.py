@@ -14,6 +14,7 @@ and leaves it running. A task whose worker dies fails its video (no retry).
 from __future__ import annotations
 
 import logging
+import socket
 from collections.abc import Iterator
 from dataclasses import replace
 
@@ -22,6 +23,7 @@ from .jobs import Job
 from .work import BatchSettings, Outcome, process_job
 
 IN_FLIGHT_PER_CPU = 2   # tasks submitted ahead per cluster CPU (bounded driver memory)
+CONNECT_TIMEOUT_S = 10.0
 
 
 def import_ray():
@@ -54,6 +56,8 @@ def _connect(ray, workers: int, address: str | None) -> bool:
         return False
     kwargs = {"include_dashboard": False, "logging_level": logging.WARNING,
               "log_to_driver": False}
+    if address:
+        check_reachable(address)
     try:
         if address:
             ray.init(address=address, **kwargs)
@@ -64,6 +68,23 @@ def _connect(ray, workers: int, address: str | None) -> bool:
         line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise Vid2CadError(f"{where}: cannot start or connect to Ray: {line}") from None
     return True
+
+
+def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """Fail fast on a ``HOST:PORT`` or ``ray://HOST:PORT`` nobody listens on (Ray itself
+    retries for minutes); ``auto`` and other forms are left to Ray.
+
+    Raises:
+        Vid2CadError: the port cannot be reached within ``timeout`` seconds.
+    """
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise Vid2CadError(f"--address {address}: cannot reach Ray there: "
+                           f"{exc.strerror or exc}") from None
 
 
 def _run_tasks(ray, task, jobs: list[Job], settings: BatchSettings,

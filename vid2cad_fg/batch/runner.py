@@ -140,7 +140,8 @@ def _store(outcome: Outcome, job: Job, input_sha: str, config_sha: str,
         return
     record = {"name": job.name, "input": str(job.path), "input_sha256": input_sha,
               "config_sha256": config_sha, "engine": engine, "worker": outcome.worker,
-              "seconds": round(outcome.seconds, 6)}
+              "seconds": round(outcome.seconds, 6),
+              "peak_rss_mb": round(outcome.peak_rss_mb, 1)}
     write_outputs(settings.out_dir / job.name, outcome.docs, record)
     report.solved.append(job.name)
 
