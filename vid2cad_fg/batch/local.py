@@ -3,6 +3,8 @@
 ``workers == 1`` processes the videos one after another in the calling process (a video's
 objects may then use their own pool, as ``solve`` does). More workers make a
 ``ProcessPoolExecutor``; each worker solves a video's objects in-process, so pools never nest.
+Where processes fork, the solver is imported once before the pool starts, so the workers share
+it instead of importing it each.
 A worker watches its parent and exits when the driver is gone (``kill -9``), and a worker that
 dies (a signal, the out-of-memory killer) fails the videos in flight instead of hanging the
 batch; the pool is then started afresh for the rest.
@@ -20,7 +22,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import replace
 
 from .jobs import Job
-from .work import BatchSettings, Outcome, process_job
+from .work import BatchSettings, Outcome, process_job, warm_up
 
 PARENT_POLL_S = 0.5   # how often a worker checks that the driver is still alive
 DIED = "worker process died (killed by a signal or out of memory) while this video was in flight"
@@ -33,6 +35,8 @@ def run_local(jobs: list[Job], settings: BatchSettings, workers: int) -> Iterato
             yield process_job(job, settings)
         return
     settings = replace(settings, inprocess_objects=True)
+    if _start_method() == "fork":
+        warm_up()
     queue = list(reversed(jobs))
     while queue:
         yield from _pool_pass(queue, settings, min(workers, len(queue)))
@@ -40,7 +44,7 @@ def run_local(jobs: list[Job], settings: BatchSettings, workers: int) -> Iterato
 
 def _pool_pass(queue: list[Job], settings: BatchSettings, workers: int) -> Iterable[Outcome]:
     """Run jobs popped from ``queue`` until it is empty or the pool breaks."""
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    ctx = mp.get_context(_start_method())
     pending: dict[Future, Job] = {}
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=watch_parent,
                              initargs=(os.getpid(),)) as pool:
@@ -57,6 +61,10 @@ def _pool_pass(queue: list[Job], settings: BatchSettings, workers: int) -> Itera
         finally:
             for fut in pending:
                 fut.cancel()
+
+
+def _start_method() -> str:
+    return "fork" if "fork" in mp.get_all_start_methods() else "spawn"
 
 
 def _fill(pool: ProcessPoolExecutor, pending: dict[Future, Job], queue: list[Job],

@@ -82,6 +82,20 @@ def process_job(job: Job, settings: BatchSettings) -> Outcome:
                    peak_rss_mb=peak_rss_mb(), worker=f"{os.uname().nodename}:{os.getpid()}")
 
 
+WARM_MODULES = ("vid2cad_fg.pipeline", "vid2cad_fg.track.tracker", "vid2cad_fg.track.verify",
+                "vid2cad_fg.track.reassign", "trimesh", "scipy.spatial")
+"""What a solve imports on first use (about a second): imported once by a driver that forks
+its workers, so that they share it."""
+
+
+def warm_up() -> None:
+    """Import :data:`WARM_MODULES` into this process."""
+    import importlib
+
+    for name in WARM_MODULES:
+        importlib.import_module(name)
+
+
 def error_line(exc: BaseException) -> str:
     """One line for ``failures.json``: the message of a known error, else its type too."""
     from ..errors import Vid2CadError
