@@ -27,6 +27,7 @@ import json
 import math
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -185,7 +186,7 @@ def main() -> int:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_batch_") as tmp:
         report = measure(args, Path(tmp))
-    report |= {"command": "python tools/bench_batch.py " + " ".join(sys.argv[1:]),
+    report |= {"command": shlex.join(["python", "tools/bench_batch.py", *sys.argv[1:]]),
                "machine": machine(), "note": args.note}
     write_json_atomic(args.out / "bench_batch.json", report)
     (args.out / "bench_batch.md").write_text(markdown(report))

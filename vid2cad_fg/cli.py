@@ -196,13 +196,16 @@ def cmd_batch(args: argparse.Namespace) -> int:
     report = run_batch(plan, settings, args.engine, workers, args.address, args.force,
                        progress=not args.quiet and sys.stderr.isatty())
     if not args.quiet:
-        _print_batch(report, args.output)
+        _print_batch(plan, report, args.output)
     if args.gt_dir is not None:
         _eval_batch(plan, args)
     return report.exit_status
 
 
-def _print_batch(report, out: Path) -> None:
+def _print_batch(plan, report, out: Path) -> None:
+    if plan.ignored:
+        print(f"skipped {len(plan.ignored)} sub-folders without a video: "
+              f"{', '.join(plan.ignored)}", file=sys.stderr)
     for failure in report.failures:
         print(f"failed: {failure['name']}: {failure['error']}", file=sys.stderr)
     print(f"{len(report.solved)} solved, {len(report.skipped)} up to date, "

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 from vid2cad_fg.batch.jobs import Job
 from vid2cad_fg.batch.records import (
@@ -78,3 +79,20 @@ def test_stale_tmp_files_of_dead_processes_go(tmp_path):
         path.write_text("{")
     assert remove_stale_tmp(tmp_path) == [stale]
     assert mine.exists() and (tmp_path / "alignments.json").exists()
+
+
+def test_a_scene_folder_hashes_its_selected_frames_poses_cads_and_model(tmp_path):
+    example = Path(__file__).resolve().parents[2] / "examples" / "rendered_room"
+    cfg = default_config()
+    cfg["input"]["frames"] = 5
+    model = tmp_path / "m.onnx"
+    model.write_bytes(b"onnx")
+    roles = [role for role, _ in input_files(Job("r", "scene", example), cfg, model)]
+    assert sum(r.startswith("image:color/") for r in roles) == 5
+    assert sum(r.startswith("pose:") for r in roles) == len(list((example / "pose").glob("*")))
+    assert "cad_models.json" in roles and roles[-1] == "model"
+    n_cads = len(json.loads((example / "cad_models.json").read_text()))
+    assert sum(r.startswith("cad:") for r in roles) == n_cads
+    first = input_digest(input_files(Job("r", "scene", example), cfg, model))
+    model.write_bytes(b"onnx2")
+    assert input_digest(input_files(Job("r", "scene", example), cfg, model)) != first

@@ -22,7 +22,6 @@ from ..errors import InputError
 from ..io import read_json
 
 log = logging.getLogger(__name__)
-log.addHandler(logging.NullHandler())
 
 DETECTIONS = "detections"
 SCENE = "scene"
