@@ -12,7 +12,10 @@ and reports:
   each video over the local pool;
 * peak RSS per worker: the largest of any worker over the 2-worker run (``ru_maxrss`` in each
   video's ``batch.json``), and of a fresh worker that solves only the largest video;
-* that the three runs wrote the same alignments (to 1e-9, ``solver.seconds`` excluded).
+* that the three runs wrote the same alignments (to 1e-9, ``solver.seconds`` excluded);
+* the same three runs through ``run_batch`` in the bench's own warm process (no Python
+  start-up or imports; Ray started beforehand and its workers warmed by one pass), the
+  steady-state throughput and the cleaner measure of Ray's per-video overhead.
 
 Writes ``benchmarks/bench_batch.json`` and ``.md``.
 
@@ -104,6 +107,47 @@ def same(a: object, b: object, tol: float = 1e-9) -> bool:
     return a == b
 
 
+def in_process(source: Path, out: Path, engine: str, workers: int) -> float:
+    """Wall time of ``run_batch`` in this (warm) process: the engine alone, without Python's
+    start-up and imports; a Ray engine's Ray is started before and not counted."""
+    from vid2cad_fg.batch import BatchSettings, discover, run_batch
+
+    plan = discover(source)
+    t0 = time.perf_counter()
+    report = run_batch(plan, BatchSettings(out_dir=out), engine, workers, force=True)
+    wall = time.perf_counter() - t0
+    if report.failures:
+        raise SystemExit(f"run_batch {engine} x{workers}: {report.failures[0]}")
+    return wall
+
+
+def in_process_runs(tmp: Path, n: int, ray: bool) -> dict:
+    """In-process walls of 1 / 2 local workers and of Ray on 2 CPUs; videos per minute.
+
+    Every engine is measured warm: this process after one pass of its own (the forked local
+    workers inherit it), the Ray workers after one pass of theirs."""
+    from vid2cad_fg.batch.work import warm_up
+
+    warm_up()
+    in_process(tmp / "videos", tmp / "ip_warm_local", "local", 1)   # first solves, CAD cache
+    walls = {"local-1": in_process(tmp / "videos", tmp / "ip1", "local", 1),
+             "local-2": in_process(tmp / "videos", tmp / "ip2", "local", 2)}
+    if ray:
+        import logging
+
+        import ray as ray_mod
+
+        t0 = time.perf_counter()
+        ray_mod.init(num_cpus=2, include_dashboard=False, logging_level=logging.WARNING,
+                     log_to_driver=False)
+        walls["ray-start"] = time.perf_counter() - t0
+        in_process(tmp / "videos", tmp / "ip_warm", "ray", 2)    # Ray workers import once
+        walls["ray-2"] = in_process(tmp / "videos", tmp / "ip_ray", "ray", 2)
+        ray_mod.shutdown()
+    return {k: {"wall_s": round(w, 3), "videos_per_minute": round(60 * n / w, 1)}
+            for k, w in walls.items()}
+
+
 def ray_start_s() -> float | None:
     proc = subprocess.run([sys.executable, "-c", RAY_START], capture_output=True, text=True,
                           check=False)
@@ -139,6 +183,13 @@ def measure(args: argparse.Namespace, tmp: Path) -> dict:
     if "ray-2" in runs and start is not None:
         extra = runs["ray-2"]["wall_s"] - start - runs["local-2"]["wall_s"]
         out["ray_overhead_per_video_s"] = round(extra * 2 / n, 4)
+    ip = in_process_runs(tmp, n, not args.no_ray)
+    out["in_process"] = ip
+    out["in_process_speedup_2_vs_1"] = round(ip["local-1"]["wall_s"] / ip["local-2"]["wall_s"],
+                                             2)
+    if "ray-2" in ip:
+        extra = ip["ray-2"]["wall_s"] - ip["local-2"]["wall_s"]
+        out["in_process_ray_overhead_per_video_s"] = round(extra * 2 / n, 4)
     return out
 
 
@@ -171,8 +222,24 @@ def markdown(r: dict) -> str:
               f": peak RSS of its fresh worker {big['peak_rss_mb']:.0f} MB, "
               f"{big['seconds']:.2f} s.  "),
               (f"Same alignments in every run (1e-9, `solver.seconds` excluded): "
-              f"{r['identical']}."), ""]
-    return "\n".join(lines)
+              f"{r['identical']}.")]
+    return "\n".join(lines + in_process_markdown(r))
+
+
+def in_process_markdown(r: dict) -> list[str]:
+    """The in-process table (steady-state throughput, Ray's per-video overhead)."""
+    ip = r["in_process"]
+    lines = ["", ("`run_batch` in the bench's process, every engine warm (no Python start-up or "
+                  "imports; one pass first; Ray started before):"), "",
+             "| run | wall | videos / min |", "|---|---|---|"]
+    lines += [f"| {k} | {v['wall_s']:.2f} s | {v['videos_per_minute']:.1f} |"
+              for k, v in ip.items() if k != "ray-start"]
+    lines += ["", f"2 workers vs 1: {r['in_process_speedup_2_vs_1']:.2f}x.  "]
+    if "ray-2" in ip:
+        lines.append(f"Ray start-up (`ray.init(num_cpus=2)`): {ip['ray-start']['wall_s']:.1f} "
+                     "s; per-video overhead over the local pool: "
+                     f"{r['in_process_ray_overhead_per_video_s']:.3f} worker-seconds.")
+    return [*lines, ""]
 
 
 def main() -> int:
