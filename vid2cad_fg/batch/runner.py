@@ -76,7 +76,7 @@ def run_batch(plan: Plan, settings: BatchSettings, engine: str = "local", worker
     remove_stale_tmp(settings.out_dir)
     for name, error in plan.missing:
         report.failures.append({"name": name, "input": None, "error": error})
-    todo, hashes = _plan_work(plan.jobs, settings, cfg, config_sha, force, report)
+    todo, hashes = _plan_work(plan.jobs, settings, cfg, config_sha, force, report, progress)
     bar = tqdm(total=len(todo), desc="batch", unit="video", disable=not progress)
     for outcome in _engine(engine, todo, settings, workers, address):
         job = hashes[outcome.name][0]
@@ -90,12 +90,13 @@ def run_batch(plan: Plan, settings: BatchSettings, engine: str = "local", worker
 
 
 def _plan_work(jobs: list[Job], settings: BatchSettings, cfg: dict, config_sha: str,
-               force: bool, report: BatchReport) -> tuple[list[Job], dict]:
+               force: bool, report: BatchReport,
+               progress: bool) -> tuple[list[Job], dict]:
     """The jobs to run and ``name -> (job, input hash)``; up-to-date ones go to ``skipped``,
     unhashable ones to ``failures``."""
     model = _scene_model(settings, cfg) if any(j.kind == SCENE for j in jobs) else None
     todo, hashes = [], {}
-    for job in jobs:
+    for job in tqdm(jobs, desc="check", unit="video", disable=not progress, leave=False):
         folder = settings.out_dir / job.name
         remove_stale_tmp(folder)
         try:
