@@ -43,7 +43,8 @@ sys.path.insert(0, str(ROOT))
 from vid2cad_fg.io import write_json_atomic
 from vid2cad_fg.synth.video import synth_video
 
-RAY_START = ("import logging, ray, time; t = time.perf_counter(); "
+RAY_START = ("import logging, os, ray, time; os.environ.setdefault('RAY_USAGE_STATS_ENABLED', "
+             "'0'); t = time.perf_counter(); "
              "ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.WARNING, "
              "log_to_driver=False); ray.shutdown(); print(time.perf_counter() - t)")
 
@@ -137,6 +138,7 @@ def in_process_runs(tmp: Path, n: int, ray: bool) -> dict:
 
         import ray as ray_mod
 
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
         t0 = time.perf_counter()
         ray_mod.init(num_cpus=2, include_dashboard=False, logging_level=logging.WARNING,
                      log_to_driver=False)

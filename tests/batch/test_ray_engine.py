@@ -26,6 +26,7 @@ needs_ray = pytest.mark.skipif(ray is None, reason="ray is not installed (pip in
 
 @pytest.fixture(scope="module")
 def local_ray():
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")     # nothing leaves the machine
     ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.WARNING,
              log_to_driver=False)
     yield

@@ -14,6 +14,7 @@ and leaves it running. A task whose worker dies fails its video (no retry).
 from __future__ import annotations
 
 import logging
+import os
 import socket
 from collections.abc import Iterator
 from dataclasses import replace
@@ -62,6 +63,7 @@ def _connect(ray, workers: int, address: str | None) -> bool:
         if address:
             ray.init(address=address, **kwargs)
         else:
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")   # a local Ray phones no one
             ray.init(num_cpus=workers, **kwargs)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = f"--address {address}" if address else "a local Ray"
