@@ -154,3 +154,14 @@ def test_a_scene_folder_is_detected_then_solved_as_run_does(tmp_path):
                            json.loads((tmp_path / "single" / "alignments.json").read_text()))
     again = run("batch", "in", "-o", "out", cwd=tmp_path)
     assert "0 solved, 1 up to date, 0 failed" in again.stdout
+
+
+def test_engine_ray_without_ray_is_one_line_exit_2(six, tmp_path):
+    code = ("import sys; sys.modules['ray'] = None; from vid2cad_fg.cli import main; "
+            f"sys.exit(main(['batch', {str(six)!r}, '-o', 'out', '--engine', 'ray']))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120, check=False)
+    assert out.returncode == 2
+    assert out.stderr == ("vid2cad-fg: error: --engine ray needs Ray: pip install "
+                          "'vid2cad-fg[ray]'\n")
+    assert not (tmp_path / "out").exists()

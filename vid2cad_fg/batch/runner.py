@@ -67,8 +67,7 @@ def run_batch(plan: Plan, settings: BatchSettings, engine: str = "local", worker
         Vid2CadError: an unknown engine, a bad configuration, Ray missing or unreachable.
         OutputError: an output cannot be written.
     """
-    if engine not in ENGINES:
-        raise Vid2CadError(f"unknown engine '{engine}' ({', '.join(ENGINES)})")
+    _check_engine(engine, address)
     start = time.perf_counter()
     cfg = settings.base_config()
     config_sha = config_digest(cfg, str(settings.model) if settings.model else None)
@@ -84,9 +83,22 @@ def run_batch(plan: Plan, settings: BatchSettings, engine: str = "local", worker
         bar.update()
         bar.set_postfix(failed=len(report.failures), refresh=False)
     bar.close()
+    report.failures.sort(key=lambda f: f["name"])
     write_json_atomic(settings.out_dir / FAILURES_FILE, report.failures)
     report.seconds = time.perf_counter() - start
     return report
+
+
+def _check_engine(engine: str, address: str | None) -> None:
+    """Fail on an unknown engine, a missing Ray or an unreachable address before any work."""
+    if engine not in ENGINES:
+        raise Vid2CadError(f"unknown engine '{engine}' ({', '.join(ENGINES)})")
+    if engine == "ray":
+        from .ray_engine import check_reachable, import_ray
+
+        import_ray()
+        if address:
+            check_reachable(address)
 
 
 def _plan_work(jobs: list[Job], settings: BatchSettings, cfg: dict, config_sha: str,
