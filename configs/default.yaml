@@ -221,6 +221,10 @@ floor:                       # support prior: objects that stand on the floor ha
                              #   solution (1e-4 and a 2 cm min_offset: 0.7 points more on
                              #   high 300-329, 1.4x the floor pass's cost)
   min_objects: 3             # fewer floor-class objects in the video: no floor estimate
+  max_cost_increase: 1.0     # the prior is a hypothesis the object's own data may reject: a
+                             #   re-solve with it is kept only when its data cost (all terms
+                             #   but the priors and the scale prior) is at most this fraction
+                             #   above the unconstrained solution's (.inf: always kept)
   max_up_deg: 20.0           # objects whose up axis is further than this from the world up
                              #   (estimated from all objects' CAD +y) are outliers to it
 
@@ -246,6 +250,8 @@ manhattan:                   # layout prior: furniture stands parallel to the ro
   tolerance_deg: 45.0        # only objects solved within this of a wall direction get it
                              #   (45 = all of them; 30 lost 1.1 points on mask2cad 0-29)
   min_offset_deg: 1.0        # ... and those already this close are not re-solved for it
+  max_cost_increase: 0.05    # as floor.max_cost_increase, for the layout prior (the smaller
+                             #   of the two for an object re-solved with both)
 
 paper_gd:                    # the paper's own optimiser (method paper-gd), a reference only
   iterations: 3000           # gradient steps per object
@@ -260,11 +266,6 @@ single_frame:                # single-frame baselines (methods single-frame, sin
 cad_vote:
   use_shape_code: true       # vote with the nearest cad_models[].code to each shape_code
                              #   when codes are present, else with cad_id
-
-eval:
-  t_threshold: 0.20          # metres
-  r_threshold: 20.0          # degrees
-  s_threshold: 0.20          # fraction
 
 detect:                      # the ONNX per-frame detector (vid2cad_fg/detect)
   model: null                # .onnx file; null = the shipped default model in models/

@@ -204,6 +204,9 @@ def _add_bench(sub) -> None:
                         "instead of procedural ones (--objects is then unused)")
     p.add_argument("--cad-index", dest="cad_index", type=Path,
                    help="vid2cad-cad-index JSON: real CAD models (for a layout's model ids)")
+    p.add_argument("--variant", default="standard",
+                   help="procedural room variant: standard, free-yaw, stacked, unaligned (the "
+                        "last three break the scene priors' assumptions)")
     p.add_argument("--out", type=Path, default=Path("benchmarks"),
                    help="folder for bench.json, bench.md and the curve plots")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -216,6 +219,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     import time
 
     from .eval.bench import ROWS, format_report, run_bench, write_outputs
+    from .synth.room import VARIANTS
     from .synth.video import PROFILES
 
     profiles = [p for p in args.profiles.split(",") if p]
@@ -228,9 +232,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     layouts = tuple(_bench_file(Path(p), "--layouts")
                     for p in (args.layouts or "").split(",") if p)
     cad_index = _bench_file(args.cad_index, "--cad-index") if args.cad_index else None
+    if args.variant not in VARIANTS:
+        raise _usage(f"--variant: unknown {args.variant!r}; choose from {', '.join(VARIANTS)}")
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
-                       progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts)
+                       progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts,
+                       variant=args.variant)
     report["command"] = "vid2cad-fg " + " ".join(args.argv)
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "

@@ -22,6 +22,12 @@ def default_config() -> dict[str, Any]:
     return copy.deepcopy(_parsed_defaults())
 
 
+def defaults(section: str) -> dict[str, Any]:
+    """One section of the packaged defaults (a fresh copy): the single source of the default
+    values of the dataclasses that hold a section (e.g. ``TrackParams``)."""
+    return copy.deepcopy(_parsed_defaults()[section])
+
+
 @functools.lru_cache(maxsize=1)
 def _parsed_defaults() -> dict[str, Any]:
     return yaml.safe_load(default_config_path().read_text())

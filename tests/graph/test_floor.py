@@ -72,8 +72,13 @@ def centre_errors(result, objs) -> np.ndarray:
                      for k, o in enumerate(objs)])
 
 
+FORCED = {"max_cost_increase": float("inf")}   # the prior always kept (tests of its mechanics;
+                                               # tests/graph/test_priors.py: its acceptance)
+
+
 def given(**floor) -> dict:
-    return merge(default_config(), {"association": {"mode": "given"}, "floor": floor})
+    return merge(default_config(), {"association": {"mode": "given"},
+                                    "floor": {**FORCED, **floor}})
 
 
 def test_floor_prior_recovers_the_depth_a_biased_scale_gets_wrong():
@@ -83,6 +88,18 @@ def test_floor_prior_recovers_the_depth_a_biased_scale_gets_wrong():
     assert without[0] > 0.3                        # depth follows the 15 % scale bias
     assert with_floor[0] < 0.05                    # the base held to the floor fixes it
     assert np.all(with_floor[1:] < 0.02) and np.all(without[1:] < 0.02)
+
+
+def test_agreeing_frames_reject_the_floor_by_default():
+    """Chair 0's frames agree on its (biased) scale, and with it on a depth that puts its
+    base 0.2 m below the floor: by default that evidence wins, the others keep the floor."""
+    ds, objs = floor_scene(bias=1.15)
+    cfg = merge(default_config(), {"association": {"mode": "given"}})
+    result = solve(ds, cfg)
+    np.testing.assert_allclose(centre_errors(result, objs),
+                               centre_errors(solve(ds, given(enabled=False)), objs), atol=1e-6)
+    by_track = {o["track_ids"][0]: o for o in result.objects}
+    assert [by_track[k]["on_floor"] for k in range(4)] == [False, True, True, True]
 
 
 def test_floor_prior_is_off_for_too_few_objects_or_far_from_the_floor():

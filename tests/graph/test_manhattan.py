@@ -79,9 +79,26 @@ def rotation_errors(result, objs) -> tuple[np.ndarray, list[bool]]:
     return err, [by_track[k]["wall_aligned"] for k in range(len(objs))]
 
 
+FORCED = {"max_cost_increase": float("inf")}   # the prior always kept (tests of its mechanics;
+                                               # tests/graph/test_priors.py: its acceptance)
+
+
 def given(**manhattan) -> dict:
     return merge(default_config(), {"association": {"mode": "given"},
-                                    "floor": {"enabled": False}, "manhattan": manhattan})
+                                    "floor": {"enabled": False},
+                                    "manhattan": {**FORCED, **manhattan}})
+
+
+def test_shared_yaw_bias_is_the_objects_own_evidence_by_default():
+    """Every frame of table 0 agrees on the biased yaw: that is indistinguishable from a table
+    turned by 12 degrees, so by default its data reject the prior and it keeps its yaw."""
+    ds, objs = room_scene()
+    cfg = merge(default_config(), {"association": {"mode": "given"},
+                                   "floor": {"enabled": False}})
+    without, _ = rotation_errors(solve(ds, given(enabled=False)), objs)
+    default, flags = rotation_errors(solve(ds, cfg), objs)
+    assert not flags[0]
+    np.testing.assert_allclose(default, without, atol=1e-6)
 
 
 def test_layout_prior_undoes_a_shared_yaw_bias():
@@ -121,7 +138,8 @@ def test_priors_before_merging_let_disagreeing_fragments_merge():
             if truth[id(det)] == 0:
                 det.rotation = det.rotation @ rot_y(np.radians(25 if frame.index < 6 else -25))
     # merge.verify would join them too (from their boxes): off, to test the priors alone
-    cfg = merge(default_config(), {"floor": {"enabled": False}, "merge": {"verify": False}})
+    cfg = merge(default_config(), {"floor": {"enabled": False}, "merge": {"verify": False},
+                                   "manhattan": FORCED})
     split = solve(ds, merge(cfg, {"merge": {"priors_first": False}}))
     joined = solve(ds, cfg)
     assert len(split.objects) == 5 and len(joined.objects) == 4

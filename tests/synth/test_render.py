@@ -1,9 +1,8 @@
 """The CPU renderer: objects stay inside their projected boxes, the room is the background,
-the output is deterministic, and a VGA frame of a 10-object room is fast."""
+the output is deterministic, and a VGA frame of a 10-object room draws every object in view
+(its speed is a benchmark: tools/bench_render.py)."""
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
@@ -81,14 +80,36 @@ def test_render_is_deterministic(video):
     assert augment(a, np.random.default_rng(4)).shape == a.shape
 
 
-def test_vga_frame_of_ten_objects_is_fast(tmp_path):
+def test_vga_frame_of_ten_objects_draws_each_object_in_view(tmp_path):
     v = generate(tmp_path, seed=3, n_objects=10, n_frames=2, profile="clean",
                  intrinsics="vga")
-    render(v, v.camera.K, v.poses[0], 640, 480)            # warm caches
-    start = time.perf_counter()
-    image = render(v, v.camera.K, v.poses[1], 640, 480)
-    assert time.perf_counter() - start < 0.5
-    assert image.shape == (480, 640, 3)
+    style = default_style(v.room, v.objects)
+    image = render(v, v.camera.K, v.poses[1], 640, 480, style=style)
+    empty = render((v.room, []), v.camera.K, v.poses[1], 640, 480, style=style)
+    assert image.shape == (480, 640, 3) and image.dtype == np.uint8
+    changed = np.any(image != empty, axis=-1)
+    inside = 0
+    for i in range(len(v.objects)):
+        box = _amodal(v, i, 1)
+        if box is None or box[0] < 0 or box[1] < 0 or box[2] > 640 or box[3] > 480:
+            continue
+        x0, y0, x1, y1 = np.round(box).astype(int)
+        inside += 1
+        assert changed[y0:y1, x0:x1].any(), f"object {i} not drawn"
+    assert inside >= 1
+    assert not changed[~_union_mask(v, 1, (480, 640))].any()   # nothing outside the boxes
+
+
+def _union_mask(video, k: int, shape) -> np.ndarray:
+    mask = np.zeros(shape, dtype=bool)
+    for i in range(len(video.objects)):
+        box = _amodal(video, i, k)
+        if box is None:
+            continue
+        x0, y0 = np.maximum(np.floor(box[:2]).astype(int) - 1, 0)
+        x1, y1 = np.ceil(box[2:]).astype(int) + 2
+        mask[y0:y1, x0:x1] = True
+    return mask
 
 
 def test_camera_inside_an_object_does_not_break(video):

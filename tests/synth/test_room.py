@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from vid2cad_fg.synth.cads import CLASSES
-from vid2cad_fg.synth.room import Footprint, overlaps, place_objects
+from vid2cad_fg.synth.room import (
+    ALIGNED,
+    STACKABLE,
+    VARIANTS,
+    Footprint,
+    overlaps,
+    place_objects,
+)
 
 SEEDS = range(8)
 
@@ -108,3 +115,37 @@ def test_overlap_test():
     assert not overlaps(a, Footprint(np.array([2.1, 0.0]), np.array([1.0, 0.5]), 0.0))
     assert not overlaps(a, Footprint(np.array([1.6, 1.1]), np.array([0.5, 0.5]), np.pi / 4))
     assert overlaps(a, Footprint(np.array([1.3, 0.9]), np.array([0.5, 0.5]), np.pi / 4))
+
+
+def _off_grid(o) -> float:
+    yaw = np.degrees(np.arctan2(o.R[1, 0], o.R[0, 0])) % 90.0
+    return float(min(yaw, 90.0 - yaw))
+
+
+def test_unaligned_variant_breaks_the_priors_and_stays_physical(library):
+    """Wall-class furniture free at any yaw, displays and bins on furniture at any yaw; still
+    upright, disjoint, on their supports and inside them."""
+    free = stacked = 0
+    for seed in range(12):
+        room, objects = place_objects(np.random.default_rng(seed), library, 10,
+                                      variant=VARIANTS["unaligned"])
+        floor = [o.footprint() for o in objects if o.support is None]
+        assert not any(overlaps(floor[i], floor[j]) for i in range(len(floor))
+                       for j in range(i))
+        for o in objects:
+            base = room.floor if o.support is None else objects[o.support].top()
+            assert o.world_vertices()[:, 2].min() == pytest.approx(base, abs=1e-9)
+            if o.support is not None:
+                assert objects[o.support].footprint().contains(o.footprint().corners(),
+                                                               1e-6).all()
+                stacked += o.cls in STACKABLE and _off_grid(o) > 10.0
+            elif o.cls in ALIGNED and not o.wall:
+                free += _off_grid(o) > 10.0
+    assert free >= 5 and stacked >= 3
+
+
+def test_standard_variant_is_the_default_room(library):
+    a = place_objects(np.random.default_rng(5), library, 10)[1]
+    b = place_objects(np.random.default_rng(5), library, 10, variant=VARIANTS["standard"])[1]
+    assert [o.cad_id for o in a] == [o.cad_id for o in b]
+    assert all(np.array_equal(x.t, y.t) and np.array_equal(x.R, y.R) for x, y in zip(a, b))

@@ -49,6 +49,8 @@ PAPER = {"solver": {"centre_term": "ray", "yaw_hypothesis_support": 0.0},  # con
 
 ROWS = (
     Row("F", "full automatic: tracker, mv + pred scale, symmetry", AUTO),
+    Row("F-nopriors", "F without the floor and layout priors",
+        {**AUTO, "floor": {"enabled": False}, "manhattan": {"enabled": False}}),
     Row("F-paper", "F with the paper's weights (configs/paper.yaml)", {**AUTO, **PAPER}),
     Row("a1", "given assoc., box term only for scale",
         {**GIVEN, "solver": {"use_scale_prior": False, "use_symmetry": False}}),
@@ -56,6 +58,8 @@ ROWS = (
         {**GIVEN, "solver": {"use_box_term": False, "use_symmetry": False}}),
     Row("a3", "given assoc., both", {**GIVEN, "solver": {"use_symmetry": False}}),
     Row("a4", "given assoc., both + symmetry", GIVEN),
+    Row("a4-nopriors", "a4 without the floor and layout priors",
+        {**GIVEN, "floor": {"enabled": False}, "manhattan": {"enabled": False}}),
     Row("a4-paper", "a4 with the paper's weights (configs/paper.yaml)", {**GIVEN, **PAPER}),
     Row("b1", "single frame, ground-truth depth and scale, given assoc. (oracle)",
         {**GIVEN, "solver": {"method": "single-frame"}}, oracle=True),
@@ -85,11 +89,12 @@ class VideoRun:
 
 def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
               n_objects: int | None, cad_index: Path | None = None,
-              layout: Path | None = None) -> list[VideoRun]:
+              layout: Path | None = None, variant: str = "standard") -> list[VideoRun]:
     """Simulate one video and run every row on it.
 
     ``cad_index`` and ``layout`` are passed to :func:`~vid2cad_fg.synth.video.synth_video`:
-    real CAD models and a Scan2CAD annotation as the room (then ``n_objects`` is unused).
+    real CAD models and a Scan2CAD annotation as the room (then ``n_objects`` is unused);
+    ``variant`` names a procedural room variant (:data:`~vid2cad_fg.synth.room.VARIANTS`).
     """
     from ..pipeline import solve
     from ..synth.video import synth_video
@@ -98,7 +103,7 @@ def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
         kwargs = {"n_objects": n_objects} if n_objects else {}
         det_doc, scene_doc = synth_video(Path(tmp), seed=seed, n_frames=n_frames,
                                          profile=profile, cad_index=cad_index, layout=layout,
-                                         **kwargs)
+                                         variant=variant, **kwargs)
         detections = parse_detections(det_doc, file=f"{profile}-{seed}", base_dir=Path(tmp))
         gt = parse_scene(scene_doc, file=f"{profile}-{seed}-gt")
         box_of = cad_boxes(detections)
@@ -146,15 +151,16 @@ def cad_boxes(detections: DetectionSet):
 def run_bench(profiles: list[str], n_videos: int, seed: int = 0, n_frames: int = 40,
               n_objects: int | None = None, rows: tuple[Row, ...] = ROWS,
               workers: int = 0, progress: bool = False, cad_index: Path | None = None,
-              layouts: tuple[Path, ...] = ()) -> dict:
+              layouts: tuple[Path, ...] = (), variant: str = "standard") -> dict:
     """Run every row on ``n_videos`` seeded videos per profile; returns the report dict.
 
     With ``layouts`` (Scan2CAD annotation entries), video ``k`` is laid out as
     ``layouts[k % len(layouts)]`` instead of a procedural room; ``cad_index`` supplies the
-    CAD models (a vid2cad-cad-index JSON, required by a layout's real model ids).
+    CAD models (a vid2cad-cad-index JSON, required by a layout's real model ids);
+    ``variant`` the procedural rooms' variant.
     """
     jobs = [(p, seed + k, rows, n_frames, n_objects, cad_index,
-             layouts[k % len(layouts)] if layouts else None)
+             layouts[k % len(layouts)] if layouts else None, variant)
             for p in profiles for k in range(n_videos)]
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="bench", unit="video", disable=not progress, leave=False)
@@ -169,7 +175,8 @@ def run_bench(profiles: list[str], n_videos: int, seed: int = 0, n_frames: int =
             "settings": {"videos_per_profile": n_videos, "seed": seed, "frames": n_frames,
                          "objects": None if layouts else n_objects, "rows": [r.id for r in rows],
                          "cad_index": None if cad_index is None else str(cad_index),
-                         "layouts": [str(p) for p in layouts]}}
+                         "layouts": [str(p) for p in layouts],
+                         "variant": None if layouts else variant}}
 
 
 def _run_job(job: tuple) -> list[VideoRun]:
@@ -230,6 +237,9 @@ TARGETS = (
      "a4", "F", "gap"),
     ("a4 - paper-gd-given, same input (the core issue: >= 0)", "a4", "paper-gd-given", "gap"),
     ("F-paper - paper-gd, the same weights (>= 0 wanted)", "F-paper", "paper-gd", "gap"),
+    ("F - F-nopriors, what the scene priors add (target >= 0)", "F", "F-nopriors", "gap"),
+    ("a4 - a4-nopriors, the same with given association (>= 0 wanted)", "a4", "a4-nopriors",
+     "gap"),
     ("paper-gd time / F time (target >= 20x)", "F", "paper-gd", "speed"),
 )
 
@@ -305,6 +315,9 @@ def _rooms(settings: dict) -> list[str]:
         names = ", ".join(f"`{_layout_name(Path(p))}`" for p in layouts)
         lines.append(f"Rooms: the Scan2CAD layouts {names}, in turn (video k uses layout "
                      f"k mod {len(layouts)}).  ")
+    if settings.get("variant") not in (None, "standard"):
+        lines.append(f"Room variant: `{settings['variant']}` (breaks the scene priors' "
+                     "assumptions; vid2cad_fg/synth/room.py VARIANTS).  ")
     if settings.get("cad_index"):
         lines.append(f"CAD models: `{Path(settings['cad_index']).name}` "
                      f"({settings['cad_index']}).  ")

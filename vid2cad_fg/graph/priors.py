@@ -19,20 +19,24 @@ from ..config import merge
 from .floor import bottom_height, estimate_up, weighted_median
 from .manhattan import estimate_layout, horizontal_basis, nearest_direction, offset, yaws
 from .problem import ObjectProblem
-from .solve import ObjectResult, solve_object
+from .solve import ObjectResult, data_cost, solve_object
 
 log = logging.getLogger(__name__)
 
 MIN_HORIZONTAL = 0.9    # an object's x axis must be this horizontal (|cos tilt|) to vote
+COST_SLACK = 1e-9       # absolute slack of the acceptance test (a noise-free object's data
+                        #   cost is ~0 at its own solution)
 
 
 def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
                      cfg: dict) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Re-solve the objects that stand on the floor or along the walls with those priors.
 
-    An object gets ``ObjectProblem.floor`` and / or ``ObjectProblem.layout`` (see
+    An object is offered ``ObjectProblem.floor`` and / or ``ObjectProblem.layout`` (see
     :func:`floor_targets`, :func:`layout_targets`), and is re-solved from its first solution
-    to ``floor.relative_error_tol`` unless it already satisfies them. Nothing changes when
+    to ``floor.relative_error_tol`` unless it already satisfies them; it keeps a prior only
+    when its own data accept the constrained solution (:func:`accepted_priors`;
+    ``floor.max_cost_increase``, ``manhattan.max_cost_increase``). Nothing changes when
     the objects do not agree on up (``floor.max_up_deg``).
     """
     fl, mh = cfg["floor"], cfg["manhattan"]
@@ -46,15 +50,52 @@ def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
     walls = layout_targets(problems, results, mh, up) if mh["enabled"] else {}
     problems, results = list(problems), list(results)
     quick = merge(cfg, {"solver": {"relative_error_tol": fl["relative_error_tol"]}})
+    tol = (float(fl["max_cost_increase"]), float(mh["max_cost_increase"]))
     for i in sorted(set(floors) | set(walls)):
         height, move_f = floors.get(i, (None, False))
         direction, move_w = walls.get(i, (None, False))
-        problems[i] = replace(problems[i],
-                              floor=None if height is None else (up, height),
-                              layout=None if direction is None else (direction, up))
-        if move_f or move_w:
-            results[i] = solve_object(problems[i], quick, start=results[i])
+        floor = None if height is None else ((up, height), move_f)
+        wall = None if direction is None else ((direction, up), move_w)
+        problems[i], results[i] = accepted_priors(problems[i], results[i], floor, wall,
+                                                  quick, tol)
     return problems, results
+
+
+Prior = tuple[tuple, bool] | None
+"""A prior for one object: (its ``ObjectProblem.floor`` / ``layout`` value, re-solve?)."""
+
+
+def accepted_priors(problem: ObjectProblem, free: ObjectResult, floor: Prior, wall: Prior,
+                    cfg: dict, tol: tuple[float, float]) -> tuple[ObjectProblem, ObjectResult]:
+    """The object with the priors its own data accept, and its solution under them.
+
+    The priors are hypotheses: both together, else each alone, are tried (re-solved from
+    the unconstrained solution ``free`` where they move it), and the first whose solution
+    costs the data terms (:func:`.solve.data_cost`) at most a fraction more than ``free``
+    does is kept: ``tol`` = (floor, layout) fractions, the smaller for both together. None
+    accepted: the object keeps ``free`` and no prior flag.
+    """
+    plain = replace(problem, floor=None, layout=None)
+    ref = None
+    for f, w in _candidates(floor, wall):
+        cand = replace(plain, floor=None if f is None else f[0],
+                       layout=None if w is None else w[0])
+        if not any(p is not None and p[1] for p in (f, w)):
+            return cand, free                         # already satisfied: nothing moves
+        res = solve_object(cand, cfg, start=free)
+        ref = data_cost(plain, cfg, free) if ref is None else ref
+        limit = min(t for t, p in zip(tol, (f, w)) if p is not None)
+        if data_cost(plain, cfg, res) <= (1.0 + limit) * ref + COST_SLACK:
+            return cand, res
+        log.debug("object %s: prior rejected by its data", problem.cls)
+    return plain, free
+
+
+def _candidates(floor: Prior, wall: Prior) -> list[tuple[Prior, Prior]]:
+    """Both priors, then each alone (floor first), of those given."""
+    if floor is not None and wall is not None:
+        return [(floor, wall), (floor, None), (None, wall)]
+    return [(floor, wall)]
 
 
 def floor_targets(problems: list[ObjectProblem], results: list[ObjectResult], fl: dict,

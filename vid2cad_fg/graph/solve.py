@@ -12,7 +12,7 @@ by +-90 degrees about the CAD up where per-frame rotations back the turn
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
@@ -94,6 +94,20 @@ def solve_object(problem: ObjectProblem, cfg: dict,
         status = "behind-cameras"
     cov = _covariance(graph, values, problem) if sol["covariance"] else None
     return _result(problem, values, status, graph.error(values), initial_cost, iterations, cov)
+
+
+def data_cost(problem: ObjectProblem, cfg: dict, result: ObjectResult) -> float:
+    """The cost of ``result`` under the object's multi-view evidence: its graph without the
+    floor and layout priors (``problem.floor`` / ``layout`` ignored) and without the scale
+    prior, evaluated there. The predicted scales are left out because their error is one
+    per-object bias (frames that agree on a scale say nothing about it), which is what the
+    floor prior corrects; the centres, boxes and per-frame rotations remain."""
+    plain = replace(problem, floor=None, layout=None)
+    cfg = {**cfg, "solver": {**cfg["solver"], "use_scale_prior": False}}
+    symmetry = problem.symmetry if cfg["solver"]["use_symmetry"] else "none"
+    origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
+    _, values = warm_values(plain, cfg, origins, dirs, result)
+    return float(build_graph(plain, cfg, origins, dirs, symmetry).error(values))
 
 
 def initial_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..errors import OutputError, Vid2CadError
 from .noise import PROFILES
+from .room import VARIANTS
 
 BOX_KINDS = ("amodal", "modal")
 INTRINSICS = ("scannet", "vga")      # the presets of vid2cad_fg.synth.camera.INTRINSICS
@@ -38,6 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="vid2cad-cad-index JSON: use its models (by absolute path)")
     parser.add_argument("--layout", type=Path,
                         help="Scan2CAD annotation entry: its objects and poses as the room")
+    parser.add_argument("--variant", default="standard",
+                        help=f"procedural room: {', '.join(VARIANTS)} (default standard; the "
+                             "others break the scene priors' assumptions: wall-class furniture "
+                             "at any yaw, displays and bins on furniture)")
 
 
 def _int(args: argparse.Namespace, name: str) -> int:
@@ -75,7 +80,8 @@ def options(args: argparse.Namespace) -> dict:
             "intrinsics": _choice(args, "intrinsics", INTRINSICS),
             "box_kind": _choice(args, "boxes", BOX_KINDS),
             "cad_index": _file(args.cad_index, "--cad-index"),
-            "layout": _file(args.layout, "--layout")}
+            "layout": _file(args.layout, "--layout"),
+            "variant": _choice(args, "variant", VARIANTS)}
 
 
 def run(args: argparse.Namespace) -> int:

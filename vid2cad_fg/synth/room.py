@@ -45,10 +45,33 @@ ALIGNED = {"table", "sofa", "bed", "cabinet", "bathtub", "bookshelf", "nightstan
 """Classes that stand free but parallel to the walls (others take any yaw)."""
 SUPPORTS = {"table", "cabinet", "nightstand"}
 ON_TOP = {"display", "microwave"}
+STACKABLE = {"display", "trashbin"}
+"""Classes that a :class:`RoomVariant` with ``on_top`` puts on furniture at any yaw."""
 CHAIR_AT_TABLE = 0.6
 CLEARANCE = 0.03      # metres between footprints
 TRIES = 80            # placements per object before the room grows
 GROWTH = 1.12         # room side factor per restart
+
+
+@dataclass(frozen=True)
+class RoomVariant:
+    """How a procedural room breaks the assumptions of the scene priors (all 0: the standard
+    room, whose random draws it leaves unchanged).
+
+    Attributes:
+        free_yaw: share of the objects of the wall-aligned classes (:data:`ALIGNED`, not on
+            top of others) that stand free of the walls at a uniformly random yaw.
+        on_top: share of the :data:`STACKABLE` objects (displays, trash bins) put on a
+            table, cabinet or nightstand at a uniformly random yaw.
+    """
+
+    free_yaw: float = 0.0
+    on_top: float = 0.0
+
+
+VARIANTS = {"standard": RoomVariant(), "free-yaw": RoomVariant(free_yaw=0.4),
+            "stacked": RoomVariant(on_top=0.8), "unaligned": RoomVariant(0.4, 0.8)}
+"""Named room variants (``synth --variant``, ``bench --variant``)."""
 
 
 @dataclass(frozen=True)
@@ -260,8 +283,10 @@ def room_for(rng: np.random.Generator, objects_area: float, kind: str) -> Room:
 
 
 def place_objects(rng: np.random.Generator, library: ModelLibrary, n: int,
-                  cad_ids: list[str] | None = None) -> tuple[Room, list[SynthObject]]:
-    """A procedural room with ``n`` objects placed without interpenetration.
+                  cad_ids: list[str] | None = None,
+                  variant: RoomVariant = RoomVariant()) -> tuple[Room, list[SynthObject]]:
+    """A procedural room with ``n`` objects placed without interpenetration (``variant``:
+    how far it breaks the scene priors' assumptions).
 
     Returns the room and the objects in placement-independent order (the order of the
     drawn models; supports may come after what they carry).
@@ -274,34 +299,49 @@ def place_objects(rng: np.random.Generator, library: ModelLibrary, n: int,
     area = sum(float(np.prod((s * m.extent)[[0, 2]])) for m, s in zip(models, scales))
     room = room_for(rng, area, kind)
     for _ in range(12):
-        objects = _place_all(rng, room, models, scales)
+        objects = _place_all(rng, room, models, scales, variant)
         if objects is not None:
             return room, objects
         room = Room(room.origin, room.size * [GROWTH, GROWTH, 1.0], kind)
     raise Vid2CadError(f"could not place {n} objects without overlap")
 
 
-def _order(models: list[SynthModel], scales: list[np.ndarray]) -> list[int]:
+def _order(models: list[SynthModel], scales: list[np.ndarray],
+           variant: RoomVariant = RoomVariant()) -> list[int]:
     """Placement order: big floor objects first, chairs after tables, on-top objects last."""
+    on_top = ON_TOP | (STACKABLE if variant.on_top > 0 else set())
+
     def key(i: int) -> tuple:
         m = models[i]
-        rank = 2 if m.cls in ON_TOP else 1 if m.cls == "chair" else 0
+        rank = 2 if m.cls in on_top else 1 if m.cls == "chair" else 0
         return rank, -float(np.prod((scales[i] * m.extent)[[0, 2]]))
     return sorted(range(len(models)), key=key)
 
 
-def _place_all(rng, room, models, scales) -> list[SynthObject] | None:
+def _place_all(rng, room, models, scales, variant) -> list[SynthObject] | None:
     placed: dict[int, SynthObject] = {}
-    for i in _order(models, scales):
-        obj = _place_one(rng, room, models[i], scales[i], placed)
+    for i in _order(models, scales, variant):
+        obj = _place_one(rng, room, models[i], scales[i], placed, variant)
         if obj is None:
             return None
         placed[i] = obj
     return [placed[i] for i in range(len(models))]
 
 
-def _place_one(rng, room, model, s, placed: dict[int, SynthObject]) -> SynthObject | None:
+def _place_one(rng, room, model, s, placed: dict[int, SynthObject],
+               variant: RoomVariant = RoomVariant()) -> SynthObject | None:
+    stack, free = _breaks(rng, model, s, placed, variant)
     for _ in range(TRIES):
+        if stack:
+            obj = _on_support(rng, model, s, placed, any_yaw=True)
+            if obj is not None and _fits(obj, room, placed):
+                return obj
+            continue
+        if free:
+            obj = _free_standing(rng, room, model, s, float(rng.uniform(-np.pi, np.pi)))
+            if obj is not None and _fits(obj, room, placed):
+                return obj
+            continue
         if model.cls in ON_TOP and rng.random() < 0.85:
             obj = _on_support(rng, model, s, placed)
             if obj is not None and _fits(obj, room, placed):
@@ -313,17 +353,32 @@ def _place_one(rng, room, model, s, placed: dict[int, SynthObject]) -> SynthObje
     return None
 
 
+def _breaks(rng, model, s, placed, variant: RoomVariant) -> tuple[bool, bool]:
+    """Whether this object goes on top of furniture at any yaw, and whether it stands free at
+    any yaw (no draw for a variant share of 0)."""
+    stack = (model.cls in STACKABLE and variant.on_top > 0 and _supports(model, s, placed)
+             and rng.random() < variant.on_top)
+    free = (not stack and model.cls in ALIGNED - ON_TOP and variant.free_yaw > 0
+            and rng.random() < variant.free_yaw)
+    return stack, free
+
+
 def _candidate(rng, room, model, s, placed) -> SynthObject | None:
     tables = [o for o in placed.values() if o.cls == "table" and o.support is None]
     if model.cls == "chair" and tables and rng.random() < CHAIR_AT_TABLE:
         return _at_table(rng, model, s, tables[int(rng.integers(len(tables)))], room)
     if rng.random() < WALL_PROB.get(model.cls, 0.4):
         return _at_wall(rng, room, model, s)
-    half = s * model.extent / 2
     if model.cls in ALIGNED:
         yaw = rng.integers(4) * np.pi / 2 + rng.normal(0, np.deg2rad(4))
     else:
         yaw = rng.uniform(-np.pi, np.pi)
+    return _free_standing(rng, room, model, s, yaw)
+
+
+def _free_standing(rng, room, model, s, yaw: float) -> SynthObject | None:
+    """On the floor anywhere inside the walls, turned by ``yaw``."""
+    half = s * model.extent / 2
     r = np.hypot(half[0], half[2])
     lo, hi = room.origin[:2] + r, room.origin[:2] + room.size[:2] - r
     if np.any(lo >= hi):
@@ -364,11 +419,18 @@ def _at_table(rng, model, s, table: SynthObject, room) -> SynthObject:
     return make_object(model, s, yaw, pos, room.floor)
 
 
-def _on_support(rng, model, s, placed) -> SynthObject | None:
-    """On top of a table / cabinet / nightstand that has room for it."""
+def _supports(model, s, placed) -> list[tuple[int, SynthObject]]:
+    """The placed tables / cabinets / nightstands with room on top for the object."""
     half = (s * model.extent / 2)[[0, 2]]
-    options = [(i, o) for i, o in placed.items() if o.cls in SUPPORTS and o.support is None
-               and o.top() < 1.3 and np.all(o.footprint().half > half.max() + 0.02)]
+    return [(i, o) for i, o in placed.items() if o.cls in SUPPORTS and o.support is None
+            and o.top() < 1.3 and np.all(o.footprint().half > half.max() + 0.02)]
+
+
+def _on_support(rng, model, s, placed, any_yaw: bool = False) -> SynthObject | None:
+    """On top of a table / cabinet / nightstand that has room for it (``any_yaw``: turned
+    freely, else parallel to its support's sides)."""
+    half = (s * model.extent / 2)[[0, 2]]
+    options = _supports(model, s, placed)
     if not options:
         return None
     index, sup = options[int(rng.integers(len(options)))]
@@ -379,6 +441,8 @@ def _on_support(rng, model, s, placed) -> SynthObject | None:
     if sup.wall:
         local[1] = -abs(local[1])          # towards the wall, the screen facing the room
     yaw = fp.yaw + turn * np.pi / 2 + rng.normal(0, np.deg2rad(6))
+    if any_yaw:                            # _fits rejects a corner over the edge
+        yaw = rng.uniform(-np.pi, np.pi)
     obj = make_object(model, s, yaw, fp.centre + local @ fp.axes, sup.top())
     obj.support = index
     return obj

@@ -26,7 +26,7 @@ from .camera import intrinsics as get_intrinsics
 from .layout import layout_objects
 from .models import ModelLibrary, index_library, procedural_library
 from .noise import PROFILES, NoiseProfile, get_profile
-from .room import Room, SynthObject, place_objects, upright
+from .room import VARIANTS, Room, RoomVariant, SynthObject, place_objects, upright
 from .visibility import Visibility, frame_visibility
 
 __all__ = ["MODELS", "PROFILES", "NoiseProfile", "SynthObject", "SynthVideo", "generate",
@@ -65,13 +65,13 @@ def synth_video(out_dir: Path | None = None, seed: int = 0, n_objects: int = 5,
                 width: int | None = None, height: int | None = None,
                 box_kind: str = "amodal", cad_ids: list[str] | None = None,
                 cad_index: Path | None = None, intrinsics: str | Intrinsics = "scannet",
-                layout: Path | None = None) -> tuple[dict, dict]:
+                layout: Path | None = None, variant: str = "standard") -> tuple[dict, dict]:
     """A synthetic video: (detections.json document, scene.json document).
 
     See :func:`generate` for the arguments; nothing but the CAD files is written.
     """
     video = generate(out_dir, seed, n_objects, n_frames, profile, width, height, box_kind,
-                     cad_ids, cad_index, intrinsics, layout)
+                     cad_ids, cad_index, intrinsics, layout, variant)
     return video.detections, video.scene
 
 
@@ -79,7 +79,8 @@ def generate(out_dir: Path | None = None, seed: int = 0, n_objects: int = 5,
              n_frames: int = 40, profile: str | NoiseProfile = "clean",
              width: int | None = None, height: int | None = None, box_kind: str = "amodal",
              cad_ids: list[str] | None = None, cad_index: Path | None = None,
-             intrinsics: str | Intrinsics = "scannet", layout: Path | None = None) -> SynthVideo:
+             intrinsics: str | Intrinsics = "scannet", layout: Path | None = None,
+             variant: str = "standard") -> SynthVideo:
     """Generate one synthetic video.
 
     Args:
@@ -94,9 +95,12 @@ def generate(out_dir: Path | None = None, seed: int = 0, n_objects: int = 5,
         cad_index: a vid2cad-cad-index JSON; its models are used by absolute path.
         intrinsics: ``scannet`` (1296 x 968), ``vga`` (640 x 480) or an :class:`Intrinsics`.
         layout: a Scan2CAD annotation entry: its objects and poses replace the procedural room.
+        variant: a :data:`~.room.VARIANTS` name: how a procedural room breaks the scene
+            priors' assumptions (``standard``: it does not; unused with ``layout``).
     """
     _check(seed, n_objects, n_frames, box_kind)
     p = get_profile(profile)
+    room_variant = _variant(variant)
     cam = get_intrinsics(intrinsics, width, height)
     library, procedural = _libraries(out_dir, cad_index, cad_ids, layout is not None)
     rng = {k: np.random.default_rng([seed, v]) for k, v in STREAMS.items()}
@@ -104,7 +108,8 @@ def generate(out_dir: Path | None = None, seed: int = 0, n_objects: int = 5,
         scene_name, room, objects = layout_objects(rng["layout"], layout, library, procedural)
         library = library.merged(procedural)
     else:
-        room, objects = place_objects(rng["layout"], library, n_objects, cad_ids)
+        room, objects = place_objects(rng["layout"], library, n_objects, cad_ids,
+                                      room_variant)
         scene_name = f"synth_{seed:04d}"
     traj = handheld_trajectory(rng["camera"], room, objects, n_frames)
     indices = sample_frames(len(traj.poses), n_frames)
@@ -118,6 +123,12 @@ def generate(out_dir: Path | None = None, seed: int = 0, n_objects: int = 5,
                "boxes": box_kind, "cad_models": library.entries, "frames": frames}
     scene = scene_json(scene_name, objects, det.stats())
     return SynthVideo(det_doc, scene, room, objects, traj.poses[indices], indices, vis, cam, p)
+
+
+def _variant(name: str) -> RoomVariant:
+    if name not in VARIANTS:
+        raise Vid2CadError(f"unknown room variant {name!r}; choose from {', '.join(VARIANTS)}")
+    return VARIANTS[name]
 
 
 def _check(seed: int, n_objects: int, n_frames: int, box_kind: str) -> None:

@@ -12,16 +12,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import defaults
 from ..geometry import quat_to_matrix, symmetric_rotation_error
 
 
 @dataclass(frozen=True)
 class ClusterThresholds:
-    """Same-object gates: metres, degrees, and the scale error ``|mean(s / s_ref) - 1|``."""
+    """Same-object gates: metres, degrees, and the scale error ``|mean(s / s_ref) - 1|``
+    (defaults: the ``merge`` section of configs/default.yaml)."""
 
-    t: float = 0.40
-    r_deg: float = 40.0
-    s: float = 0.40
+    t: float = defaults("merge")["t"]
+    r_deg: float = defaults("merge")["r_deg"]
+    s: float = defaults("merge")["s"]
 
 
 def same_object(a: dict, b: dict, thr: ClusterThresholds) -> bool:

@@ -23,8 +23,9 @@ ones just to link more detections.
 Unmatched detections start tracks; a track unmatched for more than ``max_gap`` consecutive
 frames (positions in the frame list, not differences of ``index``) ends. Tracks shorter than
 ``min_length`` (or than the video, if it is shorter) or with a mean score below
-``min_mean_score`` are dropped at the end, and with
-``use_3d`` so are tracks that no static 3D point explains (:func:`keep`). Input ``track_id``
+``min_mean_score`` are dropped at the end; with ``use_3d``, a track that no static 3D point
+explains is first split into the parts that one does (:func:`static_parts`: split, never
+drop -- only detections that fit no part are lost). Input ``track_id``
 values are never read; the result depends only on the input order.
 """
 
@@ -36,12 +37,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ..config import defaults
 from ..io.types import Camera, Detection, DetectionSet
 from . import motion
 from .boxes import iou_matrix
 from .motion import MIN_PARALLAX_DEG, Prediction, predict, static_error, track_centre
+from .split import split_track
 
 Observation = tuple[int, Camera, Detection]
+_TRACK = defaults("track")
 
 GATED = 1e6               # cost of a forbidden link inside the assignment problem
 UNLINKED = 1.0            # cost of leaving a track or a detection unlinked in a frame
@@ -50,35 +54,38 @@ REFIT_EVERY = 8           #   then every this many (triangulation is the tracker
 TRIANGULATED_REACH = 0.5  # a triangulated prediction is accurate: its distance gate is this
                           #   fraction of max_centre_dist (the IoU gate is unchanged)
 MAX_STATIC_ERROR = 0.3    # with use_3d, tracks whose centres stray further from one static
-                          #   3D point (in box diagonals, 3/4 of them) are dropped;
-                          #   None: keep every track
+                          #   3D point (in box diagonals, 3/4 of them) are split into parts
+                          #   that do not (track/split.py); None: keep every track whole
 
 
 @dataclass(frozen=True)
 class TrackParams:
-    """The ``track`` config section plus the degeneracy thresholds the 3D prediction uses.
+    """The ``track`` config section plus the degeneracy thresholds the 3D prediction uses;
+    the defaults are configs/default.yaml's (so ``track_detections(d, {})`` tracks as the
+    command line does).
 
     ``min_parallax_deg`` is the larger of ``degenerate.min_parallax_deg`` and
     :data:`~.motion.MIN_PARALLAX_DEG`.
     """
 
-    score_threshold: float = 0.2
-    min_iou: float = 0.2
-    max_centre_dist: float = 0.2
-    max_gap: int = 5
-    min_length: int = 3
-    min_mean_score: float = 0.3
-    use_3d: bool = True
-    class_switch: bool = True
-    class_switch_cost: float = 0.6
-    class_switch_iou: float = 0.3
-    min_baseline: float = 0.02
-    min_parallax_deg: float = MIN_PARALLAX_DEG
-    min_depth: float = 0.1
+    score_threshold: float = _TRACK["score_threshold"]
+    min_iou: float = _TRACK["min_iou"]
+    max_centre_dist: float = _TRACK["max_centre_dist"]
+    max_gap: int = _TRACK["max_gap"]
+    min_length: int = _TRACK["min_length"]
+    min_mean_score: float = _TRACK["min_mean_score"]
+    use_3d: bool = _TRACK["use_3d"]
+    class_switch: bool = _TRACK["class_switch"]
+    class_switch_cost: float = _TRACK["class_switch_cost"]
+    class_switch_iou: float = _TRACK["class_switch_iou"]
+    min_baseline: float = defaults("degenerate")["min_baseline"]
+    min_parallax_deg: float = max(defaults("degenerate")["min_parallax_deg"], MIN_PARALLAX_DEG)
+    min_depth: float = defaults("solver")["min_depth"]
 
     @classmethod
     def from_config(cls, cfg: dict) -> TrackParams:
-        """Read ``track``, ``degenerate`` and ``solver.min_depth`` (defaults where missing)."""
+        """Read ``track``, ``degenerate`` and ``solver.min_depth`` (the packaged defaults
+        where missing)."""
         t, d = cfg.get("track", {}), cfg.get("degenerate", {})
         keys = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "min_length",
                 "min_mean_score", "use_3d", "class_switch", "class_switch_cost",
@@ -86,7 +93,8 @@ class TrackParams:
         kw = {k: t[k] for k in keys if k in t}
         if "min_baseline" in d:
             kw["min_baseline"] = d["min_baseline"]
-        kw["min_parallax_deg"] = max(d.get("min_parallax_deg", 0.0), MIN_PARALLAX_DEG)
+        if "min_parallax_deg" in d:
+            kw["min_parallax_deg"] = max(d["min_parallax_deg"], MIN_PARALLAX_DEG)
         if "min_depth" in cfg.get("solver", {}):
             kw["min_depth"] = cfg["solver"]["min_depth"]
         return cls(**kw)
@@ -153,18 +161,25 @@ def track_detections(detections: DetectionSet, cfg: dict) -> list[list[Observati
                 tracks.append(Track([], pos))
                 tracks[-1].add(obs, pos, p)
     p = replace(p, min_length=min(p.min_length, len(detections.frames)))
-    return [t.obs for t in tracks if keep(t, p)]
+    return [part for t in tracks for part in static_parts(t, p) if keep(part, p)]
 
 
-def keep(track: Track, p: TrackParams) -> bool:
-    """Whether a finished track is kept: long enough, confident enough, and (with ``use_3d``)
-    consistent with a static object -- its centres reproject within :data:`MAX_STATIC_ERROR`
-    of one 3D point (:func:`~.motion.static_error`)."""
-    if len(track.obs) < p.min_length or track.mean_score < p.min_mean_score:
-        return False
+def static_parts(track: Track, p: TrackParams) -> list[list[Observation]]:
+    """A finished track, or (with ``use_3d``) the parts of it that one static 3D point
+    explains within :data:`MAX_STATIC_ERROR` (:func:`~.split.split_track`: a track that
+    jumped to a neighbour is split, not dropped)."""
     if not p.use_3d or MAX_STATIC_ERROR is None:
-        return True
-    return static_error(track.obs, p.min_baseline, p.min_depth) <= MAX_STATIC_ERROR
+        return [track.obs]
+    return split_track(track.obs, lambda o: static_error(o, p.min_baseline, p.min_depth),
+                       MAX_STATIC_ERROR)
+
+
+def keep(obs: list[Observation], p: TrackParams) -> bool:
+    """Whether a finished (static) track or part is kept: long enough and confident
+    enough."""
+    if len(obs) < p.min_length:
+        return False
+    return float(np.mean([d.score for _, _, d in obs])) >= p.min_mean_score
 
 
 def link(tracks: list[Track], dets: list[Detection], camera: Camera,

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import defaults
 from ..graph.factors.box import box_residual
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
@@ -43,8 +44,8 @@ class VerifyGates:
             box IoU is at most this much below that of the fragment's own solution.
     """
 
-    radius: float = 3.0
-    max_drop: float = 0.1
+    radius: float = defaults("merge")["verify_radius"]
+    max_drop: float = defaults("merge")["verify_max_drop"]
 
 
 def projected_boxes(problem: ObjectProblem, result: ObjectResult, near: float) -> np.ndarray:
