@@ -240,7 +240,7 @@ manhattan:                   # layout prior: furniture stands parallel to the ro
                              # harsher 77.2 -> 78.5; model detections (100 rendered scenes)
                              # 48.6 / 55.8 -> 53.1 / 58.5
   enabled: true
-  classes: [bathtub, bed, bookshelf, cabinet, display, nightstand, sofa, table]
+  classes: [bathtub, bed, bookshelf, cabinet, nightstand, sofa, table]
                              # classes that stand along the walls (chairs turn freely)
   min_objects: 3             # fewer of them in the video: no wall estimate
   min_coherence: 0.2         # resultant length of their 4 x yaw, detection-weighted (1 = all

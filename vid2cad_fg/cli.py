@@ -207,6 +207,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--variant", default="standard",
                    help="procedural room variant: standard, free-yaw, stacked, unaligned (the "
                         "last three break the scene priors' assumptions)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="configuration override for every row, under the row's own settings "
+                        "(repeatable; e.g. --set manhattan.max_cost_increase=0.1)")
     p.add_argument("--out", type=Path, default=Path("benchmarks"),
                    help="folder for bench.json, bench.md and the curve plots")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -234,10 +237,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     cad_index = _bench_file(args.cad_index, "--cad-index") if args.cad_index else None
     if args.variant not in VARIANTS:
         raise _usage(f"--variant: unknown {args.variant!r}; choose from {', '.join(VARIANTS)}")
+    overrides = _bench_overrides(args.overrides)
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
                        progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts,
-                       variant=args.variant)
+                       variant=args.variant, overrides=overrides)
     report["command"] = "vid2cad-fg " + " ".join(args.argv)
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
@@ -246,6 +250,24 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(format_report(report))
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _bench_overrides(items: list[str]) -> dict:
+    """The ``--set`` items of bench as one partial configuration, checked against the keys of
+    configs/default.yaml."""
+    from .config import check_overrides, parse_override
+
+    out: dict = {}
+    for item in items:
+        node, new = out, parse_override(item)
+        while isinstance(new, dict) and len(new) == 1:
+            (key, value), = new.items()
+            if not isinstance(value, dict):
+                node[key] = value
+                break
+            node, new = node.setdefault(key, {}), value
+    check_overrides(out)
+    return out
 
 
 def _bench_file(path: Path, option: str) -> Path:

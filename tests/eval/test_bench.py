@@ -79,7 +79,9 @@ def test_report_and_files(report, tmp_path):
 
 def test_cli_rejects_bad_options(tmp_path):
     for args, message in ((["--profiles", "loud"], "--profiles"),
-                          (["--rows", "Z"], "--rows"), (["--videos", "0"], "--videos")):
+                          (["--rows", "Z"], "--rows"), (["--videos", "0"], "--videos"),
+                          (["--variant", "tilted"], "--variant"),
+                          (["--set", "floor.nope=1"], "unknown config key 'floor.nope'")):
         out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "bench", *args,
                               "--out", str(tmp_path)], capture_output=True, text=True,
                              check=False, timeout=60)
@@ -123,3 +125,19 @@ def test_real_layouts_are_the_rooms_in_turn(tmp_path):
     text = format_report(report)
     assert "Rooms: the Scan2CAD layouts `scene0470_00`, `scene0339_00`, in turn" in text
     assert "CAD models: `cads.json`" in text
+
+
+def test_cli_variant_and_overrides_reach_every_row(tmp_path):
+    """--variant unaligned and --set go into the report; the priors-off rows run beside F."""
+    out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "bench", "--videos", "1",
+                          "--profiles", "clean", "--frames", "12", "--objects", "4",
+                          "--rows", "F,F-nopriors", "--variant", "unaligned", "--set",
+                          "manhattan.max_cost_increase=0.1", "--no-plots", "--out",
+                          str(tmp_path)], capture_output=True, text=True, check=False,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "bench.json").read_text())
+    assert report["settings"]["variant"] == "unaligned"
+    assert report["settings"]["overrides"] == {"manhattan": {"max_cost_increase": 0.1}}
+    md = (tmp_path / "bench.md").read_text()
+    assert "Room variant: `unaligned`" in md and "F - F-nopriors" in md

@@ -89,12 +89,14 @@ class VideoRun:
 
 def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
               n_objects: int | None, cad_index: Path | None = None,
-              layout: Path | None = None, variant: str = "standard") -> list[VideoRun]:
+              layout: Path | None = None, variant: str = "standard",
+              overrides: dict | None = None) -> list[VideoRun]:
     """Simulate one video and run every row on it.
 
     ``cad_index`` and ``layout`` are passed to :func:`~vid2cad_fg.synth.video.synth_video`:
     real CAD models and a Scan2CAD annotation as the room (then ``n_objects`` is unused);
-    ``variant`` names a procedural room variant (:data:`~vid2cad_fg.synth.room.VARIANTS`).
+    ``variant`` names a procedural room variant (:data:`~vid2cad_fg.synth.room.VARIANTS`);
+    ``overrides`` (a partial configuration) go over the defaults, under each row's own.
     """
     from ..pipeline import solve
     from ..synth.video import synth_video
@@ -109,7 +111,7 @@ def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
         box_of = cad_boxes(detections)
         runs = []
         for row in rows:
-            cfg = merge(default_config(), row.config)
+            cfg = merge(merge(default_config(), overrides or {}), row.config)
             cfg["solver"]["workers"] = 1
             start = time.perf_counter()
             result = oracle_solve(detections, cfg, gt) if row.oracle else solve(detections, cfg)
@@ -151,16 +153,18 @@ def cad_boxes(detections: DetectionSet):
 def run_bench(profiles: list[str], n_videos: int, seed: int = 0, n_frames: int = 40,
               n_objects: int | None = None, rows: tuple[Row, ...] = ROWS,
               workers: int = 0, progress: bool = False, cad_index: Path | None = None,
-              layouts: tuple[Path, ...] = (), variant: str = "standard") -> dict:
+              layouts: tuple[Path, ...] = (), variant: str = "standard",
+              overrides: dict | None = None) -> dict:
     """Run every row on ``n_videos`` seeded videos per profile; returns the report dict.
 
     With ``layouts`` (Scan2CAD annotation entries), video ``k`` is laid out as
     ``layouts[k % len(layouts)]`` instead of a procedural room; ``cad_index`` supplies the
     CAD models (a vid2cad-cad-index JSON, required by a layout's real model ids);
-    ``variant`` the procedural rooms' variant.
+    ``variant`` the procedural rooms' variant; ``overrides`` a partial configuration applied
+    under every row's own (what a tuning run changes).
     """
     jobs = [(p, seed + k, rows, n_frames, n_objects, cad_index,
-             layouts[k % len(layouts)] if layouts else None, variant)
+             layouts[k % len(layouts)] if layouts else None, variant, overrides)
             for p in profiles for k in range(n_videos)]
     workers = workers or os.cpu_count() or 1
     bar = tqdm(total=len(jobs), desc="bench", unit="video", disable=not progress, leave=False)
@@ -176,7 +180,8 @@ def run_bench(profiles: list[str], n_videos: int, seed: int = 0, n_frames: int =
                          "objects": None if layouts else n_objects, "rows": [r.id for r in rows],
                          "cad_index": None if cad_index is None else str(cad_index),
                          "layouts": [str(p) for p in layouts],
-                         "variant": None if layouts else variant}}
+                         "variant": None if layouts else variant,
+                         "overrides": overrides or {}}}
 
 
 def _run_job(job: tuple) -> list[VideoRun]:
@@ -315,6 +320,8 @@ def _rooms(settings: dict) -> list[str]:
         names = ", ".join(f"`{_layout_name(Path(p))}`" for p in layouts)
         lines.append(f"Rooms: the Scan2CAD layouts {names}, in turn (video k uses layout "
                      f"k mod {len(layouts)}).  ")
+    if settings.get("overrides"):
+        lines.append(f"Configuration over the defaults: `{settings['overrides']}`.  ")
     if settings.get("variant") not in (None, "standard"):
         lines.append(f"Room variant: `{settings['variant']}` (breaks the scene priors' "
                      "assumptions; vid2cad_fg/synth/room.py VARIANTS).  ")
