@@ -78,9 +78,10 @@ def solve(detections: DetectionSet, config: dict | None = None,
     problems = build_problems(detections, cfg, associate(detections, cfg))
     results = _solve_all(problems, cfg, progress, solver)
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
-        if method == "fg" and cfg["merge"]["priors_first"]:
-            _, results = scene_prior_pass(problems, results, cfg)   # flags: from the last pass
-        problems, results = merge_fragments(detections, problems, results, cfg, solver)
+        held = results                    # clustered as the priors hold them, kept free:
+        if method == "fg" and cfg["merge"]["priors_first"]:     # the last pass decides
+            _, held = scene_prior_pass(problems, results, cfg)
+        problems, results = merge_fragments(detections, problems, results, cfg, solver, held)
         if cfg["merge"]["verify"]:
             problems, results = verify_fragments(detections, problems, results, cfg, solver)
         if cfg["merge"]["reassign"]:
@@ -162,13 +163,17 @@ def problem_for(detections: DetectionSet, cfg: dict, obs: list[Observation]) -> 
 
 
 def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
-                    results: list[ObjectResult], cfg: dict,
-                    solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+                    results: list[ObjectResult], cfg: dict, solver: Solver,
+                    held: list[ObjectResult] | None = None
+                    ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Cluster per-track results in 3D (40 cm / 40 deg / 40 %) and re-solve each cluster with
-    all the detections of its tracks (paper Sec. 3.4)."""
+    all the detections of its tracks (paper Sec. 3.4). ``held``: the results to cluster (the
+    per-track results under the scene priors), if not ``results``; a fragment that joins no
+    other keeps its ``results`` entry."""
     m = cfg["merge"]
     thr = ClusterThresholds(t=m["t"], r_deg=m["r_deg"], s=m["s"])
-    estimates = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
+    estimates = [object_json(i, p, r, cfg)
+                 for i, (p, r) in enumerate(zip(problems, held or results))]
     out_p, out_r = [], []
     for members in cluster_objects(estimates, thr):
         if len(members) == 1:
