@@ -5,11 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vid2cad_fg.config import default_config
 from vid2cad_fg.io.types import Detection, DetectionSet, Frame
 from vid2cad_fg.track import motion, tracker
 from vid2cad_fg.track.boxes import iou_matrix, scale_about
+from vid2cad_fg.track.cluster import ClusterThresholds
 from vid2cad_fg.track.motion import predict, single_view_point, track_centre
 from vid2cad_fg.track.tracker import Track, TrackParams, track_detections
+from vid2cad_fg.track.verify import VerifyGates
 
 from . import Obj, camera_at, config, errors, labels, make_video, observe, project, sideways
 
@@ -364,3 +367,19 @@ def test_project_helper_matches_observe():
     cam = camera_at([0.1, 0.0, 0.0], 0.1)
     (c,), (z,) = project(cam, obj.t[None])
     assert np.allclose(observe(cam, obj).center, c) and z > 0
+
+
+def test_one_source_of_defaults():
+    """TrackParams' defaults are configs/default.yaml's: an empty config tracks as the CLI."""
+    cfg = default_config()
+    assert TrackParams() == TrackParams.from_config(cfg) == TrackParams.from_config({})
+    assert TrackParams().max_gap == cfg["track"]["max_gap"]
+    assert TrackParams().min_length == cfg["track"]["min_length"]
+    m = cfg["merge"]
+    assert ClusterThresholds() == ClusterThresholds(m["t"], m["r_deg"], m["s"])
+    assert VerifyGates() == VerifyGates(m["verify_radius"], m["verify_max_drop"])
+    ds, _ = make_video(three_objects(), sideways(12, 0.05),
+                       drop={(i, 0) for i in range(3, 9)})          # a 6-frame gap
+    ids = [[id(d) for _, _, d in t] for t in track_detections(ds, {})]
+    assert ids == [[id(d) for _, _, d in t] for t in track_detections(ds, cfg)]
+    assert len(ids) == 3                                  # max_gap 8 bridges the gap
