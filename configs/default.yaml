@@ -104,7 +104,7 @@ floor:                       # support prior (method fg; not in the paper): a fl
   relative_error_tol: 1.0e-2 # LM stopping rule of the prior re-solve (from the first solution)
   min_objects: 3             # fewer floor-class objects in the video: no floor estimate
   max_cost_increase: 1.0     # keep the prior only if the object's data cost (all terms but the
-                             #   priors and the scale prior) grows at most this fraction (.inf:
+                             #   priors and the scale prior) grows at most this fraction (1e9:
                              #   always keep)
   max_up_deg: 20.0           # degrees: objects whose up axis is further from the world up are
                              #   outliers to its estimate

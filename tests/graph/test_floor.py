@@ -72,7 +72,7 @@ def centre_errors(result, objs) -> np.ndarray:
                      for k, o in enumerate(objs)])
 
 
-FORCED = {"max_cost_increase": float("inf")}   # the prior always kept (tests of its mechanics;
+FORCED = {"max_cost_increase": 1e9}   # the prior always kept (tests of its mechanics;
                                                # tests/graph/test_priors.py: its acceptance)
 
 

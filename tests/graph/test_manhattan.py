@@ -79,7 +79,7 @@ def rotation_errors(result, objs) -> tuple[np.ndarray, list[bool]]:
     return err, [by_track[k]["wall_aligned"] for k in range(len(objs))]
 
 
-FORCED = {"max_cost_increase": float("inf")}   # the prior always kept (tests of its mechanics;
+FORCED = {"max_cost_increase": 1e9}   # the prior always kept (tests of its mechanics;
                                                # tests/graph/test_priors.py: its acceptance)
 
 

@@ -43,13 +43,13 @@ def test_an_object_off_the_walls_keeps_the_yaw_its_frames_agree_on():
     ds, objs = off_wall_scene()
     err, flags = rotation_errors(solve(ds, config()), objs)
     assert np.all(err < 1e-3) and not flags[0]
-    forced, flags = rotation_errors(solve(ds, config(max_cost_increase=float("inf"))), objs)
+    forced, flags = rotation_errors(solve(ds, config(max_cost_increase=1e9)), objs)
     assert flags[0] and forced[0] > 5.0               # snapped to a wall: what it costs
 
 
 def test_data_cost_leaves_the_priors_out():
     ds, _ = off_wall_scene()
-    result = solve(ds, config(max_cost_increase=float("inf")))
+    result = solve(ds, config(max_cost_increase=1e9))
     p, = (q for q in result.problems if q.track_ids == [1])
     obj = next(o for o in result.objects if o["track_ids"] == [1])
     assert obj["wall_aligned"] and p.layout is not None

@@ -356,11 +356,14 @@ def write_outputs(report: dict, out_dir: Path, plots: bool = True) -> list[Path]
 
 
 def _no_nan(value):
-    """Copy of a JSON-like tree with NaN floats replaced by None (strict JSON has no NaN)."""
+    """Copy of a JSON-like tree with NaN floats replaced by None and infinities by "inf" /
+    "-inf" (strict JSON has neither)."""
     if isinstance(value, dict):
         return {k: _no_nan(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_no_nan(v) for v in value]
     if isinstance(value, float) and math.isnan(value):
         return None
+    if isinstance(value, float) and math.isinf(value):
+        return str(value)
     return value
