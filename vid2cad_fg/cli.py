@@ -650,6 +650,12 @@ def _add_bench(sub) -> None:
                         "instead of procedural ones (--objects is then unused)")
     p.add_argument("--cad-index", dest="cad_index", type=Path,
                    help="vid2cad-cad-index JSON: real CAD models (for a layout's model ids)")
+    p.add_argument("--variant", default="standard",
+                   help="procedural room variant: standard, free-yaw, stacked, unaligned (the "
+                        "last three break the scene priors' assumptions)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="configuration override for every row, under the row's own settings "
+                        "(repeatable; e.g. --set manhattan.max_cost_increase=0.1)")
     p.add_argument("--out", type=Path, default=Path("benchmarks"),
                    help="folder for bench.json, bench.md and the curve plots")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -662,6 +668,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     import time
 
     from .eval.bench import ROWS, format_report, run_bench, write_outputs
+    from .synth.room import VARIANTS
     from .synth.video import PROFILES
 
     profiles = [p for p in args.profiles.split(",") if p]
@@ -675,9 +682,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
                     for p in (args.layouts or "").split(",") if p)
     cad_index = _bench_file(args.cad_index, "--cad-index") if args.cad_index else None
     plots = not args.no_plots and _have_matplotlib(args.quiet)
+    if args.variant not in VARIANTS:
+        raise _usage(f"--variant: unknown {args.variant!r}; choose from {', '.join(VARIANTS)}")
+    overrides = _bench_overrides(args.overrides)
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
-                       progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts)
+                       progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts,
+                       variant=args.variant, overrides=overrides)
     report["command"] = "vid2cad-fg " + " ".join(args.argv)
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
@@ -698,6 +709,24 @@ def _have_matplotlib(quiet: bool) -> bool:
         print("vid2cad-fg: warning: matplotlib is not installed: no curve plots (pip install "
               "-e \".[plot]\"; --no-plots silences this)", file=sys.stderr)
     return False
+
+
+def _bench_overrides(items: list[str]) -> dict:
+    """The ``--set`` items of bench as one partial configuration, checked against the keys of
+    configs/default.yaml."""
+    from .config import check_overrides, parse_override
+
+    out: dict = {}
+    for item in items:
+        node, new = out, parse_override(item)
+        while isinstance(new, dict) and len(new) == 1:
+            (key, value), = new.items()
+            if not isinstance(value, dict):
+                node[key] = value
+                break
+            node, new = node.setdefault(key, {}), value
+    check_overrides(out)
+    return out
 
 
 def _bench_file(path: Path, option: str) -> Path:
