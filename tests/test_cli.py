@@ -78,13 +78,14 @@ def _with_solver_config(folder: Path, det: dict, tmp_path: Path, value) -> str:
 def test_detector_solver_config_applies_under_the_users(video, tmp_path):
     folder, det = video
     name = _with_solver_config(folder, det, tmp_path, {"weights": {"sb": 2.5, "R": 4.0}})
-    out = run("solve", name, "-o", "a.json", "--set", "weights.R=0.5", cwd=tmp_path)
+    out = run("solve", name, "-o", "a.json", "--set", "weights.R=0.5", "--cad-root",
+              str(folder), cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert "applying the detector's solver_config" in out.stderr
     weights = json.loads((tmp_path / "a.json").read_text())["config"]["weights"]
     assert weights["sb"] == 2.5 and weights["R"] == 0.5           # --set wins
     name = _with_solver_config(folder, det, tmp_path, {"weights": {"zz": 1}})
-    out = run("solve", name, "-o", "b.json", cwd=tmp_path)
+    out = run("solve", name, "-o", "b.json", "--cad-root", str(folder), cwd=tmp_path)
     assert out.returncode == 2 and not (tmp_path / "b.json").exists()
     assert "d.json: solver_config: expected configuration overrides" in out.stderr
     assert "unknown config key 'weights.zz'" in out.stderr
@@ -149,7 +150,8 @@ def test_bad_usage_is_one_line(video, tmp_path, edit, args, message):
         cad["path"] = str(folder / cad["path"])
     (tmp_path / "d.json").write_text(json.dumps(doc))
     extra = _bad_config(tmp_path) if args == "bad-config" else args
-    out = run("solve", "d.json", "-o", "out.json", *extra, cwd=tmp_path)
+    out = run("solve", "d.json", "-o", "out.json", "--cad-root", str(folder), *extra,
+              cwd=tmp_path)
     assert out.returncode == 2
     assert message in out.stderr and len(out.stderr.strip().splitlines()) == 1
     assert "Traceback" not in out.stderr

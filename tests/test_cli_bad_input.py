@@ -17,11 +17,15 @@ NAME = "bad_detections.json"
 
 
 @pytest.fixture(scope="module")
-def good(tmp_path_factory) -> dict:
-    folder = tmp_path_factory.mktemp("good")
-    det, _ = synth_video(folder, seed=2, n_objects=2, n_frames=6, profile="clean")
-    for cad in det["cad_models"]:
-        cad["path"] = str(folder / cad["path"])   # absolute, so the copy can live elsewhere
+def good_folder(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("good")
+
+
+@pytest.fixture(scope="module")
+def good(good_folder) -> dict:
+    det, _ = synth_video(good_folder, seed=2, n_objects=2, n_frames=6, profile="clean")
+    for cad in det["cad_models"]:   # absolute, so the copy can live elsewhere (--cad-root)
+        cad["path"] = str(good_folder / cad["path"])
     return det
 
 
@@ -93,9 +97,11 @@ CASES = {
 }
 
 
-def run_solve(tmp: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve", NAME, "-o", "out.json"],
-                          check=False, cwd=tmp, capture_output=True, text=True, timeout=60)
+def run_solve(tmp: Path, cad_root: Path | None = None) -> subprocess.CompletedProcess:
+    extra = ["--cad-root", str(cad_root)] if cad_root is not None else []
+    return subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve", NAME, "-o", "out.json",
+                           *extra], check=False, cwd=tmp, capture_output=True, text=True,
+                          timeout=60)
 
 
 def assert_one_line_error(out: subprocess.CompletedProcess, tmp: Path, path: str) -> None:
@@ -108,13 +114,13 @@ def assert_one_line_error(out: subprocess.CompletedProcess, tmp: Path, path: str
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_bad_detections(good, tmp_path, case):
+def test_bad_detections(good, good_folder, tmp_path, case):
     edit, path = CASES[case]
     doc = copy.deepcopy(good)
     path = path.replace("DET", first_det_path(doc))
     edit(doc)
     (tmp_path / NAME).write_text(json.dumps(doc))
-    assert_one_line_error(run_solve(tmp_path), tmp_path, path)
+    assert_one_line_error(run_solve(tmp_path, good_folder), tmp_path, path)
 
 
 def test_not_json(tmp_path):
@@ -138,14 +144,76 @@ def test_existing_output_survives_a_failed_run(good, tmp_path):
 
 
 @pytest.mark.parametrize("frames, status", [(1, "single-frame"), ("static", "static-camera")])
-def test_degenerate_video_is_solved_with_a_status(good, tmp_path, frames, status):
+def test_degenerate_video_is_solved_with_a_status(good, good_folder, tmp_path, frames, status):
     doc = copy.deepcopy(good)
     first = next(f for f in doc["frames"] if f["detections"])
     count = 1 if frames == 1 else 5
     doc["frames"] = [dict(copy.deepcopy(first), index=i, time=i * 0.1) for i in range(count)]
     (tmp_path / NAME).write_text(json.dumps(doc))
-    out = run_solve(tmp_path)
+    out = run_solve(tmp_path, good_folder)
     assert out.returncode == 0, out.stderr
     objects = json.loads((tmp_path / "out.json").read_text())["objects"]
     assert objects and all(o["status"] == status for o in objects)
     assert all(math.isfinite(v) for o in objects for v in o["t"] + o["q"] + o["s"])
+
+
+# --- hostile inputs (issue 20): one test per mechanism, as a user meets it ---------------------
+
+def _relative_cads(doc: dict, tmp: Path) -> None:
+    """Copy the CADs next to the detections (the default: no --cad-root needed)."""
+    (tmp / "cads").mkdir(exist_ok=True)
+    for cad in doc["cad_models"]:
+        src = Path(cad["path"])
+        (tmp / "cads" / src.name).write_bytes(src.read_bytes())
+        cad["path"] = f"cads/{src.name}"
+
+
+HOSTILE = {
+    "huge int index": (lambda d: d["frames"][0].update(index=10**400), "frames[0].index"),
+    "tiny focal": (lambda d: d["frames"][0]["K"][0].__setitem__(0, 1e-308), "frames[0].K[0][0]"),
+    "1 px image": (lambda d: d["frames"][0].update(width=1), "frames[0].width"),
+    "recommended zero weight": (lambda d: d.update(solver_config={"weights": {"t": 0}}),
+                                "solver_config"),
+    "recommended workers": (lambda d: d.update(solver_config={"solver": {"workers": -3}}),
+                            "solver_config"),
+}
+
+
+@pytest.mark.parametrize("case", list(HOSTILE))
+def test_hostile_values_are_one_line_errors(good, tmp_path, case):
+    edit, path = HOSTILE[case]
+    doc = copy.deepcopy(good)
+    _relative_cads(doc, tmp_path)
+    edit(doc)
+    (tmp_path / NAME).write_text(json.dumps(doc))
+    assert_one_line_error(run_solve(tmp_path), tmp_path, path)
+
+
+def test_deep_nesting_is_a_one_line_error(good, tmp_path):
+    doc = copy.deepcopy(good)
+    _relative_cads(doc, tmp_path)
+    text = json.dumps(doc)[:-1] + ', "junk": ' + "[" * 3000 + "]" * 3000 + "}"
+    (tmp_path / NAME).write_text(text)
+    assert_one_line_error(run_solve(tmp_path), tmp_path, "$")
+
+
+@pytest.mark.parametrize("exists", [True, False])
+def test_cad_outside_the_input_folder_is_refused_alike(good, tmp_path, exists):
+    doc = copy.deepcopy(good)
+    secret = tmp_path.parent / f"{tmp_path.name}-secret.obj"
+    if exists:
+        secret.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    (tmp_path / "in").mkdir()
+    doc["cad_models"][0]["path"] = f"../../{secret.name}"
+    (tmp_path / "in" / NAME).write_text(json.dumps(doc))
+    out = run_solve(tmp_path / "in")
+    assert_one_line_error(out, tmp_path / "in", "cad_models[0].path")
+    assert "--cad-root" in out.stderr and str(tmp_path.parent) not in out.stderr
+
+
+def test_cad_root_admits_a_folder_named_on_the_command_line(good, good_folder, tmp_path):
+    (tmp_path / NAME).write_text(json.dumps(good))      # absolute paths into good_folder
+    assert run_solve(tmp_path).returncode == 2
+    out = run_solve(tmp_path, good_folder)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "out.json").is_file()

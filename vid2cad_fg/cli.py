@@ -63,6 +63,7 @@ def _add_run(sub) -> None:
     p.add_argument("-o", "--output", type=Path, default=Path("vid2cad_out"),
                    help="output folder (default: ./vid2cad_out)")
     p.add_argument("--gt", type=Path, help="scene.json ground truth: also evaluate")
+    _add_cad_root(p)
     p.set_defaults(func=cmd_run)
 
 
@@ -95,9 +96,7 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
     from .errors import InputError
     from .io import read_json
 
-    path = args.cads
-    if path is None and args.input.is_dir() and (args.input / "cad_models.json").is_file():
-        path = args.input / "cad_models.json"
+    path = _cads_file(args)
     if path is None:
         return None
     entries = read_json(path)
@@ -111,6 +110,13 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
                                             out_dir.resolve())
         out.append(entry)
     return out
+
+
+def _cads_file(args: argparse.Namespace) -> Path | None:
+    """--cads, else INPUT/cad_models.json when it exists, else None."""
+    if args.cads is None and args.input.is_dir() and (args.input / "cad_models.json").is_file():
+        return args.input / "cad_models.json"
+    return args.cads
 
 
 def _relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
@@ -138,7 +144,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     cfg = _video_config(args)
     gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
     det_path = _detect(args, cfg, args.output / "detections.json")
-    detections = load_detections(det_path)
+    cads = _cads_file(args)                # its models lie under its folder, named by the user
+    detections = load_detections(det_path, [*([cads.parent] if cads else []), *args.cad_roots])
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = _video_config(args, base=_recommended(detections, det_path, False))
     result = solve(detections, cfg, progress=sys.stderr.isatty())
@@ -165,10 +172,17 @@ def _add_solve(sub) -> None:
     p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key, e.g. solver.centre_term=paper (repeatable)")
+    _add_cad_root(p)
     p.add_argument("--covariance", action="store_true",
                    help="add the marginal covariance of (R, t, s) to every object")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     p.set_defaults(func=cmd_solve)
+
+
+def _add_cad_root(p) -> None:
+    p.add_argument("--cad-root", dest="cad_roots", action="append", default=[], type=Path,
+                   metavar="DIR", help="a folder CAD files named by the detections may lie "
+                   "under, besides the detections file's own folder (repeatable)")
 
 
 def _add_eval(sub) -> None:
@@ -259,12 +273,13 @@ def _bench_rows(spec: str | None, rows: tuple) -> tuple:
 
 
 def _recommended(detections, file: Path, quiet: bool) -> dict:
-    """The detections' ``solver_config``, checked against the configuration's keys."""
-    from .config import check_overrides
+    """The detections' ``solver_config``, checked against the configuration's schema and the
+    allow-list of recommendable keys."""
+    from .config import check_recommendation
     from .errors import ConfigError, InputError
 
     try:
-        check_overrides(detections.solver_config)
+        check_recommendation(detections.solver_config)
     except ConfigError as exc:
         raise InputError(file, "solver_config", "configuration overrides",
                          str(exc)) from None
@@ -287,7 +302,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
     if args.covariance:
         overrides.append("solver.covariance=true")
     cfg = load_config(args.config, overrides)
-    detections = load_detections(args.detections)
+    detections = load_detections(args.detections, args.cad_roots)
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = load_config(args.config, overrides,
                           base=_recommended(detections, args.detections, args.quiet))

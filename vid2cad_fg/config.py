@@ -1,7 +1,10 @@
 """Configuration: packaged defaults < a user file < ``key=value`` overrides.
 
 The defaults live in ``configs/default.yaml`` (installed as ``vid2cad_fg.configs``), each key
-commented where it is defined.
+commented where it is defined. Every value, wherever it comes from, is checked against its
+declared range or choice set in :mod:`vid2cad_fg.config_schema` (:func:`merge` for overrides,
+:func:`check_tree` for the packaged file); a detector's recommendation goes through
+:func:`check_recommendation`, which also holds it to the allow-list.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from .config_schema import SCHEMA, SpecError, is_recommendable
 from .errors import ConfigError
 
 
@@ -24,7 +28,56 @@ def default_config() -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=1)
 def _parsed_defaults() -> dict[str, Any]:
-    return yaml.safe_load(default_config_path().read_text())
+    cfg = yaml.safe_load(default_config_path().read_text())
+    check_tree(cfg)
+    return cfg
+
+
+def leaves(cfg: dict, where: str = "") -> dict[str, Any]:
+    """Dotted key -> value of every leaf of a nested config (a mapping with a declared spec,
+    like ``single_frame.average_scale``, is a leaf)."""
+    out: dict[str, Any] = {}
+    for key, value in cfg.items():
+        name = f"{where}{key}"
+        if isinstance(value, dict) and name not in SCHEMA:
+            out.update(leaves(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def check_tree(cfg: dict) -> None:
+    """Raise ConfigError unless every leaf of ``cfg`` has a declared spec and meets it."""
+    for name, value in leaves(cfg).items():
+        check_value(name, value)
+
+
+def check_value(name: str, value: Any) -> Any:
+    """``value`` normalised by the spec of the dotted key ``name``, or ConfigError."""
+    spec = SCHEMA.get(name)
+    if spec is None:
+        raise ConfigError(f"config key '{name}' has no declared range (config_schema.SCHEMA)")
+    try:
+        return spec.check(value)
+    except SpecError as exc:
+        raise ConfigError(f"config key '{name}' must be {exc}, got {_short(value)}") from None
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def check_recommendation(overrides: dict) -> None:
+    """Raise ConfigError unless a detector's recommended ``overrides`` touch only allow-listed
+    keys (:data:`~vid2cad_fg.config_schema.RECOMMENDABLE`) with values in range."""
+    if not isinstance(overrides, dict):
+        raise ConfigError("a recommended configuration must be a mapping")
+    for name in leaves(overrides):
+        if not is_recommendable(name):
+            raise ConfigError(f"config key '{name}' cannot be recommended by a detector (only "
+                              "weights, robust thresholds and gates can)")
+    check_overrides(overrides)
 
 
 def default_config_path() -> Path:
@@ -44,19 +97,18 @@ def check_overrides(overrides: dict) -> None:
 def merge(base: dict, override: dict, where: str = "") -> dict:
     """Recursively merge ``override`` into a copy of ``base``; unknown keys raise ConfigError."""
     out = copy.deepcopy(base)
+    if not isinstance(override or {}, dict):
+        raise ConfigError(f"config {where.rstrip('.') or 'overrides'} must be a mapping")
     for key, value in (override or {}).items():
         name = f"{where}{key}"
-        if isinstance(out, dict) and not base:   # an empty default mapping takes any keys
-            out[key] = value
-            continue
-        if key not in out:
+        if not isinstance(key, str) or key not in out:
             raise ConfigError(f"unknown config key '{name}'")
-        if isinstance(out[key], dict):
+        if isinstance(out[key], dict) and name not in SCHEMA:
             if not isinstance(value, dict):
                 raise ConfigError(f"config key '{name}' must be a mapping")
             out[key] = merge(out[key], value, name + ".")
         else:
-            out[key] = _coerce(name, out[key], value)
+            out[key] = check_value(name, _coerce(name, out[key], value))
     return out
 
 

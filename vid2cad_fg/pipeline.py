@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from .cad.mesh import model_for
 from .cad.vote import vote_cad, vote_class
-from .config import default_config, merge
+from .config import check_recommendation, default_config, merge
 from .errors import ConfigError, InputError
 from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
@@ -65,6 +65,7 @@ def solve(detections: DetectionSet, config: dict | None = None,
             detections' ``solver_config`` (what their detector recommends).
         progress: show a tqdm progress bar on stderr.
     """
+    check_recommendation(detections.solver_config)
     cfg = merge(merge(default_config(), detections.solver_config), config or {})
     start = time.perf_counter()
     method = cfg["solver"]["method"]

@@ -530,3 +530,129 @@ def test_bad_value_in_file_names_the_file(base: Path) -> None:
     with pytest.raises(InputError) as exc:
         load_detections(path)
     assert str(exc.value).startswith(f"{path}: frames[1].detections[0].box: expected ")
+
+
+# --- physical ranges, solver_config, CAD confinement (issue 20) -----------------------------
+
+F0K = ["frames", 0, "K"]
+RANGE_CASES = [
+    ("index-1e20", _set(F0 + ["index"], 1e20), "frames[0].index", "integer"),
+    ("index-huge-int", _set(F0 + ["index"], 10**400), "frames[0].index", "integer"),
+    ("focal-1e-308", _set(F0K, [[1e-308, 0, 648], [0, 1169, 484], [0, 0, 1]]),
+     "frames[0].K[0][0]", "focal length"),
+    ("focal-1e9", _set(F0K, [[1169, 0, 648], [0, 1e9, 484], [0, 0, 1]]),
+     "frames[0].K[1][1]", "focal length"),
+    ("principal-far", _set(F0K, [[1169, 0, -1e6], [0, 1169, 484], [0, 0, 1]]),
+     "frames[0].K[0][2]", "principal point"),
+    ("skew", _set(F0K, [[1169, 5000, 648], [0, 1169, 484], [0, 0, 1]]), "frames[0].K",
+     "skew"),
+    ("width-1e308", _set(F0 + ["width"], 1e308), "frames[0].width", "16-65536"),
+    ("width-1px", _set(F0 + ["width"], 1), "frames[0].width", "16-65536"),
+    ("time-huge", _set(F0 + ["time"], 1e300), "frames[0].time", "seconds"),
+    ("pose-far", _set(F0 + ["camera_to_world"], pose(0.0, [1e9, 0, 0])),
+     "frames[0].camera_to_world", "translation"),
+    ("box-tiny", _set(D00 + ["box"], [10, 10, 10 + 1e-9, 10 + 1e-9]),
+     "frames[0].detections[0].box", "at least 1 px"),
+    ("box-far", _set(D00 + ["box"], [-60000, 10, -59950, 60]),
+     "frames[0].detections[0].box", "within 10 image sides"),
+    ("center-far", _set(D00 + ["center"], [-1e5, 10]), "frames[0].detections[0].center",
+     "within 10 image sides"),
+    ("scale-1e308", _set(D00 + ["scale"], [1, 1, 1e308]), "frames[0].detections[0].scale",
+     "[0.001, 1000]"),
+    ("scale-tiny", _set(D00 + ["scale"], [1, 1, 1e-9]), "frames[0].detections[0].scale",
+     "[0.001, 1000]"),
+    ("track-huge", _set(D00 + ["track_id"], 2**64), "frames[0].detections[0].track_id",
+     "track id"),
+    ("code-long", _set(D00 + ["shape_code"], [0.0] * 5000),
+     "frames[0].detections[0].shape_code", "finite"),
+]
+
+
+@pytest.mark.parametrize("mutate,path,word", [b[1:] for b in RANGE_CASES],
+                         ids=[b[0] for b in RANGE_CASES])
+def test_out_of_range_values_are_rejected_with_their_path(base: Path, mutate, path: str,
+                                                          word: str) -> None:
+    doc = copy.deepcopy(good_doc())
+    mutate(doc)
+    with raises_naming(FILE, f"{path}: expected", word):
+        parse(doc, base)
+
+
+def test_solver_config_null_is_absent(base: Path) -> None:
+    doc = good_doc()
+    doc["solver_config"] = None
+    assert parse(doc, base).solver_config == {}
+
+
+@pytest.mark.parametrize("value, word", [
+    ({"weights": {"t": 0}}, "weights.t"),
+    ({"robust": {"R": 0}}, "robust.R"),
+    ({"weights": {"sb": float("nan")}}, "weights.sb"),
+    ({"solver": {"lambda_initial": -1}}, "solver.lambda_initial"),
+    ({"solver": {"max_iterations": 50}}, "cannot be recommended"),
+    ({"solver": {"workers": 1}}, "cannot be recommended"),
+    ({"solver": {"method": "paper-gd"}}, "cannot be recommended"),
+    ({"paper_gd": {"iterations": 10}}, "cannot be recommended"),
+])
+def test_solver_config_is_held_to_the_schema_and_the_allow_list(base: Path, value,
+                                                                word: str) -> None:
+    doc = good_doc()
+    doc["solver_config"] = value
+    with raises_naming(FILE, "solver_config: expected configuration overrides", word):
+        parse(doc, base)
+
+
+def _outside_file(tmp_path: Path) -> Path:
+    outside = tmp_path.parent / f"{tmp_path.name}-outside.obj"
+    outside.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    return outside
+
+
+@pytest.mark.parametrize("where", ["absolute", "dotdot", "missing-absolute", "missing-dotdot"])
+def test_cad_paths_outside_the_input_folder_get_one_error(base: Path, where: str) -> None:
+    outside = _outside_file(base)
+    name = outside.name if where.startswith("missing") is False else "nothing-here.obj"
+    rel = str(outside.parent / name) if "absolute" in where else f"../{name}"
+    doc = good_doc()
+    doc["cad_models"][0]["path"] = rel
+    with pytest.raises(InputError) as info:
+        parse(doc, base)
+    msg = str(info.value)
+    assert msg == (f"{FILE}: cad_models[0].path: expected a CAD file under the input file's "
+                   f"folder or a --cad-root folder, got {rel!r}")
+    assert str(outside.parent.resolve()) not in msg.replace(rel, "")
+
+
+def test_cad_roots_allow_a_named_folder(base: Path) -> None:
+    outside = _outside_file(base)
+    doc = good_doc()
+    doc["cad_models"][0]["path"] = str(outside)
+    ds = parse_detections(doc, file=FILE, base_dir=base, cad_roots=[outside.parent])
+    assert ds.cad_models[0].path == outside.resolve()
+
+
+def test_a_symlink_out_of_the_folder_is_outside(base: Path) -> None:
+    outside = _outside_file(base)
+    (base / "cads" / "link.obj").symlink_to(outside)
+    doc = good_doc()
+    doc["cad_models"][0]["path"] = "cads/link.obj"
+    with raises_naming(FILE, "cad_models[0].path", "under the input file's folder"):
+        parse(doc, base)
+
+
+def test_a_fifo_is_no_cad_file(base: Path) -> None:
+    import os
+
+    os.mkfifo(base / "cads" / "pipe.obj")
+    doc = good_doc()
+    doc["cad_models"][0]["path"] = "cads/pipe.obj"
+    with raises_naming(FILE, "cad_models[0].path", "regular file"):
+        parse(doc, base)
+
+
+def test_a_cad_file_over_the_size_limit(base: Path, monkeypatch) -> None:
+    import vid2cad_fg.io.detections as mod
+
+    monkeypatch.setattr(mod, "MAX_CAD_BYTES", 8)
+    with raises_naming(FILE, "cad_models[0].path", "at most 0 MiB"):
+        parse(good_doc(), base)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.io.helpers import raises_naming
 from vid2cad_fg.errors import InputError, OutputError
 from vid2cad_fg.io import read_json, write_json_atomic
 
@@ -122,3 +123,45 @@ def test_read_json_reads_utf8(tmp_path: Path) -> None:
     path = tmp_path / "u.json"
     path.write_bytes(json.dumps({"class": "Stuhl-ä"}, ensure_ascii=False).encode("utf-8"))
     assert read_json(path) == {"class": "Stuhl-ä"}
+
+
+# --- hostile documents (issue 20) -------------------------------------------------------------
+
+def test_deep_nesting_is_a_clean_error_even_under_an_unknown_key(tmp_path: Path) -> None:
+    from vid2cad_fg.io.json_io import MAX_DEPTH
+
+    path = tmp_path / "deep.json"
+    path.write_text('{"format": "x", "junk": ' + "[" * 2000 + "]" * 2000 + "}")
+    with raises_naming(path, "$", f"at most {MAX_DEPTH} levels", "2001 levels"):
+        read_json(path)
+
+
+def test_nesting_depth_ignores_brackets_inside_strings() -> None:
+    from vid2cad_fg.io.json_io import nesting_depth
+
+    assert nesting_depth('{"a": "[[[[{{{\\"[[[", "b": [[1]]}') == 3
+    assert nesting_depth("12") == 0
+
+
+def test_nesting_at_the_limit_still_parses(tmp_path: Path) -> None:
+    from vid2cad_fg.io.json_io import MAX_DEPTH
+
+    path = tmp_path / "ok.json"
+    path.write_text("[" * MAX_DEPTH + "]" * MAX_DEPTH)
+    assert read_json(path) is not None
+
+
+@pytest.mark.parametrize("digits", [19, 400, 5000])
+def test_huge_integers_read_as_floats_not_errors(tmp_path: Path, digits: int) -> None:
+    path = tmp_path / "big.json"
+    path.write_text('{"n": ' + "9" * digits + ', "m": -12}')
+    doc = read_json(path)
+    assert isinstance(doc["n"], float) and doc["m"] == -12
+    assert (doc["n"] == float("inf")) == (digits > 308)
+
+
+def test_is_finite_number_of_an_int_too_large_for_a_float() -> None:
+    from vid2cad_fg.io.json_io import is_finite_number
+
+    assert not is_finite_number(10**400)
+    assert is_finite_number(10**300)

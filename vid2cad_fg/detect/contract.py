@@ -420,6 +420,14 @@ def _meta_solver_config(meta: dict[str, str], name: str) -> dict:
         return {}
     if not isinstance(value, dict):
         raise _bad(name, "solver_config", what, value)
+    from ..config import check_recommendation
+    from ..errors import ConfigError
+
+    try:
+        check_recommendation(value)
+    except ConfigError as exc:
+        raise _bad(name, "solver_config", f"{what} a detector may recommend ({exc})",
+                   value) from None
     return value
 
 

@@ -99,7 +99,9 @@ def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
         det_doc, scene_doc = synth_video(Path(tmp), seed=seed, n_frames=n_frames,
                                          profile=profile, cad_index=cad_index, layout=layout,
                                          **kwargs)
-        detections = parse_detections(det_doc, file=f"{profile}-{seed}", base_dir=Path(tmp))
+        roots = [cad_index.parent] if cad_index is not None else []
+        detections = parse_detections(det_doc, file=f"{profile}-{seed}", base_dir=Path(tmp),
+                                      cad_roots=roots)
         gt = parse_scene(scene_doc, file=f"{profile}-{seed}-gt")
         box_of = cad_boxes(detections)
         runs = []

@@ -8,6 +8,9 @@ ignored with one logged warning per key name. Optional keys given as ``null`` co
 from __future__ import annotations
 
 import logging
+import stat
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +30,29 @@ POSE_TOL = 1e-4
 MODAL_SLACK_PX = 1.0
 """A modal box may reach this far (pixels) outside the image before it is an error."""
 
+# Physical ranges, checked here so that nothing absurd reaches the solver (issue 20: a
+# principal point at -1e6 px put objects 1.4 km away, 1 px images or a 1e-9 px box made
+# "converged" nonsense, 1e308 widths and focal lengths of 1e-308 broke the initialisation).
+IMAGE_PX = (16, 65536)
+"""Smallest and largest image width / height (pixels)."""
+FOCAL_RANGE = (0.05, 100.0)
+"""Focal lengths, in multiples of the larger image side (fields of view ~169 to ~0.6 deg)."""
+PRINCIPAL_REACH = 0.5
+"""The principal point lies within this fraction of the image side outside the image."""
+BOX_REACH = 10.0
+"""Box corners and centres lie within this many image sides outside the image (amodal boxes
+of near objects reach outside it, not kilometres)."""
+MIN_BOX_PX = 1.0
+"""Smallest box width and height (pixels)."""
+SCALE_RANGE = (1e-3, 1e3)
+"""Predicted scales (the CAD's scale factors)."""
+MAX_COORD_M = 1e5
+"""Largest camera position coordinate (metres)."""
+MAX_TIME_S = 1e10
+"""Largest magnitude of a frame time (seconds)."""
+MAX_CAD_BYTES = 256 << 20
+"""Largest CAD file (bytes) a detections.json may name."""
+
 TOP_KEYS = frozenset({"format", "version", "scene", "boxes", "cad_models", "frames",
                       "solver_config"})
 CAD_KEYS = frozenset({"id", "class", "path", "symmetry", "code"})
@@ -36,26 +62,29 @@ DETECTION_KEYS = frozenset({"class", "score", "box", "center", "rotation", "scal
                             "shape_code", "cad_id", "track_id", "mask"})
 
 
-def load_detections(path: str | Path) -> DetectionSet:
-    """Read and validate the detections.json at ``path``; CAD paths resolve against its folder.
+def load_detections(path: str | Path, cad_roots: Sequence[str | Path] = ()) -> DetectionSet:
+    """Read and validate the detections.json at ``path``; CAD paths resolve against its folder
+    and must stay under it or under one of ``cad_roots`` (folders the user names).
 
     Raises:
         InputError: unreadable file, not JSON, or any rule of FORMATS.md broken.
     """
     path = Path(path)
-    ds = parse_detections(read_json(path), file=str(path), base_dir=path.parent)
+    ds = parse_detections(read_json(path), file=str(path), base_dir=path.parent,
+                          cad_roots=cad_roots)
     ds.source = path.resolve()
     return ds
 
 
-def parse_detections(doc: dict, file: str = "<input>",
-                     base_dir: Path | None = None) -> DetectionSet:
+def parse_detections(doc: dict, file: str = "<input>", base_dir: Path | None = None,
+                     cad_roots: Sequence[str | Path] = ()) -> DetectionSet:
     """Validate an already-parsed detections document and convert it to a DetectionSet.
 
     Args:
         doc: the JSON document (a dict).
         file: name used in error messages.
         base_dir: folder that ``cad_models[].path`` is relative to (default: the working dir).
+        cad_roots: further folders CAD files may lie under (besides ``base_dir``).
 
     Raises:
         InputError: any rule of FORMATS.md broken.
@@ -73,12 +102,28 @@ def parse_detections(doc: dict, file: str = "<input>",
     if scene is not None:
         ck.string(scene, "scene", "a string (the scene name)")
     base = Path(base_dir) if base_dir is not None else Path.cwd()
-    cads = _cad_models(ck, doc.get("cad_models"), base)
+    roots = CadRoots(base, tuple(Path(r).resolve() for r in (base, *cad_roots)))
+    cads = _cad_models(ck, doc.get("cad_models"), roots)
     frames = _frames(ck, doc.get("frames", MISSING), boxes)
-    solver_config = doc.get("solver_config", {})
-    ck.obj(solver_config, "solver_config", "a JSON object of configuration overrides")
+    solver_config = _solver_config(ck, doc.get("solver_config"))
     return DetectionSet(frames=frames, boxes=boxes, scene=scene, cad_models=cads,
                         solver_config=solver_config)
+
+
+def _solver_config(ck: Checker, value: object) -> dict:
+    """``solver_config``: optional (null = absent) recommended configuration overrides, which
+    may only touch the keys of :data:`vid2cad_fg.config_schema.RECOMMENDABLE`, in range."""
+    from ..config import check_recommendation
+    from ..errors import ConfigError
+
+    if value is None:
+        return {}
+    ck.obj(value, "solver_config", "a JSON object of configuration overrides")
+    try:
+        check_recommendation(value)
+    except ConfigError as exc:
+        ck.fail("solver_config", f"configuration overrides a detector may recommend: {exc}")
+    return value
 
 
 def _check_header(ck: Checker, doc: dict) -> None:
@@ -92,7 +137,15 @@ def _check_header(ck: Checker, doc: dict) -> None:
 
 # --- cad_models ------------------------------------------------------------------------------
 
-def _cad_models(ck: Checker, value: object, base: Path) -> list[CadModelRef]:
+@dataclass(frozen=True)
+class CadRoots:
+    """Where CAD paths start (``base``) and the resolved folders they must stay under."""
+
+    base: Path
+    allowed: tuple[Path, ...]
+
+
+def _cad_models(ck: Checker, value: object, base: CadRoots) -> list[CadModelRef]:
     """``cad_models``: optional list of unique-id model entries."""
     if value is None:
         return []
@@ -108,7 +161,7 @@ def _cad_models(ck: Checker, value: object, base: Path) -> list[CadModelRef]:
     return models
 
 
-def _cad_model(ck: Checker, value: object, path: str, base: Path) -> CadModelRef:
+def _cad_model(ck: Checker, value: object, path: str, base: CadRoots) -> CadModelRef:
     """One ``cad_models[i]`` entry; ``path`` must name an existing file."""
     d = ck.obj(value, path, "a CAD model object")
     ck.warn_unknown(d, CAD_KEYS, path)
@@ -116,7 +169,7 @@ def _cad_model(ck: Checker, value: object, path: str, base: Path) -> CadModelRef
     cls = ck.string(d.get("class", MISSING), key_path(path, "class"), "a non-empty class string")
     file = None
     if d.get("path") is not None:
-        file = _existing_file(ck, d["path"], key_path(path, "path"), base)
+        file = _cad_file(ck, d["path"], key_path(path, "path"), base)
     symmetry = ck.symmetry(d.get("symmetry"), key_path(path, "symmetry"))
     code = None
     if d.get("code") is not None:
@@ -124,12 +177,26 @@ def _cad_model(ck: Checker, value: object, path: str, base: Path) -> CadModelRef
     return CadModelRef(id=mid, cls=cls, path=file, symmetry=symmetry, code=code)
 
 
-def _existing_file(ck: Checker, value: object, path: str, base: Path) -> Path:
-    """A path string, relative to ``base``, of an existing file; returned absolute."""
+def _cad_file(ck: Checker, value: object, path: str, roots: CadRoots) -> Path:
+    """A path string, relative to the input's folder, of a regular file of at most
+    :data:`MAX_CAD_BYTES` under an allowed folder; returned resolved.
+
+    A path that leaves the allowed folders gets one error whether or not it exists, and no
+    message names the resolved location (a detections.json must not probe the machine).
+    """
     rel = ck.string(value, path, "a path string of an existing file")
-    full = (base / rel).resolve()
-    if not full.is_file():
-        ck.fail(path, f"an existing file (looked for {full})", rel)
+    full = (roots.base / rel).resolve()
+    if not any(full.is_relative_to(root) for root in roots.allowed):
+        ck.fail(path, "a CAD file under the input file's folder or a --cad-root folder", rel)
+    try:
+        st = full.stat()
+    except OSError:
+        st = None
+    if st is None or not stat.S_ISREG(st.st_mode):
+        ck.fail(path, "an existing file (a regular file, relative to the input file's folder)",
+                rel)
+    if st.st_size > MAX_CAD_BYTES:
+        ck.fail(path, f"a CAD file of at most {MAX_CAD_BYTES >> 20} MiB", rel)
     return full
 
 
@@ -166,7 +233,8 @@ def _frame(ck: Checker, value: object, path: str, position: int, boxes: str) -> 
         index = ck.integer(d["index"], key_path(path, "index"), what="an integer frame index")
     time = None
     if d.get("time") is not None:
-        time = ck.number(d["time"], key_path(path, "time"), what="a finite number (seconds)")
+        time = ck.number(d["time"], key_path(path, "time"), -MAX_TIME_S, MAX_TIME_S,
+                         what=f"a number of seconds within +-{MAX_TIME_S:g}")
     image = None
     if d.get("image") is not None:
         image = ck.string(d["image"], key_path(path, "image"), "a string (image path)")
@@ -178,10 +246,12 @@ def _frame(ck: Checker, value: object, path: str, position: int, boxes: str) -> 
 def _camera(ck: Checker, d: dict, path: str) -> Camera:
     """K, width, height and exactly one of camera_to_world / world_to_camera."""
     K = _intrinsics(ck, d.get("K", MISSING), key_path(path, "K"))
-    width = ck.integer(d.get("width", MISSING), key_path(path, "width"), minimum=1,
-                       what="a positive integer width (pixels)")
-    height = ck.integer(d.get("height", MISSING), key_path(path, "height"), minimum=1,
-                        what="a positive integer height (pixels)")
+    lo, hi = IMAGE_PX
+    width = ck.integer(d.get("width", MISSING), key_path(path, "width"), lo,
+                       f"a positive integer width of {lo}-{hi} pixels", hi)
+    height = ck.integer(d.get("height", MISSING), key_path(path, "height"), lo,
+                        f"a positive integer height of {lo}-{hi} pixels", hi)
+    _check_intrinsics_range(ck, K, key_path(path, "K"), width, height)
     c2w, w2c = d.get("camera_to_world"), d.get("world_to_camera")
     if (c2w is None) == (w2c is None):
         ck.fail(key_path(path, "camera_to_world"), "exactly one of 'camera_to_world' or "
@@ -203,6 +273,26 @@ def _intrinsics(ck: Checker, value: object, path: str) -> np.ndarray:
     return K
 
 
+def _check_intrinsics_range(ck: Checker, K: np.ndarray, path: str, width: int,
+                            height: int) -> None:
+    """Focal lengths within :data:`FOCAL_RANGE` of the larger image side, skew below the
+    focal length, principal point within :data:`PRINCIPAL_REACH` of the image."""
+    side = max(width, height)
+    lo, hi = FOCAL_RANGE[0] * side, FOCAL_RANGE[1] * side
+    for r in (0, 1):
+        if not lo <= K[r, r] <= hi:
+            ck.fail(f"{path}[{r}][{r}]", f"a focal length of {lo:g}-{hi:g} px ("
+                    f"{FOCAL_RANGE[0]:g}-{FOCAL_RANGE[1]:g} x the {side} px image side)",
+                    float(K[r, r]))
+    if abs(K[0, 1]) > K[0, 0] or abs(K[1, 0]) > K[1, 1]:
+        ck.fail(path, "a skew smaller than the focal length", K.tolist())
+    for r, size in ((0, width), (1, height)):
+        reach = PRINCIPAL_REACH * size
+        if not -reach <= K[r, 2] <= size + reach:
+            ck.fail(f"{path}[{r}][2]", f"a principal point within {reach:g} px of the "
+                    f"{width}x{height} image", float(K[r, 2]))
+
+
 def _rigid(ck: Checker, value: object, path: str) -> np.ndarray:
     """(4, 4) finite rigid transform: rotation block proper, last row [0, 0, 0, 1]."""
     T = ck.matrix(value, path, 4, 4, "a rigid 4x4 transform of finite numbers")
@@ -212,6 +302,8 @@ def _rigid(ck: Checker, value: object, path: str) -> np.ndarray:
         ck.fail(path, f"a rigid 4x4 transform (R R^T = I and det R = +1 within {POSE_TOL:g})",
                 value)
     T[3] = (0.0, 0.0, 0.0, 1.0)
+    if np.abs(T[:3, 3]).max() > MAX_COORD_M:
+        ck.fail(path, f"a translation within +-{MAX_COORD_M:g} m", T[:3, 3].tolist())
     return T
 
 
@@ -246,6 +338,9 @@ def _detection(ck: Checker, value: object, path: str, camera: Camera, boxes: str
     center = (box[:2] + box[2:]) / 2.0
     if d.get("center") is not None:
         center = ck.vector(d["center"], key_path(path, "center"), 2)
+        if not _near_image(center, camera):
+            ck.fail(key_path(path, "center"), f"a centre within {BOX_REACH:g} image sides "
+                    "of the image", d["center"])
     det = Detection(cls=cls, score=score, box=box, center=center)
     _detection_optionals(ck, d, path, det)
     return det
@@ -257,7 +352,12 @@ def _detection_optionals(ck: Checker, d: dict, path: str, det: Detection) -> Non
         r = ck.rotation(d["rotation"], key_path(path, "rotation"))
         det.rotation = quat_to_matrix(r) if r.shape == (4,) else r
     if d.get("scale") is not None:
-        det.scale = ck.vector(d["scale"], key_path(path, "scale"), 3, positive=True)
+        lo, hi = SCALE_RANGE
+        det.scale = ck.vector(d["scale"], key_path(path, "scale"), 3, positive=True,
+                              what=f"a list of 3 positive finite scales in [{lo:g}, {hi:g}]")
+        if not np.all((det.scale >= lo) & (det.scale <= hi)):
+            ck.fail(key_path(path, "scale"), f"a list of 3 positive scales in [{lo:g}, {hi:g}]",
+                    d["scale"])
     if d.get("shape_code") is not None:
         det.shape_code = ck.vector(d["shape_code"], key_path(path, "shape_code"))
     if d.get("cad_id") is not None:
@@ -273,6 +373,10 @@ def _box(ck: Checker, value: object, path: str, camera: Camera, boxes: str) -> n
     box = ck.vector(value, path, 4, what="a box [x0, y0, x1, y1] of 4 finite numbers")
     if not (box[0] < box[2] and box[1] < box[3]):
         ck.fail(path, "a box [x0, y0, x1, y1] with x0 < x1 and y0 < y1", value)
+    if box[2] - box[0] < MIN_BOX_PX or box[3] - box[1] < MIN_BOX_PX:
+        ck.fail(path, f"a box at least {MIN_BOX_PX:g} px wide and high", value)
+    if not (_near_image(box[:2], camera) and _near_image(box[2:], camera)):
+        ck.fail(path, f"a box within {BOX_REACH:g} image sides of the image", value)
     s = MODAL_SLACK_PX
     inside = (box[0] >= -s and box[1] >= -s and box[2] <= camera.width + s
               and box[3] <= camera.height + s)
@@ -280,6 +384,12 @@ def _box(ck: Checker, value: object, path: str, camera: Camera, boxes: str) -> n
         ck.fail(path, f"a modal box inside the {camera.width}x{camera.height} image "
                 "(boxes is 'modal')", value)
     return box
+
+
+def _near_image(point: np.ndarray, camera: Camera) -> bool:
+    """Whether the (2,) pixel point lies within :data:`BOX_REACH` image sides of the image."""
+    size = np.array([camera.width, camera.height], dtype=float)
+    return bool(np.all((point >= -BOX_REACH * size) & (point <= (1 + BOX_REACH) * size)))
 
 
 def _track_id(ck: Checker, value: object, path: str) -> int | str:

@@ -11,6 +11,7 @@ import logging
 import math
 import numbers
 import os
+import re
 import uuid
 from pathlib import Path
 from typing import NoReturn
@@ -30,6 +31,13 @@ most 0.01; 0.02 still rejects vectors that are no rotation (zero, ``[1, 1, 0, 0]
 """
 ROTATION_TOL = 1e-4
 """A matrix is a rotation when ``R R^T = I`` and ``det R = 1`` within this."""
+MAX_DEPTH = 64
+"""Deepest nesting of arrays and objects :func:`read_json` accepts (ours need 6; the JSON
+decoder recurses, so 2,000 levels, even under an ignored key, would end in RecursionError)."""
+MAX_INT_DIGITS = 18
+"""Integers written with more digits are read as floats (so 10**400 reads as inf and fails the
+range checks with its JSON path, instead of failing ``float()`` or Python's 4,300-digit limit)."""
+INT64_MAX = 2**63 - 1
 
 __all__ = ["read_json", "to_jsonable", "to_jsonable_tree", "write_json_atomic"]
 
@@ -42,12 +50,49 @@ def read_json(path: str | Path) -> object:
     """
     try:
         with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except json.JSONDecodeError as exc:
-        raise InputError(path, "$", "a JSON document", f"{exc.msg} at line {exc.lineno} "
-                         f"column {exc.colno}") from exc
+            text = fh.read()
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(path, "$", "a JSON document", f"unreadable file ({exc})") from exc
+    return loads(text, path)
+
+
+def loads(text: str, file: str | Path = "<input>") -> object:
+    """Parse JSON ``text``: nesting at most :data:`MAX_DEPTH` deep, long integers as floats.
+
+    Raises:
+        InputError: not JSON, or nested too deep (path ``$``).
+    """
+    depth = nesting_depth(text)
+    if depth > MAX_DEPTH:
+        raise InputError(file, "$", f"a JSON document nested at most {MAX_DEPTH} levels deep",
+                         f"{depth} levels")
+    try:
+        return json.loads(text, parse_int=_parse_int)
+    except json.JSONDecodeError as exc:
+        raise InputError(file, "$", "a JSON document", f"{exc.msg} at line {exc.lineno} "
+                         f"column {exc.colno}") from exc
+    except RecursionError:       # unreachable below MAX_DEPTH; kept as the last guard
+        raise InputError(file, "$", "a JSON document nested less deeply") from None
+
+
+_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.DOTALL)
+
+
+def nesting_depth(text: str) -> int:
+    """Deepest nesting of ``[`` / ``{`` in JSON ``text`` outside strings (0 for a scalar;
+    malformed text gives some number, and the parser then reports the error)."""
+    code = _STRING.sub("", text).encode("utf-8", "replace")
+    chars = np.frombuffer(code, dtype=np.uint8)
+    step = (np.isin(chars, (ord("["), ord("{"))).astype(np.int64)
+            - np.isin(chars, (ord("]"), ord("}"))))
+    return int(np.cumsum(step).max(initial=0))
+
+
+def _parse_int(digits: str) -> int | float:
+    """A JSON integer: an int up to :data:`MAX_INT_DIGITS` digits, else a float (maybe inf)."""
+    if len(digits.lstrip("-")) <= MAX_INT_DIGITS:
+        return int(digits)
+    return float(digits)
 
 
 def to_jsonable(obj: object) -> object:
@@ -165,8 +210,14 @@ def is_number(x: object) -> bool:
 
 
 def is_finite_number(x: object) -> bool:
-    """True for a finite real number that is not a bool."""
-    return is_number(x) and math.isfinite(float(x))
+    """True for a finite real number that is not a bool (an int too large for a float is
+    not finite)."""
+    if not is_number(x):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except (OverflowError, ValueError):
+        return False
 
 
 def _as_list(value: object) -> list | None:
@@ -212,10 +263,12 @@ class Checker:
         return value
 
     def integer(self, value: object, path: str, minimum: int | None = None,
-                what: str = "an integer") -> int:
-        """An integer (``3.0`` counts, as in JSON Schema; ``true`` does not)."""
+                what: str = "an integer", maximum: int = INT64_MAX) -> int:
+        """An integer in ``[minimum, maximum]`` (default: what an int64 holds; ``3.0``
+        counts, as in JSON Schema; ``true`` does not)."""
         ok = is_finite_number(value) and float(value).is_integer()
-        if not ok or (minimum is not None and value < minimum):
+        lo = -INT64_MAX - 1 if minimum is None else minimum
+        if not ok or not lo <= int(value) <= maximum:
             self.fail(path, what, value)
         return int(value)
 
@@ -228,11 +281,13 @@ class Checker:
         return float(value)
 
     def vector(self, value: object, path: str, n: int | None = None, positive: bool = False,
-               what: str | None = None) -> np.ndarray:
-        """(n,) finite (optionally positive) numbers; ``n=None``: any non-zero length."""
+               what: str | None = None, bound: float = 1e6, max_len: int = 4096) -> np.ndarray:
+        """(n,) finite (optionally positive) numbers of magnitude at most ``bound``;
+        ``n=None``: any length from 1 to ``max_len``."""
         items = _as_list(value)
-        ok = items is not None and (len(items) == n if n else len(items) > 0)
-        ok = ok and all(is_finite_number(x) and (not positive or x > 0) for x in items)
+        ok = items is not None and (len(items) == n if n else 0 < len(items) <= max_len)
+        ok = ok and all(is_finite_number(x) and (not positive or x > 0) and abs(x) <= bound
+                        for x in items)
         if not ok:
             kind = "positive finite numbers" if positive else "finite numbers"
             default = f"a list of {n} {kind}" if n else f"a non-empty list of {kind}"
