@@ -217,3 +217,21 @@ def test_cad_root_admits_a_folder_named_on_the_command_line(good, good_folder, t
     out = run_solve(tmp_path, good_folder)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "out.json").is_file()
+
+
+@pytest.mark.parametrize("content, word", [
+    (b"v 1e200 0 0\nv 0 1 0\nv 0 0 1\nv 1 1 1\n", "coordinates beyond"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n# caf\xe9\n", None),     # latin-1: fine
+])
+def test_cad_contents_are_checked_and_named_by_json_path(good, tmp_path, content, word):
+    doc = copy.deepcopy(good)
+    _relative_cads(doc, tmp_path)
+    for cad in doc["cad_models"]:
+        (tmp_path / cad["path"]).write_bytes(content)
+    (tmp_path / NAME).write_text(json.dumps(doc))
+    out = run_solve(tmp_path)
+    if word is None:
+        assert out.returncode == 0, out.stderr
+        return
+    assert_one_line_error(out, tmp_path, "cad_models[")
+    assert word in out.stderr and str(tmp_path / "cads") not in out.stderr

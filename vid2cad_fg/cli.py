@@ -319,8 +319,12 @@ def _print_summary(objects: list[dict], output: Path, seconds: float) -> None:
     print(f"{'id':>3} {'class':<12} {'frames':>6} {'iters':>5} {'cost':>10}  status")
     for o in objects:
         print(f"{o['id']:>3} {o['class']:<12} {o['n_frames']:>6} {o['iterations']:>5} "
-              f"{o['cost']:>10.3f}  {o['status']}")
+              f"{_cost(o['cost']):>10}  {o['status']}")
     print(f"wrote {len(objects)} objects to {output} ({seconds:.3f} s)")
+
+
+def _cost(cost: float | None) -> str:
+    return "-" if cost is None else f"{cost:.3f}"
 
 
 def cmd_eval(args: argparse.Namespace) -> int:

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from .cad.mesh import model_for
 from .cad.vote import vote_cad, vote_class
 from .config import check_recommendation, default_config, merge
-from .errors import ConfigError, InputError
+from .errors import CadError, ConfigError, InputError
 from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
@@ -156,10 +156,22 @@ def problem_for(detections: DetectionSet, cfg: dict, obs: list[Observation]) -> 
     dets = [d for _, _, d in obs]
     cls = vote_class(dets)
     cad_id = vote_cad(dets, detections.cad_models, cls, cfg["cad_vote"]["use_shape_code"])
-    model, symmetry = model_for(detections.cad_by_id().get(cad_id), cfg["cad"]["vertex_count"])
+    model, symmetry = _model(detections, cad_id, cfg["cad"]["vertex_count"])
     tracks = sorted({d.track_id for d in dets if d.track_id is not None}, key=str)
     return build_problem(obs, cls, symmetry, model.vertices, model.box_center,
                          detections.boxes, cad_id, tracks)
+
+
+def _model(detections: DetectionSet, cad_id: str | None, vertex_count: int):
+    """:func:`model_for` of a ``cad_id``; a bad CAD file is an InputError naming its JSON
+    path (``cad_models[3].path``), not the file's resolved location."""
+    ref = detections.cad_by_id().get(cad_id)
+    try:
+        return model_for(ref, vertex_count)
+    except CadError as exc:
+        i = detections.cad_models.index(ref)
+        raise InputError(detections.source, f"cad_models[{i}].path", "a readable CAD model",
+                         getattr(exc, "reason", str(exc))) from None
 
 
 def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
@@ -249,14 +261,19 @@ def _solve_one(args: tuple[Solver, ObjectProblem, dict]) -> ObjectResult:
     return solver(problem, cfg)
 
 
+def _finite_or_none(x: float) -> float | None:
+    """``x``, or None (JSON null) when it is not finite (a failed object's cost)."""
+    return float(x) if np.isfinite(x) else None
+
+
 def object_json(i: int, p: ObjectProblem, r: ObjectResult, cfg: dict) -> dict:
     """One alignments.json object (FORMATS.md keys plus solver diagnostics)."""
     out = {
         "id": i, "class": p.cls, "cad_id": p.cad_id, "symmetry": p.symmetry,
         "score": float(p.scores.mean()),
         "t": r.t.tolist(), "q": r.q.tolist(), "s": r.s.tolist(),
-        "n_frames": int(p.n), "frames": p.frames.tolist(), "cost": r.cost,
-        "initial_cost": r.initial_cost, "iterations": r.iterations, "status": r.status,
+        "n_frames": int(p.n), "frames": p.frames.tolist(), "cost": _finite_or_none(r.cost),
+        "initial_cost": _finite_or_none(r.initial_cost), "iterations": r.iterations, "status": r.status,
         "box_centre": r.centre.tolist(), "track_ids": p.track_ids,
         "on_floor": p.floor is not None, "wall_aligned": p.layout is not None,
     }

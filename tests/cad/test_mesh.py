@@ -139,3 +139,74 @@ def test_flat_mesh_falls_back_to_all_vertices(tmp_path):
     assert len(m.vertices) == 5
     np.testing.assert_allclose(m.box_min, [0, 0, 0])
     np.testing.assert_allclose(m.box_max, [2, 0, 1])
+
+
+# --- issue 20: vertices only, any encoding, bounded coordinates, disk cache --------------------
+
+def test_an_obj_with_a_latin1_byte_loads(tmp_path):
+    path = tmp_path / "m.obj"
+    path.write_bytes(b"# mod\xe8le en latin-1\nmtllib caf\xe9.mtl\nv 0 0 0\nv 1 0 0\r\n"
+                     b"v 0 2 0 1.0\nv 0 0 3 0.5 0.5 0.5\nvt 9 9\nvn 0 0 1\nf 1 2 3\n")
+    model = load_cad(path)
+    np.testing.assert_array_equal(model.box_min, [0, 0, 0])
+    np.testing.assert_array_equal(model.box_max, [1, 2, 3])
+
+
+def test_the_obj_reader_matches_trimesh(tmp_path):
+    path = tmp_path / "m.obj"
+    _mesh().export(path)
+    ours = load_cad(path, 16)
+    mesh = trimesh.load(path, force="mesh", process=False)
+    np.testing.assert_array_equal(ours.box_min, mesh.vertices.min(0))
+    assert all(any(np.array_equal(v, w) for w in mesh.vertices) for v in ours.vertices)
+
+
+@pytest.mark.parametrize("text", [b"v 1e200 0 0\nv 0 1 0\nv 0 0 1\nv 1 1 1\n",
+                                  b"v 1 two 3\n"])
+def test_hostile_vertices_are_a_cad_error(tmp_path, text):
+    path = tmp_path / "h.obj"
+    path.write_bytes(text)
+    with pytest.raises(CadError, match="h.obj") as info:
+        load_cad(path)
+    assert info.value.reason and str(tmp_path) not in info.value.reason
+
+
+def test_the_hull_subset_is_cached_on_disk_by_content(tmp_path, monkeypatch):
+    from vid2cad_fg.cad import mesh
+
+    monkeypatch.setenv(mesh.CACHE_ENV, str(tmp_path / "cache"))
+    path = tmp_path / "m.obj"
+    _mesh().export(path)
+    first = load_cad(path, 16)
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 1
+    clear_cache()
+    monkeypatch.setattr(mesh, "hull_vertices", lambda p: pytest.fail("recomputed"))
+    copy = tmp_path / "copy.obj"
+    copy.write_bytes(path.read_bytes())           # same content, other name: one entry
+    again = load_cad(copy, 16)
+    np.testing.assert_array_equal(again.vertices, first.vertices)
+    np.testing.assert_array_equal(again.box_center, first.box_center)
+    assert again.source == copy
+
+
+def test_a_corrupt_cache_entry_is_recomputed(tmp_path, monkeypatch):
+    from vid2cad_fg.cad import mesh
+
+    monkeypatch.setenv(mesh.CACHE_ENV, str(tmp_path / "cache"))
+    path = tmp_path / "m.obj"
+    _mesh().export(path)
+    first = load_cad(path, 16)
+    for entry in (tmp_path / "cache").glob("*.npz"):
+        entry.write_bytes(b"garbage")
+    clear_cache()
+    np.testing.assert_array_equal(load_cad(path, 16).vertices, first.vertices)
+
+
+def test_the_disk_cache_can_be_turned_off(tmp_path, monkeypatch):
+    from vid2cad_fg.cad import mesh
+
+    monkeypatch.setenv(mesh.CACHE_ENV, "off")
+    assert mesh.cache_dir() is None
+    monkeypatch.delenv(mesh.CACHE_ENV)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert mesh.cache_dir() == tmp_path / "vid2cad-fg" / "cad"

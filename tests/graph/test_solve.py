@@ -165,3 +165,38 @@ def test_a_failing_yaw_re_solve_keeps_the_first_solution(tmp_path, monkeypatch):
     assert len(calls) == 2                     # the first solve and the one backed re-solve
     assert result.status == "converged"
     np.testing.assert_allclose(result.R, first.R, atol=1e-9)
+
+
+# --- issue 20: a hostile object fails alone, finite, as numerical-failure ---------------------
+
+@pytest.mark.parametrize("hostile", ["inf-vertex", "huge-scales"])
+def test_a_non_finite_object_is_a_numerical_failure_with_a_finite_pose(tmp_path, hostile):
+    import dataclasses
+
+    problem, _, _ = video_problem(tmp_path, "none", n_frames=6)
+    if hostile == "inf-vertex":     # the box factor's initial cost raises (non-finite residual)
+        verts = problem.verts.copy()
+        verts[0] = np.inf
+        problem = dataclasses.replace(problem, verts=verts)
+    else:
+        scales = problem.scales.copy()
+        scales[:, 2] = 1e308
+        problem = dataclasses.replace(problem, scales=scales)
+    result = solve_object(problem, config())
+    assert result.status == "numerical-failure"
+    for a in (result.R, result.t, result.s, result.q, result.centre):
+        assert np.all(np.isfinite(a))
+
+
+def test_a_raising_initialisation_is_isolated_to_its_object(tmp_path, monkeypatch):
+    import vid2cad_fg.graph.solve as mod
+
+    problem, _, _ = video_problem(tmp_path, "none", n_frames=6)
+
+    def boom(*args, **kwargs):
+        raise np.linalg.LinAlgError("singular")
+
+    monkeypatch.setattr(mod, "triangulate", boom)
+    result = solve_object(problem, config())
+    assert result.status == "numerical-failure" and np.isnan(result.cost)
+    assert np.all(np.isfinite(result.t))

@@ -4,12 +4,17 @@ A model is kept in its canonical frame (the file's frame, FORMATS.md). Its *box*
 axis-aligned bounding box of all vertices; the vertex set used for box reprojection is a
 deterministic farthest-point subset of the convex hull that always contains the six
 axis-extreme vertices, so the subset's box equals the mesh's box.
+
+Only vertices are read: OBJ files by a plain ``v`` line reader (any byte encoding: comments
+and material names in latin-1 are fine), other formats through trimesh. The box and the hull
+subset are cached in memory and on disk (:func:`cache_dir`), keyed by the file's content.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -22,6 +27,12 @@ if TYPE_CHECKING:
     from ..io.types import CadModelRef
 
 SUPPORTED_TYPES = ("obj", "ply", "off", "glb", "gltf", "stl")
+MAX_COORD = 1e6
+"""Largest vertex coordinate (CAD units) accepted; beyond it qhull and the box term overflow."""
+CACHE_ENV = "VID2CAD_FG_CACHE"
+"""Environment variable naming the on-disk cache folder (``off``: no disk cache)."""
+CACHE_VERSION = 1
+"""Bumped whenever the hull subset changes, so old cache entries are not reused."""
 
 
 @dataclass(frozen=True)
@@ -62,21 +73,47 @@ def _model(points: np.ndarray, vertices: np.ndarray, source: Path | None) -> Cad
     return CadModel(_frozen(vertices), _frozen((lo + hi) / 2.0), _frozen(lo), _frozen(hi), source)
 
 
+def _cad_error(path: Path, reason: str) -> CadError:
+    """CadError ``"<path>: <reason>"`` that also carries ``reason`` alone (for messages that
+    name the JSON path instead of the file)."""
+    exc = CadError(f"{path}: {reason}")
+    exc.reason = reason
+    return exc
+
+
 def _read_points(data: bytes, file_type: str, path: Path) -> np.ndarray:
     """(N, 3) finite vertices of a mesh file's bytes (scenes concatenated), or CadError."""
-    import trimesh
-
     try:
-        mesh = trimesh.load(io.BytesIO(data), file_type=file_type, force="mesh",
-                            process=False, skip_materials=True)
-        points = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
+        points = _obj_vertices(data) if file_type == "obj" else _trimesh_vertices(data, file_type)
     except Exception as exc:  # noqa: BLE001 -- trimesh's loaders raise anything on bad bytes
         msg = " ".join(str(exc).split()) or type(exc).__name__
-        raise CadError(f"{path}: cannot read CAD model: {msg}") from None
+        raise _cad_error(path, f"cannot read CAD model: {msg[:200]}") from None
     points = points[np.all(np.isfinite(points), axis=1)]
     if len(points) == 0:
-        raise CadError(f"{path}: CAD model has no vertices")
+        raise _cad_error(path, "CAD model has no vertices")
+    if np.abs(points).max() > MAX_COORD:
+        raise _cad_error(path, f"CAD model has coordinates beyond +-{MAX_COORD:g}")
     return points
+
+
+def _obj_vertices(data: bytes) -> np.ndarray:
+    """(N, 3) the ``v x y z [w | r g b]`` lines of an OBJ file, in file order."""
+    rows = [line[2:] for line in data.split(b"\n") if line[:2] in (b"v ", b"v\t")]
+    if not rows:
+        return np.empty((0, 3))
+    values = np.array(b" ".join(rows).decode("latin-1").split(), dtype=np.float64)
+    if values.size == 3 * len(rows):
+        return values.reshape(-1, 3)
+    return np.array([row.split()[:3] for row in rows], dtype=np.float64).reshape(-1, 3)
+
+
+def _trimesh_vertices(data: bytes, file_type: str) -> np.ndarray:
+    """(N, 3) vertices of a non-OBJ mesh file through trimesh."""
+    import trimesh
+
+    mesh = trimesh.load(io.BytesIO(data), file_type=file_type, force="mesh", process=False,
+                        skip_materials=True)
+    return np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
 
 
 def hull_vertices(points: np.ndarray) -> np.ndarray:
@@ -114,8 +151,9 @@ def load_cad(path: str | Path, vertex_count: int = 64) -> CadModel:
     """Load a mesh (obj, ply, off, glb, ...) into a :class:`CadModel`.
 
     The box is that of all vertices; ``vertices`` holds at most ``vertex_count`` (>= 6) hull
-    vertices. Results are cached by file content and ``vertex_count``. Unreadable or empty
-    files raise :class:`CadError`.
+    vertices. Results are cached by file content and ``vertex_count``, in memory and in
+    :func:`cache_dir` when there is one. Unreadable or empty files, and coordinates beyond
+    :data:`MAX_COORD`, raise :class:`CadError`.
     """
     if vertex_count < 6:
         raise ValueError(f"vertex_count must be >= 6, got {vertex_count}")
@@ -127,14 +165,67 @@ def load_cad(path: str | Path, vertex_count: int = 64) -> CadModel:
     try:
         data = path.read_bytes()
     except OSError as exc:
-        raise CadError(f"{path}: cannot read CAD model: {exc.strerror or exc}") from None
+        raise _cad_error(path, f"cannot read CAD model: {exc.strerror or exc}") from None
     key = (hashlib.sha256(data).hexdigest(), vertex_count)
     cached = _CACHE.get(key)
     if cached is None:
-        points = _read_points(data, file_type, path)
-        subset = farthest_point_subset(hull_vertices(points), vertex_count)
-        cached = _CACHE[key] = _model(points, subset, path)
+        cached = _CACHE[key] = _disk_cached(key, path) or _computed(key, data, file_type, path)
     return cached if cached.source == path else replace(cached, source=path)
+
+
+def _computed(key: tuple[str, int], data: bytes, file_type: str, path: Path) -> CadModel:
+    """The model of a file's bytes, computed (and stored in the disk cache)."""
+    points = _read_points(data, file_type, path)
+    model = _model(points, farthest_point_subset(hull_vertices(points), key[1]), path)
+    folder = cache_dir()
+    if folder is not None:
+        _store(folder / _cache_name(key), model)
+    return model
+
+
+def cache_dir() -> Path | None:
+    """The on-disk CAD cache folder: ``$VID2CAD_FG_CACHE`` (``off``: none), else
+    ``$XDG_CACHE_HOME/vid2cad-fg/cad`` or ``~/.cache/vid2cad-fg/cad``."""
+    env = os.environ.get(CACHE_ENV)
+    if env is not None:
+        return None if env.strip().lower() in ("", "off", "none") else Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "vid2cad-fg" / "cad"
+
+
+def _cache_name(key: tuple[str, int]) -> str:
+    return f"{key[0]}-{key[1]}-v{CACHE_VERSION}.npz"
+
+
+def _disk_cached(key: tuple[str, int], path: Path) -> CadModel | None:
+    """The cached model of ``key`` from the disk cache, or None (absent, unreadable, bad)."""
+    folder = cache_dir()
+    if folder is None:
+        return None
+    try:
+        with np.load(folder / _cache_name(key), allow_pickle=False) as z:
+            verts, lo, hi = z["vertices"], z["box_min"], z["box_max"]
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+    ok = verts.ndim == 2 and verts.shape[1] == 3 and lo.shape == hi.shape == (3,)
+    if not ok or not all(np.all(np.isfinite(a)) for a in (verts, lo, hi)):
+        return None
+    return CadModel(_frozen(verts), _frozen((lo + hi) / 2.0), _frozen(lo), _frozen(hi), path)
+
+
+def _store(file: Path, model: CadModel) -> None:
+    """Write ``model`` to ``file`` atomically; a cache that cannot be written is skipped."""
+    tmp = file.with_name(f".{file.name}.{os.getpid()}.tmp")
+    try:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as fh:
+            np.savez(fh, vertices=model.vertices, box_min=model.box_min, box_max=model.box_max)
+        os.replace(tmp, file)
+    except OSError:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
 
 
 def canonical_box() -> CadModel:

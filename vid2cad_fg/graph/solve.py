@@ -67,10 +67,35 @@ class ObjectResult:
     covariance: np.ndarray | None = None
 
 
+FAILURES = (SolverError, RuntimeError, ValueError, ArithmeticError)
+"""What a hostile object (huge coordinates, degenerate geometry) may raise inside GTSAM or
+numpy; each becomes status ``numerical-failure`` of that object alone (np.linalg.LinAlgError
+is a ValueError)."""
+
+
 def solve_object(problem: ObjectProblem, cfg: dict,
                  start: ObjectResult | None = None) -> ObjectResult:
     """Initialise from the data (or from ``start``, an earlier solution of the same object),
-    build the graph, run Levenberg-Marquardt."""
+    build the graph, run Levenberg-Marquardt.
+
+    Never raises for one bad object: any numerical failure, and any non-finite cost or
+    estimate, gives status ``numerical-failure`` with a finite pose (the start, else a
+    fallback) so that the rest of the video is solved and written.
+    """
+    try:
+        result = _solve_object(problem, cfg, start)
+    except FAILURES as exc:
+        log.warning("object %s (%d detections): %s", problem.cls, problem.n, exc)
+        return failed_result(problem, start)
+    if not _finite(result):
+        log.warning("object %s (%d detections): non-finite cost or estimate", problem.cls,
+                    problem.n)
+        return failed_result(problem, start)
+    return result
+
+
+def _solve_object(problem: ObjectProblem, cfg: dict,
+                  start: ObjectResult | None) -> ObjectResult:
     sol = cfg["solver"]
     symmetry = problem.symmetry if sol["use_symmetry"] else "none"
     origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
@@ -85,7 +110,7 @@ def solve_object(problem: ObjectProblem, cfg: dict,
         if start is None:
             values, iterations = _try_yaw_hypotheses(problem, graph, values, iterations, sol,
                                                      symmetry)
-    except (SolverError, RuntimeError) as exc:
+    except FAILURES as exc:
         log.warning("object %s: %s", problem.cls, exc)
         return _result(problem, values, "numerical-failure", initial_cost, initial_cost, 0, None)
     status = degenerate or ("max-iterations" if iterations >= sol["max_iterations"]
@@ -94,6 +119,32 @@ def solve_object(problem: ObjectProblem, cfg: dict,
         status = "behind-cameras"
     cov = _covariance(graph, values, problem) if sol["covariance"] else None
     return _result(problem, values, status, graph.error(values), initial_cost, iterations, cov)
+
+
+def _finite(r: ObjectResult) -> bool:
+    """Whether cost, initial cost and every estimate of ``r`` are finite."""
+    arrays = [r.R, r.centre, r.s, r.t, r.q, [r.cost, r.initial_cost]]
+    if r.covariance is not None:
+        arrays.append(r.covariance)
+    return all(np.all(np.isfinite(np.asarray(a, dtype=float))) for a in arrays)
+
+
+def failed_result(problem: ObjectProblem, start: ObjectResult | None = None) -> ObjectResult:
+    """Status ``numerical-failure`` at a finite pose: ``start`` when it is finite, else
+    identity rotation, unit scale, the centre one metre in front of the middle camera.
+    Cost and initial cost are NaN (written as null)."""
+    if start is not None and _finite(start):
+        R, centre, s = start.R, start.centre, start.s
+    else:
+        mid = problem.T_cw[problem.n // 2]
+        R, s = np.eye(3), np.ones(3)
+        centre = mid[:3, :3].T @ (np.array([0.0, 0.0, 1.0]) - mid[:3, 3])
+    t = centre - R @ (s * problem.box_centre)
+    if not np.all(np.isfinite(t)):
+        centre, t = np.zeros(3), np.zeros(3)
+    return ObjectResult(R=R, centre=centre, s=s, t=t, q=matrix_to_quat(R),
+                        status="numerical-failure", cost=float("nan"),
+                        initial_cost=float("nan"), iterations=0)
 
 
 def initial_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
