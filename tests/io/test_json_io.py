@@ -165,3 +165,48 @@ def test_is_finite_number_of_an_int_too_large_for_a_float() -> None:
 
     assert not is_finite_number(10**400)
     assert is_finite_number(10**300)
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    return int(proc.stdout)
+
+
+def test_orphan_temp_files_of_dead_writers_are_removed(tmp_path: Path) -> None:
+    out = tmp_path / "alignments.json"
+    dead = tmp_path / f".alignments.json.{_dead_pid()}.0123456789ab.tmp"
+    live = tmp_path / f".alignments.json.{os.getpid()}.ba9876543210.tmp"
+    other = tmp_path / f".other.json.{_dead_pid()}.0123456789ab.tmp"
+    for f in (dead, live, other):
+        f.write_text("partial")
+    write_json_atomic(out, {"a": 1})
+    assert not dead.exists() and live.exists() and other.exists()
+    assert json.loads(out.read_text()) == {"a": 1}
+
+
+def test_a_group_write_killed_midway_never_pairs_files_of_two_writes(tmp_path: Path,
+                                                                      monkeypatch) -> None:
+    from vid2cad_fg.io import json_io
+
+    scene, det = tmp_path / "scene.json", tmp_path / "detections.json"
+    json_io.write_json_group_atomic([(scene, {"seed": 1}), (det, {"seed": 1})])
+    commit, calls = json_io._commit, []
+
+    def killed_at_second_commit(tmp, path):
+        calls.append(path)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        commit(tmp, path)
+
+    monkeypatch.setattr(json_io, "_commit", killed_at_second_commit)
+    with pytest.raises(KeyboardInterrupt):
+        json_io.write_json_group_atomic([(scene, {"seed": 2}), (det, {"seed": 2})])
+    assert json.loads(scene.read_text()) == {"seed": 2} and not det.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["scene.json"]     # no temp file left
+    monkeypatch.setattr(json_io, "_commit", commit)
+    json_io.write_json_group_atomic([(scene, {"seed": 3}), (det, {"seed": 3})])
+    assert json.loads(det.read_text()) == json.loads(scene.read_text()) == {"seed": 3}

@@ -142,11 +142,54 @@ def write_json_atomic(path: str | Path, obj: object, indent: int | None = 1) -> 
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`write_json_atomic`."""
+    """Write ``text`` (UTF-8) to ``path`` atomically; see :func:`write_json_atomic`.
+
+    Temporary files that an earlier, killed writer of ``path`` left behind (their process is
+    gone) are removed first.
+    """
     path = Path(path)
+    tmp = _stage(path, text)
+    _commit(tmp, path)
+    return path
+
+
+def write_json_group_atomic(items: list[tuple[str | Path, object]]) -> list[Path]:
+    """Write several JSON files that belong together (synth's detections.json and scene.json)
+    so that a kill never leaves the *last* one beside the others of another write.
+
+    All texts are staged as fsynced temporary files first; then the last file (the group's
+    marker) is removed, the others are renamed into place and the marker last. Killed at any
+    moment, the folder holds the old group, or the new one, or the new ones without the
+    marker: never a marker of one write beside files of another.
+
+    Raises:
+        TypeError / ValueError: an object is not JSON-serialisable.
+        OutputError: a folder cannot be created or written.
+    """
+    paths = [Path(p) for p, _ in items]
+    staged: list[Path] = []
+    try:
+        for path, (_, obj) in zip(paths, items):
+            staged.append(_stage(path, dumps(obj)))
+        _unlink(paths[-1])
+        for tmp, path in zip(staged, paths):
+            _commit(tmp, path)
+    except BaseException:
+        for tmp in staged:
+            _unlink(tmp)
+        raise
+    return paths
+
+
+_TMP_NAME = re.compile(r"\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{12}\.tmp")
+
+
+def _stage(path: Path, text: str) -> Path:
+    """Write ``text`` to a new fsynced temporary file beside ``path``; returns its path."""
     tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp"
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        remove_orphans(path)
         # O_EXCL: never clobber; mode 0666 & ~umask, like a plain open(path, "w").
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     except OSError as exc:
@@ -156,17 +199,63 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
     except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        _unlink(tmp)
         if isinstance(exc, OSError):
             raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
         raise
+    return tmp
+
+
+def _commit(tmp: Path, path: Path) -> None:
+    """Rename the staged ``tmp`` onto ``path`` (removing ``tmp`` on failure)."""
+    try:
+        os.replace(tmp, path)
+    except OSError as exc:
+        _unlink(tmp)
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     _fsync_dir(path.parent)
-    return path
+
+
+def _unlink(path: Path) -> None:
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+
+
+def remove_orphans(path: str | Path) -> list[Path]:
+    """Remove the temporary files of ``path`` (``.<name>.<pid>.<id>.tmp``) whose writing
+    process no longer exists; returns them. Files of live processes are left alone."""
+    path = Path(path)
+    removed = []
+    for tmp in path.parent.glob(f".{glob_escape(path.name)}.*.tmp"):
+        m = _TMP_NAME.fullmatch(tmp.name)
+        if m and m["name"] == path.name and not _alive(int(m["pid"])):
+            try:
+                tmp.unlink()
+                removed.append(tmp)
+            except OSError:
+                pass
+    return removed
+
+
+def glob_escape(name: str) -> str:
+    """``name`` with glob metacharacters escaped."""
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (one we may not signal counts as alive)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
 
 
 def _fsync_dir(directory: Path) -> None:

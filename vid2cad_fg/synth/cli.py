@@ -79,9 +79,9 @@ def options(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Generate the video, write ``detections.json`` and ``scene.json`` atomically into
+    """Generate the video, write ``scene.json`` and ``detections.json`` atomically as a group into
     ``--out`` (the CAD models into ``--out/cads``), print one line; returns 0."""
-    from ..io import write_json_atomic
+    from ..io.json_io import write_json_group_atomic
     from .video import generate
 
     kwargs = options(args)
@@ -90,8 +90,9 @@ def run(args: argparse.Namespace) -> int:
         video = generate(**kwargs)
     except OSError as exc:
         raise OutputError(f"{out}: cannot write: {exc.strerror or exc}") from None
-    det = write_json_atomic(out / "detections.json", video.detections)
-    scene = write_json_atomic(out / "scene.json", video.scene)
+    # detections.json last (and removed first): never beside a scene.json of another seed
+    scene, det = write_json_group_atomic([(out / "scene.json", video.scene),
+                                          (out / "detections.json", video.detections)])
     n_det = sum(len(f["detections"]) for f in video.detections["frames"])
     print(f"wrote {det} ({len(video.detections['frames'])} frames, {n_det} detections, "
           f"profile {kwargs['profile']}) and {scene} ({len(video.objects)} objects)")
