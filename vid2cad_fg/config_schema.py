@@ -194,7 +194,7 @@ SCHEMA: dict[str, Spec] = {
     "manhattan.min_coherence": PROBABILITY,
     "manhattan.tolerance_deg": Num(0.0, 45.0),
     "manhattan.min_offset_deg": Num(0.0, 45.0),
-    "paper_gd.iterations": Num(1, 100_000, integer=True),
+    "paper_gd.iterations": Num(1, 20_000, integer=True),   # ~5 s per object at the cap
     "paper_gd.learning_rate": Num(1e-9, 10.0),
     "single_frame.score_threshold": PROBABILITY,
     "single_frame.average_depth": Num(0.01, 1000.0),

@@ -89,7 +89,12 @@ def parse_detections(doc: dict, file: str = "<input>", base_dir: Path | None = N
     Raises:
         InputError: any rule of FORMATS.md broken.
     """
-    ck = Checker(file, logger)
+    with np.errstate(over="ignore", invalid="ignore"):   # huge values fail the checks below
+        return _parse(Checker(file, logger), doc, base_dir, cad_roots)
+
+
+def _parse(ck: Checker, doc: dict, base_dir: Path | None,
+           cad_roots: Sequence[str | Path]) -> DetectionSet:
     doc = ck.obj(doc, "$", "a JSON object (a vid2cad-detections document)")
     _check_header(ck, doc)
     ck.warn_unknown(doc, TOP_KEYS, "")
@@ -185,6 +190,8 @@ def _cad_file(ck: Checker, value: object, path: str, roots: CadRoots) -> Path:
     message names the resolved location (a detections.json must not probe the machine).
     """
     rel = ck.string(value, path, "a path string of an existing file")
+    if "\x00" in rel:
+        ck.fail(path, "a path string of an existing file (no NUL character)", rel)
     full = (roots.base / rel).resolve()
     if not any(full.is_relative_to(root) for root in roots.allowed):
         ck.fail(path, "a CAD file under the input file's folder or a --cad-root folder", rel)
