@@ -177,9 +177,9 @@ SCHEMA: dict[str, Spec] = {
     "merge.short_min_score": Num(0.0, 10.0),
     "merge.verify": Flag(),
     "merge.verify_radius": Num(0.0, 100.0),
-    "merge.verify_max_drop": PROBABILITY,
+    "merge.verify_max_drop": Num(0.0, 2.0),      # above 1: every join passes
     "merge.reassign": Flag(),
-    "merge.reassign_margin": PROBABILITY,
+    "merge.reassign_margin": Num(0.0, 2.0),      # above 1: no move
     "merge.priors_first": Flag(),
     "floor.enabled": Flag(),
     "floor.classes": Names(),

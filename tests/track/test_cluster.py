@@ -118,3 +118,27 @@ def test_custom_thresholds_and_empty_input():
     assert cluster_objects([est(), est(t=(0.1, 0, 0))], tight) == [[0], [1]]
     assert cluster_objects([est(), est(t=(0.1, 0, 0))]) == [[0, 1]]
     assert cluster_objects([]) == []
+
+
+def _brute_clusters(objects, thr):
+    order = sorted(range(len(objects)), key=lambda i: (-float(objects[i].get("score") or 0), i))
+    left, clusters = list(order), []
+    while left:
+        seed = left.pop(0)
+        members = [i for i in left if same_object(objects[seed], objects[i], thr)]
+        left = [i for i in left if i not in members]
+        clusters.append([seed, *members])
+    return clusters
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_indexed_clusters_equal_the_all_pairs_clusters(seed):
+    rng = np.random.default_rng(seed)
+    objects = [{"class": str(rng.choice(["chair", "sofa"])), "t": rng.uniform(0, 3, 3).tolist(),
+                "q": matrix_to_quat(rot_y(rng.uniform(0, 0.8))).tolist(),
+                "s": rng.uniform(0.8, 1.2, 3).tolist(), "score": float(rng.choice([0.5, 0.9])),
+                "symmetry": "none"} for _ in range(150)]
+    thr = ClusterThresholds()
+    clusters = cluster_objects(objects, thr)
+    assert clusters == _brute_clusters(objects, thr)
+    assert any(len(c) > 1 for c in clusters)

@@ -364,3 +364,64 @@ def test_project_helper_matches_observe():
     cam = camera_at([0.1, 0.0, 0.0], 0.1)
     (c,), (z,) = project(cam, obj.t[None])
     assert np.allclose(observe(cam, obj).center, c) and z > 0
+
+
+# --- issue 20: a gated, sparse assignment for crowded frames ---------------------------------
+
+def _total(cost: np.ndarray, links: list) -> float:
+    """Cost of a partial assignment: its links plus 1 per unlinked row and column."""
+    return sum(cost[r, c] for r, c in links) + sum(cost.shape) - 2 * len(links)
+
+
+def test_sparse_assignment_reaches_the_dense_optimum():
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        T, D = rng.integers(1, 12, size=2)
+        cost = rng.uniform(0, 2, (T, D))
+        ok = rng.random((T, D)) < 0.4
+        dense = tracker.assign(np.where(ok, cost, tracker.GATED))
+        dense_links = [(r, c) for r, c in zip(*dense) if ok[r, c]]
+        rows, cols = np.nonzero(ok)
+        sparse = list(zip(*tracker.assign_sparse(T, D, rows, cols, cost[rows, cols])))
+
+        assert _total(cost, sparse) == pytest.approx(_total(cost, dense_links), abs=1e-9)
+
+
+def _crowd(n: int, seed: int = 0) -> DetectionSet:
+    from vid2cad_fg.io.types import Camera
+
+    rng = np.random.default_rng(seed)
+    K = np.array([[1000.0, 0, 648], [0, 1000, 484], [0, 0, 1]])
+    frames = []
+    for f in range(3):
+        T = np.eye(4)
+        T[0, 3] = 0.01 * f
+        xy = rng.uniform(0, 1200, (n, 2)) * [1, 0.75]
+        wh = rng.uniform(10, 80, (n, 2))
+        dets = [Detection(cls=str(rng.choice(["chair", "table"])), score=0.9,
+                          box=np.r_[p, p + s], center=p + s / 2) for p, s in zip(xy, wh)]
+        frames.append(Frame(index=f, camera=Camera(K=K, width=1296, height=968,
+                                                   world_to_camera=T), detections=dets))
+    return DetectionSet(frames=frames)
+
+
+@pytest.mark.parametrize("profile", ["mask2cad", "high"])
+def test_sparse_and_dense_links_agree_on_videos(tmp_path, monkeypatch, profile):
+    from vid2cad_fg.io import parse_detections
+    from vid2cad_fg.synth.video import synth_video
+
+    det, _ = synth_video(tmp_path, seed=4, n_objects=10, n_frames=20, profile=profile)
+    video = parse_detections(det, base_dir=tmp_path)
+    dense = track_detections(video, config())
+    monkeypatch.setattr(tracker, "DENSE_MAX", 0)
+    sparse = track_detections(video, config())
+    assert [[(o[0], id(o[2])) for o in t] for t in sparse] == \
+        [[(o[0], id(o[2])) for o in t] for t in dense]
+
+
+def test_a_crowded_frame_never_builds_the_dense_matrix(monkeypatch):
+    ds = _crowd(520)                       # 520 tracks + 520 detections > DENSE_MAX
+    monkeypatch.setattr(tracker, "assign", lambda c: pytest.fail(f"dense {c.shape}"))
+    tracks = track_detections(ds, config())
+    linked = sum(len(t) for t in tracks if len(t) > 1)
+    assert tracks and linked > 0

@@ -16,6 +16,7 @@ from vid2cad_fg.track.cluster import ClusterThresholds, same_object
 from vid2cad_fg.track.verify import (
     VerifyGates,
     candidate_pairs,
+    half_diagonal,
     join_explains,
     mean_iou,
     projected_boxes,
@@ -132,3 +133,42 @@ def test_pipeline_step_reads_the_config(one_chair):
     strict = merge(CFG, {"merge": {"verify_radius": 0.01}})
     kept, _ = verify_fragments(ds, problems, results, strict, solve_object)
     assert len(kept) == 2
+
+
+# --- issue 20: the spatial index finds exactly the brute-force pairs ------------------------
+
+def _fake_objects(n: int, seed: int):
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(seed)
+    verts = np.array([[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]])
+    problems, results = [], []
+    for _ in range(n):
+        frames = np.sort(rng.choice(60, size=rng.integers(1, 6), replace=False))
+        problems.append(SimpleNamespace(cls=str(rng.choice(["chair", "table"])), frames=frames,
+                                        verts=verts * rng.uniform(0.5, 2.0)))
+        results.append(SimpleNamespace(centre=rng.uniform(0, 6, 3), s=rng.uniform(0.5, 1.5, 3)))
+    return problems, results
+
+
+def _brute_pairs(problems, results, gates):
+    pairs = []
+    for i in range(len(problems)):
+        for j in range(i + 1, len(problems)):
+            a, b = problems[i], problems[j]
+            if a.cls != b.cls or np.intersect1d(a.frames, b.frames).size:
+                continue
+            d = float(np.linalg.norm(results[i].centre - results[j].centre))
+            reach = gates.radius * 0.5 * (half_diagonal(a, results[i])
+                                          + half_diagonal(b, results[j]))
+            if d <= reach:
+                pairs.append((d / reach, i, j))
+    return [(i, j) for _, i, j in sorted(pairs)]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_candidate_pairs_match_the_brute_force_gate(seed):
+    problems, results = _fake_objects(120, seed)
+    gates = VerifyGates(radius=1.0)
+    pairs = candidate_pairs(problems, results, gates)
+    assert pairs == _brute_pairs(problems, results, gates) and pairs

@@ -44,15 +44,35 @@ def same_object(a: dict, b: dict, thr: ClusterThresholds) -> bool:
 def cluster_objects(objects: list[dict], thr: ClusterThresholds | None = None) -> list[list[int]]:
     """Greedy clusters of object dicts, as lists of indices; each list starts with its seed.
 
-    Seeds are taken in descending ``score`` (ties: input order).
+    Seeds are taken in descending ``score`` (ties: input order). Only the estimates that a
+    k-d tree of the translations finds within ``thr.t`` of a seed are tested with
+    :func:`same_object` (the same clusters as testing all, in near-linear time).
     """
     thr = thr or ClusterThresholds()
     order = sorted(range(len(objects)), key=lambda i: (-float(objects[i].get("score") or 0), i))
-    left = list(order)
+    rank = {i: r for r, i in enumerate(order)}
+    near = _neighbours(objects, thr.t)
+    alive = set(order)
     clusters = []
-    while left:
-        seed = left.pop(0)
-        members = [i for i in left if same_object(objects[seed], objects[i], thr)]
-        left = [i for i in left if i not in members]
+    for seed in order:
+        if seed not in alive:
+            continue
+        alive.discard(seed)
+        cands = sorted((i for i in near(seed) if i in alive), key=rank.__getitem__)
+        members = [i for i in cands if same_object(objects[seed], objects[i], thr)]
+        alive.difference_update(members)
         clusters.append([seed, *members])
     return clusters
+
+
+def _neighbours(objects: list[dict], radius: float):
+    """``near(i)``: indices whose translation may lie within ``radius`` of object ``i``'s
+    (a superset: the exact gate is :func:`same_object`'s)."""
+    t = np.array([o["t"] for o in objects], dtype=float).reshape(-1, 3)
+    if len(objects) < 32 or not np.all(np.isfinite(t)):
+        return lambda i: range(len(objects))
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(t)
+    r = radius * (1 + 1e-9) + 1e-12
+    return lambda i: tree.query_ball_point(t[i], r)

@@ -38,7 +38,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..io.types import Camera, Detection, DetectionSet
 from . import motion
-from .boxes import iou_matrix
+from .boxes import iou_matrix, row_iou
 from .motion import MIN_PARALLAX_DEG, Prediction, predict, static_error, track_centre
 
 Observation = tuple[int, Camera, Detection]
@@ -49,6 +49,11 @@ REFIT_ALL = 16            # a track's 3D centre is refitted on each of its first
 REFIT_EVERY = 8           #   then every this many (triangulation is the tracker's main cost)
 TRIANGULATED_REACH = 0.5  # a triangulated prediction is accurate: its distance gate is this
                           #   fraction of max_centre_dist (the IoU gate is unchanged)
+DENSE_MAX = 1024          # frames with at most this many live tracks + detections are assigned
+                          #   densely; above it, only gated pairs (found through k-d trees) are
+                          #   costed and matched sparsely: (T+D)^2 would reach gigabytes
+SPARSE_K = 32             # ... each track's candidates there: its nearest detections by box and
+                          #   by centre (more than any real detector's frame holds near one box)
 MAX_STATIC_ERROR = 0.3    # with use_3d, tracks whose centres stray further from one static
                           #   3D point (in box diagonals, 3/4 of them) are dropped;
                           #   None: keep every track
@@ -173,10 +178,115 @@ def link(tracks: list[Track], dets: list[Detection], camera: Camera,
     if not tracks or not dets:
         return {}
     preds = [predict(t.obs[-1], t.centre, camera, p.use_3d, p.min_depth) for t in tracks]
+    if len(tracks) + len(dets) > DENSE_MAX and p.min_iou > 0:
+        return sparse_link(tracks, dets, preds, camera, p)
     cost, ok = link_cost(preds, dets, camera, p.min_iou, p.max_centre_dist)
     cost, ok = class_gate(cost, ok, tracks, dets, preds, p)
     rows, cols = assign(np.where(ok, cost, GATED))
     return {int(c): tracks[r] for r, c in zip(rows, cols) if ok[r, c]}
+
+
+def sparse_link(tracks: list[Track], dets: list[Detection], preds: list[Prediction | None],
+                camera: Camera, p: TrackParams) -> dict[int, Track]:
+    """:func:`link` for a large frame: the same gates and costs, evaluated only on the pairs
+    that can pass them (:func:`gated_pairs`), and the same optimum by :func:`assign_sparse`."""
+    rows, cols = gated_pairs(preds, dets, camera, p.max_centre_dist)
+    if not len(rows):
+        return {}
+    cost, ok = pair_cost(tracks, preds, dets, camera, p, rows, cols)
+    rows, cols, cost = rows[ok], cols[ok], cost[ok]
+    linked_rows, linked_cols = assign_sparse(len(tracks), len(dets), rows, cols, cost)
+    return {int(c): tracks[r] for r, c in zip(linked_rows, linked_cols)}
+
+
+def gated_pairs(preds: list[Prediction | None], dets: list[Detection], camera: Camera,
+                max_centre_dist: float, k: int = SPARSE_K) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) track rows and (P,) detection columns of the pairs that may pass the gate of
+    :func:`link_cost`: for each seen track, the ``k`` detections
+    with the nearest box centres among those whose boxes may overlap its box (IoU > 0; the
+    class-switch IoU gate needs overlap too), and the ``k`` nearest centres within the
+    distance gate. Exact whenever no track has more than ``k`` of either; in a frame crowded
+    beyond that, a track's far-off candidates are left out (they would cost more)."""
+
+    k = k or SPARSE_K
+    seen = np.array([i for i, q in enumerate(preds) if q is not None], dtype=int)
+    if not len(seen):
+        return np.empty(0, int), np.empty(0, int)
+    det_boxes = np.stack([d.box for d in dets])
+    det_half = np.hypot(*(det_boxes[:, 2:] - det_boxes[:, :2]).T) / 2
+    pred_boxes = np.stack([preds[i].box for i in seen])
+    pred_half = np.hypot(*(pred_boxes[:, 2:] - pred_boxes[:, :2]).T) / 2
+    diag = float(np.hypot(camera.width, camera.height))
+    pad = 1 + 1e-9
+    near_box = _nearest(det_boxes, pred_boxes, (pred_half + det_half.max()) * pad + 1e-9, k)
+    near_centre = _nearest(np.stack([d.center for d in dets]),
+                           np.stack([preds[i].centre for i in seen]),
+                           np.full(len(seen), max_centre_dist * diag * pad + 1e-9), k, True)
+    rows = np.concatenate([np.repeat(seen, near_box.shape[1]),
+                           np.repeat(seen, near_centre.shape[1])])
+    cols = np.concatenate([near_box.ravel(), near_centre.ravel()])
+    keep = cols < len(dets)
+    pairs = np.unique(np.stack([rows[keep], cols[keep]], axis=1), axis=0)
+    return pairs[:, 0], pairs[:, 1]
+
+
+def _nearest(targets: np.ndarray, queries: np.ndarray, radius: np.ndarray, k: int,
+             points: bool = False) -> np.ndarray:
+    """(Q, k') indices of the ``k`` nearest targets (box centres of (N, 4) boxes, or (N, 2)
+    points) within ``radius[q]`` of each query's; ``N`` where there are fewer."""
+    from scipy.spatial import cKDTree
+
+    def mid(b: np.ndarray) -> np.ndarray:
+        return b if points else (b[:, :2] + b[:, 2:]) / 2
+
+    k = min(k, len(targets))
+    dist, idx = cKDTree(mid(targets)).query(mid(queries), k=k)
+    dist, idx = dist.reshape(len(queries), k), idx.reshape(len(queries), k)
+    return np.where(dist <= radius[:, None], idx, len(targets))
+
+
+def pair_cost(tracks: list[Track], preds: list[Prediction | None], dets: list[Detection],
+              camera: Camera, p: TrackParams, rows: np.ndarray,
+              cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) link cost and gate of the pairs ``(rows[k], cols[k])`` (every row's prediction
+    exists): :func:`link_cost` and :func:`class_gate` evaluated on those pairs only."""
+    boxes = np.stack([preds[i].box for i in rows])
+    det_boxes = np.stack([dets[j].box for j in cols])
+    iou = row_iou(boxes, det_boxes)
+    centres = np.stack([preds[i].centre for i in rows])
+    dist = np.linalg.norm(centres - np.stack([dets[j].center for j in cols]), axis=1)
+    dist = dist / float(np.hypot(camera.width, camera.height))
+    reach = np.array([p.max_centre_dist * (TRIANGULATED_REACH if preds[i].kind ==
+                                           "triangulated" else 1.0) for i in rows])
+    ok = (iou >= p.min_iou) | (dist <= reach)
+    cost = (1.0 - iou) + np.minimum(dist / max(p.max_centre_dist, 1e-9), 1.0)
+    classes = [t.cls for t in tracks]
+    same = np.array([classes[i] == dets[j].cls for i, j in zip(rows, cols)])
+    if not p.class_switch:
+        return cost, ok & same
+    return (np.where(same, cost, cost + float(p.class_switch_cost)),
+            ok & (same | (iou >= p.class_switch_iou)))
+
+
+def assign_sparse(T: int, D: int, rows: np.ndarray, cols: np.ndarray,
+                  cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`assign` of a (T, D) problem given only its allowed links ``(rows[k], cols[k])``
+    at ``cost[k]`` (unique pairs): the same augmented problem as a sparse graph.
+
+    Besides the links and the unlinked diagonals, the dummy block holds only the transposes of
+    the links (a linked pair's two dummies pair up), which leaves the optimum unchanged; every
+    weight is shifted by 1 (each perfect matching has T + D edges), so none is zero.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    r = np.concatenate([rows, np.arange(T), T + np.arange(D), T + cols])
+    c = np.concatenate([cols, D + np.arange(T), np.arange(D), D + rows])
+    w = np.concatenate([cost, np.full(T + D, UNLINKED), np.zeros(len(rows))]) + 1.0
+    graph = coo_matrix((w, (r, c)), shape=(T + D, D + T)).tocsr()
+    row_ind, col_ind = min_weight_full_bipartite_matching(graph)
+    real = (row_ind < T) & (col_ind < D)
+    return row_ind[real], col_ind[real]
 
 
 def class_gate(cost: np.ndarray, ok: np.ndarray, tracks: list[Track], dets: list[Detection],

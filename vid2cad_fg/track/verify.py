@@ -86,18 +86,86 @@ def candidate_pairs(problems: list[ObjectProblem], results: list[ObjectResult],
                     gates: VerifyGates) -> list[tuple[int, int]]:
     """Index pairs ``(i, j)``, ``i < j``: same class, no shared frame, centres within the
     radius gate; nearest (relative to the gate) first."""
-    pairs = []
-    for i in range(len(problems)):
-        for j in range(i + 1, len(problems)):
-            a, b = problems[i], problems[j]
-            if a.cls != b.cls or np.intersect1d(a.frames, b.frames).size:
+    index = PairIndex(problems, results, gates)
+    return [(i, j) for _, i, j in sorted(index.pairs_among(range(len(problems))))]
+
+
+class PairIndex:
+    """The radius-gated candidate pairs of :func:`candidate_pairs`, found through a k-d tree
+    per class instead of testing every pair (the gate tests run only on pairs that the tree
+    finds within the largest reach of their class).
+
+    Objects are addressed by integer keys (list positions, or the stable tags of
+    :func:`verified_merges`); :meth:`add` registers one.
+    """
+
+    def __init__(self, problems: list[ObjectProblem], results: list[ObjectResult],
+                 gates: VerifyGates, keys: list[int] | None = None):
+        self.gates = gates
+        self.items: dict[int, tuple[ObjectProblem, ObjectResult, float, frozenset]] = {}
+        for k, (p, r) in zip(keys if keys is not None else range(len(problems)),
+                             zip(problems, results)):
+            self.add(k, p, r)
+
+    def add(self, key: int, problem: ObjectProblem, result: ObjectResult) -> None:
+        """Register object ``key``."""
+        self.items[key] = (problem, result, half_diagonal(problem, result),
+                           frozenset(problem.frames.tolist()))
+
+    def remove(self, key: int) -> None:
+        """Forget object ``key``."""
+        del self.items[key]
+
+    def ratio(self, i: int, j: int) -> float | None:
+        """Centre distance over the radius gate of the pair, if it is a candidate, else None."""
+        a, ra, ha, fa = self.items[i]
+        b, rb, hb, fb = self.items[j]
+        if a.cls != b.cls or not fa.isdisjoint(fb):
+            return None
+        d = float(np.linalg.norm(ra.centre - rb.centre))
+        reach = self.gates.radius * 0.5 * (ha + hb)
+        return d / reach if d <= reach else None
+
+    def pairs_among(self, keys) -> list[tuple[float, int, int]]:
+        """``(ratio, i, j)``, ``i < j``, of every candidate pair among ``keys``."""
+        from scipy.spatial import cKDTree
+
+        by_class: dict[str, list[int]] = {}
+        for k in keys:
+            by_class.setdefault(self.items[k][0].cls, []).append(k)
+        out = []
+        for members in by_class.values():
+            if len(members) < 2:
                 continue
-            d = float(np.linalg.norm(results[i].centre - results[j].centre))
-            reach = gates.radius * 0.5 * (half_diagonal(a, results[i])
-                                          + half_diagonal(b, results[j]))
-            if d <= reach:
-                pairs.append((d / reach, i, j))
-    return [(i, j) for _, i, j in sorted(pairs)]
+            centres = np.array([self.items[k][1].centre for k in members])
+            if not np.all(np.isfinite(centres)):
+                out += self._brute(members)
+                continue
+            reach = self.gates.radius * max(self.items[k][2] for k in members)
+            for a, b in cKDTree(centres).query_pairs(reach * (1 + 1e-9) + 1e-12):
+                i, j = sorted((members[a], members[b]))
+                if (ratio := self.ratio(i, j)) is not None:
+                    out.append((ratio, i, j))
+        return out
+
+    def pairs_with(self, key: int) -> list[tuple[float, int, int]]:
+        """``(ratio, i, j)``, ``i < j``, of every candidate pair of ``key`` with the others."""
+        out = []
+        for other in self.items:
+            if other != key:
+                i, j = sorted((key, other))
+                if (ratio := self.ratio(i, j)) is not None:
+                    out.append((ratio, i, j))
+        return out
+
+    def _brute(self, members: list[int]) -> list[tuple[float, int, int]]:
+        out = []
+        for x, i in enumerate(members):
+            for j in members[x + 1:]:
+                a, b = sorted((i, j))
+                if (ratio := self.ratio(a, b)) is not None:
+                    out.append((ratio, a, b))
+        return out
 
 
 def join_explains(joint: ObjectProblem, result: ObjectResult,
@@ -124,29 +192,35 @@ def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
     """Join candidate pairs whose joint solution explains both, until no pair is left.
 
     ``build(observations)`` makes the problem of a list of ``(frame, camera, detection)``;
-    ``solve(problem)`` solves it. Each pair is tried once; a joined object replaces its two
-    parts (at the end of the lists) and may be joined again.
+    ``solve(problem)`` solves it. Each pair is tried once, nearest (relative to its gate)
+    first; a joined object replaces its two parts (at the end of the lists) and may be joined
+    again. The candidate pairs are found once through a spatial index and kept in a heap:
+    a join only removes the pairs of its parts and adds those of the joined object.
     """
-    problems, results = list(problems), list(results)
-    tags = list(range(len(problems)))          # stable identities across joins
+    import heapq
+
+    tags = list(range(len(problems)))          # stable identities, in list order
+    live = {t: (p, r) for t, p, r in zip(tags, problems, results)}
+    index = PairIndex(problems, results, gates, tags)
+    heap = index.pairs_among(tags)
+    heapq.heapify(heap)
     next_tag = len(tags)
-    tried: set[tuple[int, int]] = set()
-    while True:
-        for i, j in candidate_pairs(problems, results, gates):
-            if (tags[i], tags[j]) in tried:
-                continue
-            tried.add((tags[i], tags[j]))
-            joint = build(sorted(problems[i].observations + problems[j].observations,
-                                 key=lambda o: o[0]))
-            result = solve(joint)
-            if join_explains(joint, result, [(problems[i], results[i]),
-                                             (problems[j], results[j])], gates, near):
-                for k in (j, i):
-                    del problems[k], results[k], tags[k]
-                problems.append(joint)
-                results.append(result)
-                tags.append(next_tag)
-                next_tag += 1
-                break
-        else:
-            return problems, results
+    while heap:
+        _, i, j = heapq.heappop(heap)
+        if i not in live or j not in live:
+            continue
+        (pi, ri), (pj, rj) = live[i], live[j]
+        joint = build(sorted(pi.observations + pj.observations, key=lambda o: o[0]))
+        result = solve(joint)
+        if not join_explains(joint, result, [(pi, ri), (pj, rj)], gates, near):
+            continue
+        for k in (i, j):
+            del live[k]
+            index.remove(k)
+        live[next_tag] = (joint, result)
+        index.add(next_tag, joint, result)
+        for pair in index.pairs_with(next_tag):
+            heapq.heappush(heap, pair)
+        next_tag += 1
+    order = sorted(live)
+    return [live[t][0] for t in order], [live[t][1] for t in order]
