@@ -27,6 +27,27 @@ def test_parallel_equals_serial(video):
         assert np.allclose(a["t"], b["t"]) and np.allclose(a["q"], b["q"])
 
 
+def test_a_costly_video_switches_to_the_pool_midway(video, monkeypatch):
+    """Below parallel_min_frames, the measured cost of the first objects decides (issue 20)."""
+    from vid2cad_fg import pipeline
+
+    ds, _, _, _ = video
+    serial = vid2cad_fg.solve(ds, {"solver": {"workers": 1}})
+    pooled = []
+    real = pipeline._pooled
+    monkeypatch.setattr(pipeline, "_pooled", lambda probs, *a: pooled.append(len(probs))
+                        or real(probs, *a))
+    monkeypatch.setattr(pipeline, "POOL_WORTH_S", 0.0)       # any cost is worth a pool
+    switched = vid2cad_fg.solve(ds, {"solver": {"workers": 2}})
+    assert pooled and pooled[0] < len(switched.objects) + 2
+    for a, b in zip(serial.objects, switched.objects):
+        assert np.allclose(a["t"], b["t"]) and np.allclose(a["q"], b["q"])
+    pooled.clear()
+    monkeypatch.setattr(pipeline, "POOL_WORTH_S", 1e9)       # never worth it
+    vid2cad_fg.solve(ds, {"solver": {"workers": 2}})
+    assert not pooled
+
+
 def test_output_is_a_valid_prediction_file(video):
     ds, scene, _, _ = video
     doc = vid2cad_fg.solve(ds).to_json()

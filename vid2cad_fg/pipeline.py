@@ -234,25 +234,49 @@ def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge
     return [problems[i] for i in keep], [results[i] for i in keep]
 
 
+POOL_WORTH_S = 1.0
+"""Serial seconds still to go (estimated from the objects solved so far) above which the rest
+of a video's objects are solved in a process pool, even below ``solver.parallel_min_frames``
+detections: forking the workers and shipping the results back costs a few tenths of a second,
+and the cost per detection varies tenfold with the CADs (real ShapeNet models make longer
+solves than procedural ones), so a count of detections alone misjudges it."""
+
+
 def _solve_all(problems: list[ObjectProblem], cfg: dict, progress: bool,
                solver: Solver = solve_object) -> list[ObjectResult]:
+    """Solve every problem: in a pool when there are at least ``parallel_min_frames``
+    detections, else in-process until the measured cost predicts more than
+    :data:`POOL_WORTH_S` to go, then the rest in a pool (same results either way)."""
     sol = cfg["solver"]
     workers = sol["workers"] or os.cpu_count() or 1
     total = sum(p.n for p in problems)
     bar = tqdm(total=len(problems), desc="solve", unit="obj", disable=not progress, leave=False)
-    if workers <= 1 or len(problems) < 2 or total < sol["parallel_min_frames"]:
-        results = []
-        for p in problems:
-            results.append(solver(p, cfg))
-            bar.update()
+    can_pool = workers > 1 and len(problems) >= 2
+    if can_pool and total >= sol["parallel_min_frames"]:
+        results = _pooled(problems, cfg, solver, workers, bar)
     else:
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        with ctx.Pool(min(workers, len(problems))) as pool:
-            results = []
-            for r in pool.imap(_solve_one, [(solver, p, cfg) for p in problems]):
-                results.append(r)
-                bar.update()
+        results, done, start = [], 0, time.perf_counter()
+        for k, p in enumerate(problems):
+            if can_pool and done and len(problems) - k >= 2 and (
+                    (time.perf_counter() - start) / done * (total - done) > POOL_WORTH_S):
+                results += _pooled(problems[k:], cfg, solver, workers, bar)
+                break
+            results.append(solver(p, cfg))
+            done += p.n
+            bar.update()
     bar.close()
+    return results
+
+
+def _pooled(problems: list[ObjectProblem], cfg: dict, solver: Solver, workers: int,
+            bar) -> list[ObjectResult]:
+    """Solve ``problems`` in a process pool of at most ``workers``, in order."""
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    results = []
+    with ctx.Pool(min(workers, len(problems))) as pool:
+        for r in pool.imap(_solve_one, [(solver, p, cfg) for p in problems]):
+            results.append(r)
+            bar.update()
     return results
 
 
