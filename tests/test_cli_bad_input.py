@@ -235,3 +235,30 @@ def test_cad_contents_are_checked_and_named_by_json_path(good, tmp_path, content
         return
     assert_one_line_error(out, tmp_path, "cad_models[")
     assert word in out.stderr and str(tmp_path / "cads") not in out.stderr
+
+
+@pytest.mark.parametrize("setting", ["weights.t=0", "solver.lambda_initial=-1",
+                                     "solver.max_iterations=.inf", "floor.classes=chair"])
+def test_out_of_range_settings_are_one_line_errors(good, tmp_path, setting):
+    doc = copy.deepcopy(good)
+    _relative_cads(doc, tmp_path)
+    (tmp_path / NAME).write_text(json.dumps(doc))
+    out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve", NAME, "-o", "out.json",
+                          "--set", setting], check=False, cwd=tmp_path, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert f"config key '{setting.split('=')[0]}' must be" in out.stderr
+    assert not (tmp_path / "out.json").exists()
+
+
+def test_a_killed_run_s_temp_file_is_cleaned_by_the_next(good, tmp_path):
+    doc = copy.deepcopy(good)
+    _relative_cads(doc, tmp_path)
+    (tmp_path / NAME).write_text(json.dumps(doc))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    orphan = tmp_path / f".out.json.{dead}.0123456789ab.tmp"
+    orphan.write_text('{"partial')
+    out = run_solve(tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert not orphan.exists() and json.loads((tmp_path / "out.json").read_text())["objects"]
