@@ -75,6 +75,9 @@ BAD_DETECTIONS = [
     ("K-focal", lambda d: _frame0(d).update(K=[[-5, 0, 1], [0, 5, 1], [0, 0, 1]])),
     ("width-zero", lambda d: _frame0(d).update(width=0)),
     ("width-float", lambda d: _frame0(d).update(width=12.5)),
+    ("width-1px", lambda d: _frame0(d).update(width=1)),
+    ("height-huge", lambda d: _frame0(d).update(height=10**6)),
+    ("index-huge", lambda d: _frame0(d).update(index=2**64)),
     ("pose-both", lambda d: _frame0(d).update(world_to_camera=np.eye(4).tolist())),
     ("pose-neither", lambda d: _frame0(d).pop("camera_to_world")),
     ("pose-last-row", lambda d: _frame0(d).update(
