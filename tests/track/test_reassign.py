@@ -115,3 +115,49 @@ def test_an_object_whose_detections_all_move_is_dropped(two_tables):
     out_p, _ = solve_all(ds, parts, solved)
     assert [p.n for p in out_p] == [12, 12]
     assert {truth[id(d)] for _, _, d in out_p[1].observations} == {1}
+
+
+# --- issue 20: one projection per object and frame, the same moves as pair by pair ------------
+
+def _pairwise_moves(problems, results, margin, near):
+    """The former O(objects^2) search, kept as the reference."""
+    from vid2cad_fg.track.reassign import Move
+    from vid2cad_fg.track.verify import projected_boxes
+
+    best = {}
+    for i, p in enumerate(problems):
+        own = row_iou(projected_boxes(p, results[i], near), p.boxes)
+        for j, q in enumerate(problems):
+            if j == i:
+                continue
+            boxes, front = boxes_in(q, results[j], p, near)
+            gain = np.where(front & ~np.isin(p.frames, q.frames),
+                            row_iou(boxes, p.boxes) - own, -np.inf)
+            for k in np.flatnonzero(gain >= margin):
+                move = Move(i, int(k), j, float(gain[k]))
+                if best.get((i, k), move).gain <= move.gain:
+                    best[(i, k)] = move
+    into = {}
+    for move in best.values():
+        key = (move.dst, int(problems[move.src].frames[move.row]))
+        if into.get(key, move).gain <= move.gain:
+            into[key] = move
+    return sorted(into.values(), key=lambda m: (m.src, m.row))
+
+
+@pytest.mark.parametrize("margin", [-0.5, 0.0, 0.1])
+def test_moves_equal_the_pairwise_search(two_tables, tmp_path, margin):
+    from vid2cad_fg.io import parse_detections
+    from vid2cad_fg.pipeline import associate, build_problems
+    from vid2cad_fg.synth.video import synth_video
+
+    _, _, problems, results, _ = two_tables
+    moves = proposed_moves(problems, results, margin, NEAR)
+    assert moves and moves == _pairwise_moves(problems, results, margin, NEAR)
+    det, _ = synth_video(tmp_path, seed=6, n_objects=12, n_frames=15, profile="mask2cad")
+    ds = parse_detections(det, base_dir=tmp_path)
+    problems = build_problems(ds, CFG, associate(ds, CFG))
+    results = [solve_object(p, CFG) for p in problems]
+    moves = proposed_moves(problems, results, margin, NEAR)
+    assert moves == _pairwise_moves(problems, results, margin, NEAR)
+    assert margin >= 0 or moves         # a negative margin moves many: a real comparison
