@@ -21,6 +21,7 @@ import math
 import multiprocessing as mp
 import os
 import platform
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -123,7 +124,7 @@ def report(args: argparse.Namespace, res: dict, seconds: float) -> str:
     c, cli = res["counts"], res["cli"]
     lines = [
         "# Fuzzing `solve` (issue 20)", "",
-        f"Command: `python tools/fuzz.py {' '.join(args.argv)}`  ",
+        f"Command: `python tools/fuzz.py {shlex.join(args.argv)}`  ",
         (f"Machine: {platform.platform()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, {seconds:.0f} s wall"
         f"{' (' + args.note + ')' if args.note else ''}"), "",
