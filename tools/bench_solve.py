@@ -100,7 +100,11 @@ def main() -> int:
     parser.add_argument("--scale", action="store_true", help="also the scaling grid")
     parser.add_argument("--note", default="", help="a note on the machine (e.g. under load)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks")
+    parser.add_argument("--crowded-child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.crowded_child:
+        crowded_child(args.crowded_child)
+        return 0
     repeats = 3 if args.quick else 7
     report = {"command": " ".join(["python tools/bench_solve.py", *sys.argv[1:]]),
               "note": args.note,
@@ -118,11 +122,47 @@ def main() -> int:
         report["target_40x160"] = targets(tmp, repeats)
         if args.scale:
             report["scaling"] = scaling(tmp)
+            report["crowded_frame"] = crowded_frame()
     args.out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(args.out / "bench_solve.json", report)
     (args.out / "bench_solve.md").write_text(markdown(report))
     sys.stdout.write(markdown(report))
     return 0
+
+
+def crowded_child(n: int) -> None:
+    """Track two frames of ``n`` random detections each (the child process of
+    :func:`crowded_frame`)."""
+    import numpy as np
+
+    from vid2cad_fg.io.types import Camera, Detection, DetectionSet, Frame
+    from vid2cad_fg.track.tracker import track_detections
+
+    rng = np.random.default_rng(0)
+    K = np.array([[1000.0, 0, 648], [0, 1000, 484], [0, 0, 1]])
+    frames = []
+    for f in range(2):
+        T = np.eye(4)
+        T[0, 3] = 0.01 * f
+        xy = rng.uniform(0, 1200, (n, 2)) * [1, 0.75]
+        wh = rng.uniform(10, 80, (n, 2))
+        dets = [Detection(cls="chair", score=0.9, box=np.r_[p, p + s], center=p + s / 2)
+                for p, s in zip(xy, wh)]
+        frames.append(Frame(index=f, camera=Camera(K=K, width=1296, height=968,
+                                                   world_to_camera=T), detections=dets))
+    track_detections(DetectionSet(frames=frames), default_config())
+
+
+def crowded_frame(n: int = 20_000) -> dict:
+    """Wall time and peak RSS of tracking two frames of ``n`` detections each."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--crowded-child", str(n)]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=ROOT)
+    _, status, usage = os.wait4(proc.pid, 0)
+    if status != 0:
+        raise RuntimeError(f"{cmd} failed with status {status}")
+    return {"detections_per_frame": n, "wall_s": time.perf_counter() - t0,
+            "peak_rss_mb": usage.ru_maxrss / 1024.0}
 
 
 def targets(tmp: Path, repeats: int) -> list[dict]:
@@ -214,6 +254,9 @@ def markdown(r: dict) -> str:
                          f"{s['given_s']:.2f} s | {s['auto_s']:.2f} s | "
                          f"{s['auto_s'] / s['given_s']:.1f} |")
         eo, ef = sc["exponent_objects"], sc["exponent_frames"]
+        c = r["crowded_frame"]
+        lines += ["", (f"Tracking two frames of {c['detections_per_frame']} detections each: "
+                  f"{c['wall_s']:.1f} s, peak RSS {c['peak_rss_mb']:.0f} MB.")]
         lines += ["", (f"Fitted exponent of the time in objects (200 frames): given "
                   f"{eo['given']:.2f}, auto {eo['auto']:.2f}; in frames (50 objects): given "
                   f"{ef['given']:.2f}, auto {ef['auto']:.2f}.")]
