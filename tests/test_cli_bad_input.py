@@ -172,7 +172,7 @@ HOSTILE = {
     "huge int index": (lambda d: d["frames"][0].update(index=10**400), "frames[0].index"),
     "tiny focal": (lambda d: d["frames"][0]["K"][0].__setitem__(0, 1e-308), "frames[0].K[0][0]"),
     "1 px image": (lambda d: d["frames"][0].update(width=1), "frames[0].width"),
-    "recommended zero weight": (lambda d: d.update(solver_config={"weights": {"t": 0}}),
+    "recommended negative weight": (lambda d: d.update(solver_config={"weights": {"t": -1}}),
                                 "solver_config"),
     "recommended workers": (lambda d: d.update(solver_config={"solver": {"workers": -3}}),
                             "solver_config"),
@@ -237,7 +237,7 @@ def test_cad_contents_are_checked_and_named_by_json_path(good, tmp_path, content
     assert word in out.stderr and str(tmp_path / "cads") not in out.stderr
 
 
-@pytest.mark.parametrize("setting", ["weights.t=0", "solver.lambda_initial=-1",
+@pytest.mark.parametrize("setting", ["robust.t=0", "solver.lambda_initial=-1",
                                      "solver.max_iterations=.inf", "floor.classes=chair"])
 def test_out_of_range_settings_are_one_line_errors(good, tmp_path, setting):
     doc = copy.deepcopy(good)

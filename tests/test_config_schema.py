@@ -19,7 +19,7 @@ from vid2cad_fg.errors import ConfigError
 # The absurd values the fuzzing of issue 20 got through (type-checked only, then a crash,
 # a hang or NaN output).
 HOSTILE = [
-    ("weights.t", 0), ("weights.sb", -1.0), ("weights.R", float("nan")),
+    ("weights.t", -1e-3), ("weights.sb", -1.0), ("weights.R", float("nan")),
     ("robust.t", 0), ("solver.lambda_initial", -1), ("paper_gd.iterations", 1e7),
     ("solver.max_iterations", float("inf")), ("solver.max_iterations", 2.5),
     ("floor.classes", "chair"), ("solver.workers", -3), ("solver.method", "nope"),
@@ -80,7 +80,7 @@ def test_recommendations_only_touch_the_allow_list():
             check_recommendation(_nested(name, default_config()[name.split(".")[0]][
                 name.split(".")[1]]))
     with pytest.raises(ConfigError, match=r"weights\.t"):
-        check_recommendation({"weights": {"t": 0}})
+        check_recommendation({"weights": {"t": -1}})
 
 
 def test_the_allow_list_names_only_declared_keys():
@@ -96,6 +96,6 @@ def test_a_hostile_onnx_recommendation_is_a_model_error():
     meta = {"vid2cad.solver_config": '{"solver": {"workers": -3}}'}
     with pytest.raises(ModelError, match="cannot be recommended"):
         _meta_solver_config(meta, "m.onnx")
-    meta = {"vid2cad.solver_config": '{"weights": {"t": 0}}'}
+    meta = {"vid2cad.solver_config": '{"weights": {"t": -2}}'}
     with pytest.raises(ModelError, match=r"weights\.t"):
         _meta_solver_config(meta, "m.onnx")

@@ -9,7 +9,7 @@ detections.json or an ONNX model recommends. A recommendation may only touch the
 counts, workers or switches. A key added to default.yaml without an entry here fails the tests.
 
 The ranges are physical or practical bounds, far wider than any tuned value, that keep the
-solver finite and finishing: a weight or robust threshold of 0 divides by zero, a negative
+solver finite and finishing: a robust threshold of 0 divides by zero, a negative weight or
 damping never converges, ``1e7`` gradient steps or an infinite iteration cap never end.
 """
 
@@ -129,7 +129,7 @@ class ScaleTable(Spec):
 
 
 PROBABILITY = Num(0.0, 1.0)
-WEIGHT = Num(1e-6, 1e6)          # 0 divides by zero (sigma = 1 / weight)
+WEIGHT = Num(0.0, 1e6)           # 0: the term off (graph.factors.base.MIN_WEIGHT)
 ROBUST = Num(1e-6, 1e3)          # 0 is a GTSAM error; in each term's units
 COUNT = Num(0, 1_000_000, integer=True)
 

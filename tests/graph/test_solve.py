@@ -200,3 +200,14 @@ def test_a_raising_initialisation_is_isolated_to_its_object(tmp_path, monkeypatc
     result = solve_object(problem, config())
     assert result.status == "numerical-failure" and np.isnan(result.cost)
     assert np.all(np.isfinite(result.t))
+
+
+@pytest.mark.parametrize("term", ["R", "sb", "t", "s"])
+def test_a_zero_weight_turns_a_term_off_without_dividing_by_zero(tmp_path, term):
+    from vid2cad_fg.config import default_config, merge
+
+    problem, _, _ = video_problem(tmp_path, "none", n_frames=8)
+    cfg = merge(default_config(), {"weights": {term: 0.0}})
+    result = solve_object(problem, cfg)
+    assert result.status != "numerical-failure" and np.isfinite(result.cost)
+    assert np.all(np.isfinite(result.t)) and np.all(result.s > 0)

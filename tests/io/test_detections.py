@@ -585,7 +585,7 @@ def test_solver_config_null_is_absent(base: Path) -> None:
 
 
 @pytest.mark.parametrize("value, word", [
-    ({"weights": {"t": 0}}, "weights.t"),
+    ({"weights": {"t": -1}}, "weights.t"),
     ({"robust": {"R": 0}}, "robust.R"),
     ({"weights": {"sb": float("nan")}}, "weights.sb"),
     ({"solver": {"lambda_initial": -1}}, "solver.lambda_initial"),

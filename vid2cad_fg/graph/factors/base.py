@@ -34,6 +34,10 @@ def beta_key(i: int) -> int:
 Residual = Callable[[gtsam.Values, bool], tuple[np.ndarray, list[np.ndarray]]]
 
 
+MIN_WEIGHT = 1e-12
+"""Smallest term weight a noise model is built with."""
+
+
 def robust_noise(weight: float, threshold: float, unit_scale: np.ndarray) -> gtsam.noiseModel.Base:
     """Huber noise whose cost is ``weight * |r|`` beyond ``threshold`` and quadratic below.
 
@@ -42,8 +46,10 @@ def robust_noise(weight: float, threshold: float, unit_scale: np.ndarray) -> gts
     ``weight`` and the kink at ``|r| = threshold``. ``unit_scale`` (m,) multiplies sigma per row
     (e.g. image width/height when residuals are measured in normalized image units). Rows are
     reweighted one by one (``ReweightScheme.Scalar``), so one bad frame of a stacked residual
-    does not down-weight the others.
+    does not down-weight the others. A weight of 0 (the term off) is taken as
+    :data:`MIN_WEIGHT` (sigma would be infinite).
     """
+    weight = max(float(weight), MIN_WEIGHT)
     k = float(np.sqrt(weight * threshold))
     sigmas = np.sqrt(threshold / weight) * np.asarray(unit_scale, dtype=float)
     huber = gtsam.noiseModel.mEstimator.Huber.Create(
