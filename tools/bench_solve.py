@@ -22,6 +22,7 @@ import argparse
 import math
 import os
 import platform
+import shlex
 import statistics
 import subprocess
 import sys
@@ -106,7 +107,7 @@ def main() -> int:
         crowded_child(args.crowded_child)
         return 0
     repeats = 3 if args.quick else 7
-    report = {"command": " ".join(["python tools/bench_solve.py", *sys.argv[1:]]),
+    report = {"command": shlex.join(["python", "tools/bench_solve.py", *sys.argv[1:]]),
               "note": args.note,
               "machine": machine(), "videos": [], "per_object": [], "target_40x160": None}
     with tempfile.TemporaryDirectory() as tmp_name:
