@@ -88,3 +88,12 @@ def test_bad_model_is_one_line(scene, tmp_path):
     out = run("detect", "scene", "-o", "d.json", "--model", "junk.onnx", cwd=tmp_path)
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1
     assert "junk.onnx" in out.stderr and not (tmp_path / "d.json").exists()
+
+
+def test_a_bad_cads_file_is_a_one_line_error(scene, tmp_path):
+    (tmp_path / "cads.json").write_text("[1]")
+    out = run("detect", "scene", "-o", "out/d.json", "--model", "model.onnx", "--cads",
+              "cads.json", cwd=tmp_path)
+    assert out.returncode == 2, out.stderr
+    assert "cads.json: [0]: expected a cad_models entry object" in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()

@@ -103,7 +103,9 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
     if not isinstance(entries, list):
         raise InputError(path, "$", "a list of cad_models entries")
     out = []
-    for entry in entries:
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            raise InputError(path, f"[{i}]", "a cad_models entry object", entry)
         entry = dict(entry)
         if isinstance(entry.get("path"), str):
             entry["path"] = os.path.relpath(path.parent.resolve() / entry["path"],

@@ -60,6 +60,8 @@ def check_value(name: str, value: Any) -> Any:
     try:
         return spec.check(value)
     except SpecError as exc:
+        if exc.key is not None:
+            name, value = f"{name}.{exc.key}", value[exc.key]
         raise ConfigError(f"config key '{name}' must be {exc}, got {_short(value)}") from None
 
 

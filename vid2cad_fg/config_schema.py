@@ -23,7 +23,12 @@ __all__ = ["RECOMMENDABLE", "SCHEMA", "Spec", "SpecError", "is_recommendable"]
 
 
 class SpecError(ValueError):
-    """A value breaks its spec; the message says what was expected."""
+    """A value breaks its spec; the message says what was expected, ``key`` (if set) which
+    entry of a mapping value broke it."""
+
+    def __init__(self, expected: str, key: str | None = None):
+        super().__init__(expected)
+        self.key = key
 
 
 class Spec:
@@ -114,7 +119,7 @@ class ScaleTable(Spec):
     hi: float = 1e3
 
     def check(self, value: Any) -> Any:
-        expected = (f"a mapping of class names to a scale or 3 scales in "
+        expected = (f"a mapping of class names to one positive scale or 3, in "
                     f"[{self.lo:g}, {self.hi:g}]")
         if not isinstance(value, dict) or len(value) > 256:
             raise SpecError(expected)
@@ -122,9 +127,12 @@ class ScaleTable(Spec):
         for cls, s in value.items():
             items = s if isinstance(s, list) else [s]
             if not isinstance(cls, str) or len(items) not in (1, 3):
-                raise SpecError(expected)
+                raise SpecError(expected, str(cls))
             for x in items:
-                number.check(x)
+                try:
+                    number.check(x)
+                except SpecError:
+                    raise SpecError(expected, cls) from None
         return value
 
 
