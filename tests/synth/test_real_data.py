@@ -7,6 +7,7 @@ import pytest
 
 from tests.synth.conftest import need_data
 from vid2cad_fg.cad.mesh import load_cad
+from vid2cad_fg.errors import InputError
 from vid2cad_fg.geometry import project_points, quat_to_matrix
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.io.scan2cad import load_scan2cad_entry
@@ -39,7 +40,9 @@ def test_cad_index_models_are_used_by_absolute_path(tmp_path, index):
             assert np.abs(np.r_[uv.min(0), uv.max(0)] - det["box"]).max() < 1e-6
             n += 1
     assert n > 10
-    parse_detections(doc, base_dir=tmp_path)
+    parse_detections(doc, base_dir=tmp_path, cad_roots=[index.parent])
+    with pytest.raises(InputError, match="--cad-root"):     # outside the file's folder
+        parse_detections(doc, base_dir=tmp_path)
 
 
 def test_scan2cad_layout_with_its_cads(tmp_path, index):
