@@ -28,7 +28,8 @@ solver:
   min_depth: 0.1             # metres: the paper's hard bound beta_i > 0.1 m
   near_clip: 0.05            # metres: box-term vertices nearer than this are projected at it
   workers: 0                 # processes solving objects in parallel; 0 = one per core
-  parallel_min_frames: 1200  # below this many detections in total, solve in-process
+  parallel_min_frames: 1200  # from this many detections in total, solve in a pool; below, in-process
+                             #   until the measured cost predicts > 1 s to go (pipeline.POOL_WORTH_S)
   covariance: false          # also report marginal covariances of (R, t, s)
 
 weights:                     # term weights (paper's: a_t=20, a_kappa=3, a_R=0.1, a_sb=3;

@@ -121,6 +121,7 @@ def _add_run(sub) -> None:
     p.add_argument("--overlay", action="store_true",
                    help="also draw the result over the frames: OUTDIR/overlay/*.png")
     _add_solver_flags(p)
+    _add_cad_root(p)
     p.set_defaults(func=cmd_run)
 
 
@@ -311,9 +312,7 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
     from .errors import InputError
     from .io import read_json
 
-    path = args.cads
-    if path is None and args.input.is_dir() and (args.input / "cad_models.json").is_file():
-        path = args.input / "cad_models.json"
+    path = _cads_file(args)
     if path is None:
         return None
     if not getattr(args, "quiet", False):
@@ -322,13 +321,22 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
     if not isinstance(entries, list):
         raise InputError(path, "$", "a list of cad_models entries")
     out = []
-    for entry in entries:
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            raise InputError(path, f"[{i}]", "a cad_models entry object", entry)
         entry = dict(entry)
         if isinstance(entry.get("path"), str):
             entry["path"] = os.path.relpath(path.parent.resolve() / entry["path"],
                                             out_dir.resolve())
         out.append(entry)
     return out
+
+
+def _cads_file(args: argparse.Namespace) -> Path | None:
+    """--cads, else INPUT/cad_models.json when it exists, else None."""
+    if args.cads is None and args.input.is_dir() and (args.input / "cad_models.json").is_file():
+        return args.input / "cad_models.json"
+    return args.cads
 
 
 def _relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
@@ -373,7 +381,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         for line in detection_summary(read_json(det_path)):
             print(f"  {line}")
-    detections = load_detections(det_path)
+    cads = _cads_file(args)                # its models lie under its folder, named by the user
+    detections = load_detections(det_path, [*([cads.parent] if cads else []), *args.cad_roots])
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = _video_config(args, base=_recommended(detections, det_path, args.quiet))
     result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
@@ -475,7 +484,14 @@ def _add_solve(sub) -> None:
     p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key, e.g. solver.centre_term=paper (repeatable)")
+    _add_cad_root(p)
     p.set_defaults(func=cmd_solve)
+
+
+def _add_cad_root(p) -> None:
+    p.add_argument("--cad-root", dest="cad_roots", action="append", default=[], type=Path,
+                   metavar="DIR", help="a folder CAD files named by the detections may lie "
+                   "under, besides the detections file's own folder (repeatable)")
 
 
 def _add_eval(sub) -> None:
@@ -747,12 +763,13 @@ def _bench_rows(spec: str | None, rows: tuple) -> tuple:
 
 
 def _recommended(detections, file: Path, quiet: bool) -> dict:
-    """The detections' ``solver_config``, checked against the configuration's keys."""
-    from .config import check_overrides
+    """The detections' ``solver_config``, checked against the configuration's schema and the
+    allow-list of recommendable keys."""
+    from .config import check_recommendation
     from .errors import ConfigError, InputError
 
     try:
-        check_overrides(detections.solver_config)
+        check_recommendation(detections.solver_config)
     except ConfigError as exc:
         raise InputError(file, "solver_config", "configuration overrides",
                          str(exc)) from None
@@ -769,7 +786,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
     overrides = list(args.overrides) + _flag_overrides(args)   # flags win over --config/--set
     cfg = load_config(args.config, overrides)
-    detections = load_detections(args.detections)
+    detections = load_detections(args.detections, args.cad_roots)
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = load_config(args.config, overrides,
                           base=_recommended(detections, args.detections, args.quiet))
@@ -809,8 +826,12 @@ def _print_summary(objects: list[dict], output: Path, seconds: float) -> None:
     print(f"{'id':>3} {'class':<12} {'frames':>6} {'iters':>5} {'cost':>10}  status")
     for o in objects:
         print(f"{o['id']:>3} {o['class']:<12} {o['n_frames']:>6} {o['iterations']:>5} "
-              f"{o['cost']:>10.3f}  {o['status']}")
+              f"{_cost(o['cost']):>10}  {o['status']}")
     print(f"wrote {len(objects)} objects to {output} ({seconds:.3f} s)")
+
+
+def _cost(cost: float | None) -> str:
+    return "-" if cost is None else f"{cost:.3f}"
 
 
 def cmd_eval(args: argparse.Namespace) -> int:

@@ -21,8 +21,8 @@ from tqdm import tqdm
 
 from .cad.mesh import model_for
 from .cad.vote import vote_cad, vote_class
-from .config import default_config, merge
-from .errors import ConfigError, InputError
+from .config import check_recommendation, default_config, merge
+from .errors import CadError, ConfigError, InputError
 from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
@@ -81,6 +81,7 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
         progress: show a tqdm progress bar on stderr.
     """
     detections = as_detections(detections)
+    check_recommendation(detections.solver_config)
     cfg = merge(merge(default_config(), detections.solver_config), config or {})
     start = time.perf_counter()
     method = cfg["solver"]["method"]
@@ -206,10 +207,22 @@ def problem_for(detections: DetectionSet, cfg: dict, obs: list[Observation]) -> 
     dets = [d for _, _, d in obs]
     cls = vote_class(dets)
     cad_id = vote_cad(dets, detections.cad_models, cls, cfg["cad_vote"]["use_shape_code"])
-    model, symmetry = model_for(detections.cad_by_id().get(cad_id), cfg["cad"]["vertex_count"])
+    model, symmetry = _model(detections, cad_id, cfg["cad"]["vertex_count"])
     tracks = sorted({d.track_id for d in dets if d.track_id is not None}, key=str)
     return build_problem(obs, cls, symmetry, model.vertices, model.box_center,
                          detections.boxes, cad_id, tracks)
+
+
+def _model(detections: DetectionSet, cad_id: str | None, vertex_count: int):
+    """:func:`model_for` of a ``cad_id``; a bad CAD file is an InputError naming its JSON
+    path (``cad_models[3].path``), not the file's resolved location."""
+    ref = detections.cad_by_id().get(cad_id)
+    try:
+        return model_for(ref, vertex_count)
+    except CadError as exc:
+        i = detections.cad_models.index(ref)
+        raise InputError(detections.source, f"cad_models[{i}].path", "a readable CAD model",
+                         getattr(exc, "reason", str(exc))) from None
 
 
 def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
@@ -284,25 +297,49 @@ def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge
     return [problems[i] for i in keep], [results[i] for i in keep]
 
 
+POOL_WORTH_S = 1.0
+"""Serial seconds still to go (estimated from the objects solved so far) above which the rest
+of a video's objects are solved in a process pool, even below ``solver.parallel_min_frames``
+detections: forking the workers and shipping the results back costs a few tenths of a second,
+and the cost per detection varies tenfold with the CADs (real ShapeNet models make longer
+solves than procedural ones), so a count of detections alone misjudges it."""
+
+
 def _solve_all(problems: list[ObjectProblem], cfg: dict, progress: bool,
                solver: Solver = solve_object) -> list[ObjectResult]:
+    """Solve every problem: in a pool when there are at least ``parallel_min_frames``
+    detections, else in-process until the measured cost predicts more than
+    :data:`POOL_WORTH_S` to go, then the rest in a pool (same results either way)."""
     sol = cfg["solver"]
     workers = sol["workers"] or os.cpu_count() or 1
     total = sum(p.n for p in problems)
     bar = tqdm(total=len(problems), desc="solve", unit="obj", disable=not progress, leave=False)
-    if workers <= 1 or len(problems) < 2 or total < sol["parallel_min_frames"]:
-        results = []
-        for p in problems:
-            results.append(solver(p, cfg))
-            bar.update()
+    can_pool = workers > 1 and len(problems) >= 2
+    if can_pool and total >= sol["parallel_min_frames"]:
+        results = _pooled(problems, cfg, solver, workers, bar)
     else:
-        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        with ctx.Pool(min(workers, len(problems))) as pool:
-            results = []
-            for r in pool.imap(_solve_one, [(solver, p, cfg) for p in problems]):
-                results.append(r)
-                bar.update()
+        results, done, start = [], 0, time.perf_counter()
+        for k, p in enumerate(problems):
+            if can_pool and done and len(problems) - k >= 2 and (
+                    (time.perf_counter() - start) / done * (total - done) > POOL_WORTH_S):
+                results += _pooled(problems[k:], cfg, solver, workers, bar)
+                break
+            results.append(solver(p, cfg))
+            done += p.n
+            bar.update()
     bar.close()
+    return results
+
+
+def _pooled(problems: list[ObjectProblem], cfg: dict, solver: Solver, workers: int,
+            bar) -> list[ObjectResult]:
+    """Solve ``problems`` in a process pool of at most ``workers``, in order."""
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    results = []
+    with ctx.Pool(min(workers, len(problems))) as pool:
+        for r in pool.imap(_solve_one, [(solver, p, cfg) for p in problems]):
+            results.append(r)
+            bar.update()
     return results
 
 
@@ -311,14 +348,19 @@ def _solve_one(args: tuple[Solver, ObjectProblem, dict]) -> ObjectResult:
     return solver(problem, cfg)
 
 
+def _finite_or_none(x: float) -> float | None:
+    """``x``, or None (JSON null) when it is not finite (a failed object's cost)."""
+    return float(x) if np.isfinite(x) else None
+
+
 def object_json(i: int, p: ObjectProblem, r: ObjectResult, cfg: dict) -> dict:
     """One alignments.json object (docs/formats.md keys plus solver diagnostics)."""
     out = {
         "id": i, "class": p.cls, "cad_id": p.cad_id, "symmetry": p.symmetry,
         "score": float(p.scores.mean()),
         "t": r.t.tolist(), "q": r.q.tolist(), "s": r.s.tolist(),
-        "n_frames": int(p.n), "frames": p.frames.tolist(), "cost": r.cost,
-        "initial_cost": r.initial_cost, "iterations": r.iterations, "status": r.status,
+        "n_frames": int(p.n), "frames": p.frames.tolist(), "cost": _finite_or_none(r.cost),
+        "initial_cost": _finite_or_none(r.initial_cost), "iterations": r.iterations, "status": r.status,
         "box_centre": r.centre.tolist(), "track_ids": p.track_ids,
         "on_floor": p.floor is not None, "wall_aligned": p.layout is not None,
     }

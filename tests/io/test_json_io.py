@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.io.helpers import raises_naming
 from vid2cad_fg.errors import InputError, OutputError
 from vid2cad_fg.io import read_json, write_json_atomic
 
@@ -122,3 +123,90 @@ def test_read_json_reads_utf8(tmp_path: Path) -> None:
     path = tmp_path / "u.json"
     path.write_bytes(json.dumps({"class": "Stuhl-ä"}, ensure_ascii=False).encode("utf-8"))
     assert read_json(path) == {"class": "Stuhl-ä"}
+
+
+# --- hostile documents (issue 20) -------------------------------------------------------------
+
+def test_deep_nesting_is_a_clean_error_even_under_an_unknown_key(tmp_path: Path) -> None:
+    from vid2cad_fg.io.json_io import MAX_DEPTH
+
+    path = tmp_path / "deep.json"
+    path.write_text('{"format": "x", "junk": ' + "[" * 2000 + "]" * 2000 + "}")
+    with raises_naming(path, "$", f"at most {MAX_DEPTH} levels", "2001 levels"):
+        read_json(path)
+
+
+def test_nesting_depth_ignores_brackets_inside_strings() -> None:
+    from vid2cad_fg.io.json_io import nesting_depth
+
+    assert nesting_depth('{"a": "[[[[{{{\\"[[[", "b": [[1]]}') == 3
+    assert nesting_depth("12") == 0
+
+
+def test_nesting_at_the_limit_still_parses(tmp_path: Path) -> None:
+    from vid2cad_fg.io.json_io import MAX_DEPTH
+
+    path = tmp_path / "ok.json"
+    path.write_text("[" * MAX_DEPTH + "]" * MAX_DEPTH)
+    assert read_json(path) is not None
+
+
+@pytest.mark.parametrize("digits", [19, 400, 5000])
+def test_huge_integers_read_as_floats_not_errors(tmp_path: Path, digits: int) -> None:
+    path = tmp_path / "big.json"
+    path.write_text('{"n": ' + "9" * digits + ', "m": -12}')
+    doc = read_json(path)
+    assert isinstance(doc["n"], float) and doc["m"] == -12
+    assert (doc["n"] == float("inf")) == (digits > 308)
+
+
+def test_is_finite_number_of_an_int_too_large_for_a_float() -> None:
+    from vid2cad_fg.io.json_io import is_finite_number
+
+    assert not is_finite_number(10**400)
+    assert is_finite_number(10**300)
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    return int(proc.stdout)
+
+
+def test_orphan_temp_files_of_dead_writers_are_removed(tmp_path: Path) -> None:
+    out = tmp_path / "alignments.json"
+    dead = tmp_path / f".alignments.json.{_dead_pid()}.0123456789ab.tmp"
+    live = tmp_path / f".alignments.json.{os.getpid()}.ba9876543210.tmp"
+    other = tmp_path / f".other.json.{_dead_pid()}.0123456789ab.tmp"
+    for f in (dead, live, other):
+        f.write_text("partial")
+    write_json_atomic(out, {"a": 1})
+    assert not dead.exists() and live.exists() and other.exists()
+    assert json.loads(out.read_text()) == {"a": 1}
+
+
+def test_a_group_write_killed_midway_never_pairs_files_of_two_writes(tmp_path: Path,
+                                                                      monkeypatch) -> None:
+    from vid2cad_fg.io import json_io
+
+    scene, det = tmp_path / "scene.json", tmp_path / "detections.json"
+    json_io.write_json_group_atomic([(scene, {"seed": 1}), (det, {"seed": 1})])
+    commit, calls = json_io._commit, []
+
+    def killed_at_second_commit(tmp, path):
+        calls.append(path)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        commit(tmp, path)
+
+    monkeypatch.setattr(json_io, "_commit", killed_at_second_commit)
+    with pytest.raises(KeyboardInterrupt):
+        json_io.write_json_group_atomic([(scene, {"seed": 2}), (det, {"seed": 2})])
+    assert json.loads(scene.read_text()) == {"seed": 2} and not det.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["scene.json"]     # no temp file left
+    monkeypatch.setattr(json_io, "_commit", commit)
+    json_io.write_json_group_atomic([(scene, {"seed": 3}), (det, {"seed": 3})])
+    assert json.loads(det.read_text()) == json.loads(scene.read_text()) == {"seed": 3}
