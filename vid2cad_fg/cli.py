@@ -684,7 +684,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     import time
 
     from .eval.bench import ROWS, format_report, run_bench, write_outputs
-    from .synth.room import VARIANTS
+    from .synth.variants import VARIANTS
     from .synth.video import PROFILES
 
     profiles = [p for p in args.profiles.split(",") if p]

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..errors import OutputError, Vid2CadError
 from .noise import PROFILES
-from .room import VARIANTS
+from .variants import VARIANTS
 
 BOX_KINDS = ("amodal", "modal")
 INTRINSICS = ("scannet", "vga")      # the presets of vid2cad_fg.synth.camera.INTRINSICS

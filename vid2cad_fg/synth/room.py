@@ -16,6 +16,10 @@ import numpy as np
 from ..errors import Vid2CadError
 from .cads import FRONT, SIZE_JITTER, class_size
 from .models import ModelLibrary, SynthModel
+from .variants import VARIANTS, RoomVariant  # noqa: F401  (VARIANTS: re-exported)
+
+STANDARD = RoomVariant()
+"""The standard room (no assumption broken)."""
 
 Y_UP_TO_Z_UP = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])   # CAD +y -> world +z
 
@@ -53,25 +57,6 @@ TRIES = 80            # placements per object before the room grows
 GROWTH = 1.12         # room side factor per restart
 
 
-@dataclass(frozen=True)
-class RoomVariant:
-    """How a procedural room breaks the assumptions of the scene priors (all 0: the standard
-    room, whose random draws it leaves unchanged).
-
-    Attributes:
-        free_yaw: share of the objects of the wall-aligned classes (:data:`ALIGNED`, not on
-            top of others) that stand free of the walls at a uniformly random yaw.
-        on_top: share of the :data:`STACKABLE` objects (displays, trash bins) put on a
-            table, cabinet or nightstand at a uniformly random yaw.
-    """
-
-    free_yaw: float = 0.0
-    on_top: float = 0.0
-
-
-VARIANTS = {"standard": RoomVariant(), "free-yaw": RoomVariant(free_yaw=0.4),
-            "stacked": RoomVariant(on_top=0.8), "unaligned": RoomVariant(0.4, 0.8)}
-"""Named room variants (``synth --variant``, ``bench --variant``)."""
 
 
 @dataclass(frozen=True)
@@ -284,7 +269,7 @@ def room_for(rng: np.random.Generator, objects_area: float, kind: str) -> Room:
 
 def place_objects(rng: np.random.Generator, library: ModelLibrary, n: int,
                   cad_ids: list[str] | None = None,
-                  variant: RoomVariant = RoomVariant()) -> tuple[Room, list[SynthObject]]:
+                  variant: RoomVariant = STANDARD) -> tuple[Room, list[SynthObject]]:
     """A procedural room with ``n`` objects placed without interpenetration (``variant``:
     how far it breaks the scene priors' assumptions).
 
@@ -307,7 +292,7 @@ def place_objects(rng: np.random.Generator, library: ModelLibrary, n: int,
 
 
 def _order(models: list[SynthModel], scales: list[np.ndarray],
-           variant: RoomVariant = RoomVariant()) -> list[int]:
+           variant: RoomVariant = STANDARD) -> list[int]:
     """Placement order: big floor objects first, chairs after tables, on-top objects last."""
     on_top = ON_TOP | (STACKABLE if variant.on_top > 0 else set())
 
@@ -329,7 +314,7 @@ def _place_all(rng, room, models, scales, variant) -> list[SynthObject] | None:
 
 
 def _place_one(rng, room, model, s, placed: dict[int, SynthObject],
-               variant: RoomVariant = RoomVariant()) -> SynthObject | None:
+               variant: RoomVariant = STANDARD) -> SynthObject | None:
     stack, free = _breaks(rng, model, s, placed, variant)
     for _ in range(TRIES):
         if stack:
