@@ -120,7 +120,7 @@ def _documents(job: Job, settings: BatchSettings) -> dict[str, dict]:
         detections = load_detections(job.path)
         return {"alignments.json": _solve(detections, job.path, settings)}
     det_doc = scene_detections(job, settings)
-    detections = _parse_scene_detections(det_doc, settings.out_dir / job.name)
+    detections = _parse_scene_detections(det_doc, settings.out_dir / job.name, job.path)
     return {"detections.json": det_doc,
             "alignments.json": _solve(detections, detections.source, settings)}
 
@@ -186,10 +186,12 @@ def _scene_cads(folder: Path, out: Path) -> list[dict] | None:
     return fixed
 
 
-def _parse_scene_detections(doc: dict, out: Path):
+def _parse_scene_detections(doc: dict, out: Path, scene: Path):
+    """The detections ``run`` would solve: CAD paths relative to ``out`` that lie under the
+    scene folder (its cad_models.json names them) or ``out``."""
     from ..io import parse_detections
 
     file = out / "detections.json"
-    detections = parse_detections(doc, file=str(file), base_dir=out)
+    detections = parse_detections(doc, file=str(file), base_dir=out, cad_roots=[scene])
     detections.source = file
     return detections
