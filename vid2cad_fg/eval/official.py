@@ -25,11 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import normalize_symmetry, quat_to_matrix
-from ..io.types import ObjectPose, Scene
-from .scan2cad import SYNSET_TO_CLASS, EvalResult, ObjectRecord, benchmark_class, score_order
+from ..geometry import normalize_symmetry
+from ..io.classes import CLASS_TO_SYNSET, benchmark_class, cad_key
+from ..io.export import SubmissionRow, centre_offset, gt_centres, submission_rows
+from ..io.types import Scene
+from .scan2cad import EvalResult, ObjectRecord
 
-CLASS_TO_SYNSET = {c: s for s, c in SYNSET_TO_CLASS.items()}
 SCRIPT_SYMMETRY_STEPS = {"rot2": 2, "rot4": 4, "inf": 36}
 SCRIPT_THRESHOLDS = {"t": 0.2, "r_deg": 20.0, "s": 0.2}
 
@@ -62,86 +63,6 @@ def _y_quat(angle: float) -> np.ndarray:
 def _angle(q: np.ndarray, q00: np.ndarray) -> float:
     dot = abs(float(np.dot(q00, q)))
     return 0.0 if dot > 1.0 else math.degrees(2.0 * math.acos(dot))
-
-
-def cad_key(obj: ObjectPose) -> tuple[str, str] | None:
-    """``(catid, id_cad)`` of an object's ``cad_id``; None without one.
-
-    A ShapeNet id ``"03001627/abc"`` gives ``("03001627", "abc")`` (synset zero-padded to 8, as
-    Scan2CAD writes it). Any other id (``"synth/sofa"``) is keyed under the synset of the
-    object's class, or the class name where it has none, so that synsets stay classes.
-    """
-    if not obj.cad_id:
-        return None
-    head, _, tail = obj.cad_id.partition("/")
-    if head.isdigit() and tail:
-        return head.zfill(8), tail
-    cls = benchmark_class(obj.cls)
-    return CLASS_TO_SYNSET.get(cls, obj.cls.strip().lower()), obj.cad_id
-
-
-def centre_offset(obj: ObjectPose, center: np.ndarray | None) -> np.ndarray:
-    """(3,) translation in the script's convention: where CAD point ``-center`` lands.
-
-    ``t - R diag(s) center`` (EB:135, ``SE3.compose_mat4(t, q, s, -center)``); ``t`` itself
-    when ``center`` is None.
-    """
-    t = np.asarray(obj.t, float)
-    if center is None:
-        return t.copy()
-    return t - quat_to_matrix(obj.q) @ (np.asarray(obj.s, float) * np.asarray(center, float))
-
-
-@dataclass
-class SubmissionRow:
-    """One CSV row of a submission: the CAD and its pose in the script's convention.
-
-    ``index`` is the object's position in the alignments it came from.
-    """
-
-    catid: str
-    id_cad: str
-    t: np.ndarray
-    q: np.ndarray
-    s: np.ndarray
-    index: int | None = None
-
-    def cells(self) -> list[str]:
-        """The 12 CSV cells, floats in shortest round-trip form."""
-        nums = [*self.t, *self.q, *self.s]
-        return [self.catid, self.id_cad, *(repr(float(v)) for v in nums)]
-
-
-def gt_centres(scenes: list[Scene]) -> dict[tuple[str, str], np.ndarray]:
-    """``{(catid, id_cad): (3,) centre}`` from ground-truth objects' ``extra["center"]``."""
-    out = {}
-    for scene in scenes:
-        for obj in scene.objects:
-            key = cad_key(obj)
-            if key is not None and "center" in obj.extra:
-                out[key] = np.asarray(obj.extra["center"], float)
-    return out
-
-
-def submission_rows(pred: Scene, centres: dict | None = None) -> tuple[list[SubmissionRow], list[int]]:
-    """Rows of ``pred`` as a submission writes them, and the indices of objects left out.
-
-    Rows are in descending score (None = 0, ties in file order), because the script reads
-    file order. The centre of each CAD is its ``extra["center"]`` or else ``centres[key]``
-    (:func:`gt_centres`); without either the CAD origin is written. Objects without a
-    ``cad_id`` cannot be submitted and are returned as left out.
-    """
-    rows, skipped = [], []
-    for j in score_order(pred):
-        obj = pred.objects[j]
-        key = cad_key(obj)
-        if key is None:
-            skipped.append(j)
-            continue
-        centre = obj.extra.get("center", (centres or {}).get(key))
-        rows.append(SubmissionRow(key[0], key[1], centre_offset(obj, centre),
-                                  np.asarray(obj.q, float), np.asarray(obj.s, float), j))
-    return rows, skipped
 
 
 @dataclass

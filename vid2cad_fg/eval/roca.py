@@ -31,32 +31,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import normalize_symmetry
-from ..io.types import ObjectPose, Scene
-from .official import cad_key, script_rotation_diff
-from .scan2cad import EvalResult, ObjectRecord, score_order
+from ..io.classes import ROCA_TAXONOMY, cad_key, roca_synset, score_order
+from ..io.types import Scene
+from .official import script_rotation_diff
+from .scan2cad import EvalResult, ObjectRecord
 
-ROCA_TAXONOMY = {                      # roca/data/constants.py:34-44, names as ours
-    "02747177": "trashbin", "02808440": "bathtub", "02818832": "bed", "02871439": "bookshelf",
-    "02933112": "cabinet", "03001627": "chair", "03211117": "display", "04256520": "sofa",
-    "04379243": "table",
-}
 ROCA_CLASSES = ("bathtub", "bed", "trashbin", "bookshelf", "cabinet", "chair", "display",
                 "sofa", "table")
 NOT_BENCHMARK = ("bed",)               # roca/data/constants.py:4-13 lacks bed
-_NAME_TO_SYNSET = {c: s for s, c in ROCA_TAXONOMY.items()}
 NMS = (0.4, 60.0, 0.6)                 # RV:42-44
 THRESHOLDS = (0.2, 20.0, 0.2)          # RV:46-48
-
-
-def roca_synset(obj: ObjectPose) -> str | None:
-    """The ROCA class (a synset of the taxonomy) of an object, or None outside it."""
-    key = cad_key(obj)
-    if key is not None and key[0] in ROCA_TAXONOMY:
-        return key[0]
-    from .scan2cad import benchmark_class
-
-    name = obj.cls.strip().lower()
-    return _NAME_TO_SYNSET.get(name if name == "bed" else benchmark_class(name))
 
 
 @dataclass

@@ -16,49 +16,18 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import normalize_symmetry, quat_to_matrix, symmetric_rotation_error
+from ..io.classes import (  # re-exported: the vocabulary lives in io
+    BENCHMARK_CLASSES,
+    SYNSET_TO_CLASS,  # noqa: F401
+    benchmark_class,
+    score_order,
+)
 from ..io.types import ObjectPose, Scene
 
-BENCHMARK_CLASSES = (
-    "bathtub", "bookshelf", "cabinet", "chair", "display", "sofa", "table", "trashbin", "other",
-)
-SYNSET_TO_CLASS = {
-    "02747177": "trashbin",
-    "02808440": "bathtub",
-    "02871439": "bookshelf",
-    "02933112": "cabinet",
-    "03001627": "chair",
-    "03211117": "display",
-    "04256520": "sofa",
-    "04379243": "table",
-}
-_ALIASES = {
-    "bin": "trashbin", "trash bin": "trashbin", "trash can": "trashbin", "trashcan": "trashbin",
-    "garbage bin": "trashbin", "waste bin": "trashbin", "wastebasket": "trashbin",
-    "ashcan": "trashbin", "bath": "bathtub", "bath tub": "bathtub", "tub": "bathtub",
-    "bookcase": "bookshelf", "book shelf": "bookshelf", "shelf": "bookshelf",
-    "monitor": "display", "tv": "display", "television": "display", "screen": "display",
-    "couch": "sofa", "desk": "table",
-}
 _TABLE_HEADER = (
     "bath", "bookshelf", "cabinet", "chair", "display", "sofa", "table", "trash bin", "other",
 )
 _HEADER_NAMES = dict(zip(BENCHMARK_CLASSES, _TABLE_HEADER))
-
-
-def benchmark_class(name: str | int) -> str:
-    """Benchmark class of a synset id, a ``"synset/id"`` CAD id or a class name.
-
-    Synsets with a dropped leading zero (``2747177``, as ROCA writes them) are accepted.
-    Anything unknown is ``"other"``.
-    """
-    text = str(name).strip().lower()
-    head = text.split("/", 1)[0]
-    if head.isdigit():
-        return SYNSET_TO_CLASS.get(head.zfill(8), "other")
-    text = " ".join(text.replace("_", " ").replace("-", " ").split())
-    if text in BENCHMARK_CLASSES:
-        return text
-    return _ALIASES.get(text, "other")
 
 
 def object_errors(pred: ObjectPose, gt: ObjectPose) -> tuple[float, float, float]:
@@ -224,11 +193,6 @@ def greedy_match(pred: Scene, err: dict, thr: tuple[float, float, float]) -> dic
         if fits:
             match[min(fits, key=lambda i: err[i, j][0])] = j
     return match
-
-
-def score_order(scene: Scene) -> list[int]:
-    """Object indices in descending score (None = 0), ties in file order."""
-    return sorted(range(len(scene.objects)), key=lambda j: -(scene.objects[j].score or 0.0))
 
 
 def _record(i: int, cls: str, j: int | None, err: dict, scene: str | None) -> ObjectRecord:

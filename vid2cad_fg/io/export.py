@@ -19,12 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..eval.official import cad_key, submission_rows
-from ..eval.roca import roca_synset
-from ..eval.scan2cad import score_order
 from ..geometry import quat_to_matrix
+from .classes import cad_key, roca_synset, score_order
 from .json_io import write_json_atomic, write_text_atomic
-from .types import Scene
+from .types import ObjectPose, Scene
 
 ROCA_CSV_HEADER = ("id_scan", "objectCategory", "alignedModelId", "tx", "ty", "tz", "qw", "qx",
                    "qy", "qz", "sx", "sy", "sz", "object_score")
@@ -38,6 +36,70 @@ class ExportReport:
     written: int = 0
     left_out: list[str] = field(default_factory=list)
     no_centre: int = 0
+
+
+def centre_offset(obj: ObjectPose, center: np.ndarray | None) -> np.ndarray:
+    """(3,) translation in the script's convention: where CAD point ``-center`` lands.
+
+    ``t - R diag(s) center`` (EB:135, ``SE3.compose_mat4(t, q, s, -center)``); ``t`` itself
+    when ``center`` is None.
+    """
+    t = np.asarray(obj.t, float)
+    if center is None:
+        return t.copy()
+    return t - quat_to_matrix(obj.q) @ (np.asarray(obj.s, float) * np.asarray(center, float))
+
+
+@dataclass
+class SubmissionRow:
+    """One CSV row of a submission: the CAD and its pose in the script's convention.
+
+    ``index`` is the object's position in the alignments it came from.
+    """
+
+    catid: str
+    id_cad: str
+    t: np.ndarray
+    q: np.ndarray
+    s: np.ndarray
+    index: int | None = None
+
+    def cells(self) -> list[str]:
+        """The 12 CSV cells, floats in shortest round-trip form."""
+        nums = [*self.t, *self.q, *self.s]
+        return [self.catid, self.id_cad, *(repr(float(v)) for v in nums)]
+
+
+def gt_centres(scenes: list[Scene]) -> dict[tuple[str, str], np.ndarray]:
+    """``{(catid, id_cad): (3,) centre}`` from ground-truth objects' ``extra["center"]``."""
+    out = {}
+    for scene in scenes:
+        for obj in scene.objects:
+            key = cad_key(obj)
+            if key is not None and "center" in obj.extra:
+                out[key] = np.asarray(obj.extra["center"], float)
+    return out
+
+
+def submission_rows(pred: Scene, centres: dict | None = None) -> tuple[list[SubmissionRow], list[int]]:
+    """Rows of ``pred`` as a submission writes them, and the indices of objects left out.
+
+    Rows are in descending score (None = 0, ties in file order), because the script reads
+    file order. The centre of each CAD is its ``extra["center"]`` or else ``centres[key]``
+    (:func:`gt_centres`); without either the CAD origin is written. Objects without a
+    ``cad_id`` cannot be submitted and are returned as left out.
+    """
+    rows, skipped = [], []
+    for j in score_order(pred):
+        obj = pred.objects[j]
+        key = cad_key(obj)
+        if key is None:
+            skipped.append(j)
+            continue
+        centre = obj.extra.get("center", (centres or {}).get(key))
+        rows.append(SubmissionRow(key[0], key[1], centre_offset(obj, centre),
+                                  np.asarray(obj.q, float), np.asarray(obj.s, float), j))
+    return rows, skipped
 
 
 def scan2cad_csv_text(scene: Scene, centres: dict | None = None) -> tuple[str, ExportReport]:
@@ -124,6 +186,6 @@ def write_roca_csv(path: str | Path, scenes: dict[str, Scene]) -> ExportReport:
     return rep
 
 
-__all__ = ["ROCA_CSV_HEADER", "ExportReport", "centres_from_box_centres", "scan2cad_csv_text",
-           "write_roca_csv",
-           "write_roca_json", "write_scan2cad_csv"]
+__all__ = ["ROCA_CSV_HEADER", "ExportReport", "SubmissionRow", "centre_offset",
+           "centres_from_box_centres", "gt_centres", "scan2cad_csv_text", "submission_rows",
+           "write_roca_csv", "write_roca_json", "write_scan2cad_csv"]

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
+from .export import gt_centres
 from .json_io import key_path, read_json
 from .scan2cad import scan2cad_entry_to_scene
 from .scene import load_scene, parse_scene
@@ -204,8 +205,6 @@ def load_export_inputs(paths: list[Path], gt: Path | None = None, scene: str | N
     Raises:
         InputError: a bad file, or two inputs naming the same scene.
     """
-    from ..eval.official import gt_centres
-
     scenes: dict[str, Scene] = {}
     for path in paths:
         s = load_scene(path)

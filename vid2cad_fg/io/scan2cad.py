@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..eval.scan2cad import benchmark_class
 from ..geometry import matrix_to_quat, normalize_symmetry, project_orthonormal, quat_to_matrix
+from .classes import benchmark_class
 from .types import ObjectPose, Scene
 
 DECOMPOSE_TOL = 1e-6
