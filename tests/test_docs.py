@@ -35,7 +35,7 @@ def test_no_reference_outside_the_repository() -> None:
     """README, docs, package and --help texts point to docs/formats.md, never ../shared."""
     files = [ROOT / "README.md", *ROOT.glob("docs/*.md"), *ROOT.glob("vid2cad_fg/**/*.py"),
              *ROOT.glob("vid2cad_fg/schemas/*.json")]
-    bad = [str(f.relative_to(ROOT)) for f in files if "FORMATS.md" in f.read_text()
+    bad = [str(f.relative_to(ROOT)) for f in files if re.search(r"\bFORMATS\b", f.read_text())
            or "../shared" in f.read_text() and f.suffix == ".md" and f.name != "README.md"]
     assert bad == []
     for command in ("solve", "detect", "run"):
