@@ -198,3 +198,35 @@ def test_usage_errors(tmp_path):
     assert out.returncode == 2 and "--scene" in out.stderr
     out = run("eval", "--gt", "a.json", "--pred", "b.json", "--protocol", "roca", cwd=tmp_path)
     assert out.returncode == 2 and "invalid choice" in out.stderr
+
+
+def test_missing_or_empty_folders_are_usage_errors(tmp_path):
+    write(tmp_path / "full.json", [{"id_scan": "a", "trs": TRS, "aligned_models": []}])
+    for args, message in ((["--gt-dir", "nosuch", "--pred-dir", "nosuch2"],
+                           "--gt-dir nosuch: no such folder"),
+                          (["--gt", "full.json", "--pred-dir", "nosuch"],
+                           "--pred-dir nosuch: no such folder")):
+        out = run("eval", *args, "--json", "e.json", cwd=tmp_path)
+        lines = out.stderr.strip().splitlines()
+        assert out.returncode == 2 and len(lines) == 1 and message in lines[0], out.stderr
+        assert out.stdout == "" and not (tmp_path / "e.json").exists()
+    (tmp_path / "gt").mkdir()
+    (tmp_path / "pr").mkdir()
+    out = run("eval", "--gt-dir", "gt", "--pred-dir", "pr", "--json", "e.json", cwd=tmp_path)
+    assert out.returncode == 2 and "at least one <scene>.json ground-truth" in out.stderr
+    write(tmp_path / "pr" / "zz.json", scene_to_json(Scene([], scene="zz")))
+    out = run("eval", "--gt", "full.json", "--pred-dir", "pr", "--json", "e.json", cwd=tmp_path)
+    assert out.returncode == 2 and "at least one <scene>.json prediction" in out.stderr
+    assert not (tmp_path / "e.json").exists()
+
+
+def test_quiet_eval_prints_no_warning_or_note(tmp_path):
+    entry = {"id_scan": "a", "trs": TRS, "aligned_models": []}
+    write(tmp_path / "gt.json", entry)
+    write(tmp_path / "al.json", scene_to_json(Scene([], scene="b")))     # name mismatch
+    loud = run("eval", "--gt", "gt.json", "--pred", "al.json", cwd=tmp_path)
+    assert loud.returncode == 0 and "warning" in loud.stderr, loud.stderr
+    quiet = run("eval", "--gt", "gt.json", "--pred", "al.json", "-q", "--json", "e.json",
+                cwd=tmp_path)
+    assert quiet.returncode == 0 and quiet.stdout == "" and quiet.stderr == ""
+    assert json.loads((tmp_path / "e.json").read_text())["protocol"] == "vid2cad-fg"

@@ -203,7 +203,7 @@ def _viz_inputs(args: argparse.Namespace, al_path: Path, det_path: Path | None,
     if det_path is None and (al_path.parent / "detections.json").is_file():
         det_path = al_path.parent / "detections.json"
     dets = load_detections(det_path) if det_path is not None else None
-    gt = load_gt(gt_path).objects if gt_path else ()
+    gt = load_gt(gt_path, getattr(args, "scene", None) or scene.scene).objects if gt_path else ()
     library, where = resolve_library(getattr(args, "cads", None),
                                      dets.cad_models if dets else None,
                                      getattr(args, "input", None))
@@ -236,21 +236,6 @@ def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path 
     if getattr(args, "video", False):
         write_video(paths, out_dir / "overlay.mp4", args.fps)
     return paths
-
-
-def _export_glb(args: argparse.Namespace) -> None:
-    """alignments.json -> a GLB scene (one node per object, optional frustums and GT)."""
-    from .viz.glb import export_glb
-
-    if len(args.alignments) > 1:
-        raise _usage("--glb takes one alignments.json")
-    scene, dets, library, gt = _viz_inputs(args, args.alignments[0], args.detections, args.gt)
-    cameras = [f.camera for f in dets.frames] if dets and args.detections else []
-    path = export_glb(args.glb, scene.objects, library, gt=gt, cameras=cameras)
-    if not args.quiet:
-        print(f"wrote {len(scene.objects)} objects"
-              + (f", {len(gt)} ground-truth objects" if gt else "")
-              + (f", {len(cameras)} cameras" if cameras else "") + f" to {path}")
 
 
 def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
@@ -547,59 +532,121 @@ def _add_export(sub) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """Write the requested scene and evaluator files; say what was left out."""
-    if not (args.glb or args.scan2cad_csv or args.roca_csv or args.roca_json):
+    """Write the requested scene and evaluator files; say what was left out.
+
+    Every input is read and checked before the first file is written."""
+    tables = args.scan2cad_csv or args.roca_csv or args.roca_json
+    if not (args.glb or tables):
         raise _usage("export: give at least one of --glb, --scan2cad-csv, --roca-csv, "
                      "--roca-json")
     if args.scene and len(args.alignments) > 1:
         raise _usage("--scene names a single alignments.json")
-    if args.glb:
-        _export_glb(args)
-    if args.scan2cad_csv or args.roca_csv or args.roca_json:
-        _export_tables(args)
+    if args.glb and len(args.alignments) > 1:
+        raise _usage("--glb takes one alignments.json")
+    for option in ("glb", "scan2cad_csv", "roca_csv", "roca_json"):
+        if getattr(args, option) is not None:
+            _check_writable(getattr(args, option), "--" + option.replace("_", "-"),
+                            folder=option == "scan2cad_csv"
+                            and args.scan2cad_csv.suffix != ".csv")
+    glb = _glb_inputs(args) if args.glb else None
+    plan = _table_inputs(args) if tables else None
+    if glb is not None:
+        _write_glb(args, *glb)
+    if plan is not None:
+        _write_tables(args, plan)
     return 0
 
 
-def _export_tables(args: argparse.Namespace) -> None:
-    """--scan2cad-csv / --roca-csv / --roca-json."""
-    from .io.export import write_roca_csv, write_roca_json
+def _glb_inputs(args: argparse.Namespace) -> tuple:
+    """(alignments scene, mesh library, ground-truth objects, cameras) of ``--glb``."""
+    scene, dets, library, gt = _viz_inputs(args, args.alignments[0], args.detections, args.gt)
+    cameras = [f.camera for f in dets.frames] if dets and args.detections else []
+    return scene, library, gt, cameras
+
+
+def _write_glb(args: argparse.Namespace, scene, library, gt, cameras) -> None:
+    """alignments.json -> a GLB scene (one node per object, optional frustums and GT)."""
+    from .viz.glb import export_glb
+
+    path = export_glb(args.glb, scene.objects, library, gt=gt, cameras=cameras)
+    if not args.quiet:
+        print(f"wrote {len(scene.objects)} objects"
+              + (f", {len(gt)} ground-truth objects" if gt else "")
+              + (f", {len(cameras)} cameras" if cameras else "") + f" to {path}")
+
+
+def _table_inputs(args: argparse.Namespace) -> dict:
+    """The scenes, CAD centres, warnings and submission paths of the table outputs."""
     from .io.gt_files import load_export_inputs
 
     scenes, centres, warnings = load_export_inputs(args.alignments, args.gt, args.scene)
-    reports = []
-    if args.scan2cad_csv:
-        reports += _export_scan2cad(args.scan2cad_csv, scenes, centres)
+    csv_paths = _scan2cad_paths(args.scan2cad_csv, scenes, warnings) if args.scan2cad_csv else {}
+    return {"scenes": scenes, "centres": centres, "warnings": warnings, "csv": csv_paths}
+
+
+def _scan2cad_paths(out: Path, scenes: dict, warnings: list[str]) -> dict[str, Path]:
+    """``{scene: csv path}``: OUT.csv for one scene, else OUT/<scene>.csv."""
+    if out.suffix != ".csv":
+        return {name: out / f"{name}.csv" for name in scenes}
+    if len(scenes) != 1:
+        raise _usage("--scan2cad-csv OUT.csv takes one scene; give a folder for several")
+    (name,) = scenes
+    if out.stem != name:
+        warnings.append(f"the benchmark script reads the scan id from the file name; "
+                        f"{out.name} is not {name}.csv")
+    return {name: out}
+
+
+def _write_tables(args: argparse.Namespace, plan: dict) -> None:
+    """--scan2cad-csv / --roca-csv / --roca-json."""
+    from .io.export import write_roca_csv, write_roca_json, write_scan2cad_csv
+
+    scenes, warnings = plan["scenes"], list(plan["warnings"])
+    reports = [write_scan2cad_csv(path, scenes[n], plan["centres"])
+               for n, path in plan["csv"].items()]
+    missing = sum(r.no_centre for r in reports)
+    if missing:
+        warnings.append(f"{missing} object(s) have no CAD centre (no 'center' or 'box_centre' "
+                        f"key, not in --gt): written at the CAD origin, which the benchmark "
+                        f"script does not compare")
     if args.roca_csv:
         reports.append(write_roca_csv(args.roca_csv, scenes))
     if args.roca_json:
         reports.append(write_roca_json(args.roca_json, scenes))
+    if args.quiet:
+        return
     for warning in warnings + [w for r in reports for w in r.left_out[:10]]:
         print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
     for rep in reports:
-        if not args.quiet:
-            print(f"wrote {rep.written} objects to {', '.join(str(p) for p in rep.paths)}")
+        print(f"wrote {rep.written} objects to {', '.join(str(p) for p in rep.paths)}")
 
 
-def _export_scan2cad(out: Path, scenes: dict, centres: dict) -> list:
-    from .io.export import write_scan2cad_csv
+def _check_writable(path: Path, option: str, folder: bool = False) -> None:
+    """Fail now, not after the work, when ``path`` (a file, or a ``folder``) cannot be written.
 
-    if out.suffix == ".csv":
-        if len(scenes) != 1:
-            raise _usage("--scan2cad-csv OUT.csv takes one scene; give a folder for several")
-        (name,) = scenes
-        if out.stem != name:
-            print(f"vid2cad-fg: warning: the benchmark script reads the scan id from the file "
-                  f"name; {out.name} is not {name}.csv", file=sys.stderr)
-        paths = {name: out}
-    else:
-        paths = {name: out / f"{name}.csv" for name in scenes}
-    reports = [write_scan2cad_csv(paths[n], s, centres) for n, s in scenes.items()]
-    missing = sum(r.no_centre for r in reports)
-    if missing:
-        print(f"vid2cad-fg: warning: {missing} object(s) have no CAD centre (no 'center' or "
-              f"'box_centre' key, not in --gt): written at the CAD origin, which the benchmark "
-              f"script does not compare", file=sys.stderr)
-    return reports
+    Creates nothing that stays: a probe file in the nearest existing folder above ``path`` is
+    removed at once.
+
+    Raises:
+        OutputError: ``path`` is of the wrong kind or its folder cannot be written.
+    """
+    import tempfile
+
+    from .errors import OutputError
+
+    if path.exists() and path.is_dir() != folder:
+        raise OutputError(f"{option} {path}: exists and is "
+                          f"{'not a folder' if folder else 'a folder'}")
+    above = path if folder else path.parent
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    try:
+        fd, probe = tempfile.mkstemp(dir=above, prefix=".vid2cad-fg-probe-")
+    except OSError as exc:
+        raise OutputError(f"{option} {path}: cannot write in {above}: "
+                          f"{exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def _add_import(sub) -> None:
@@ -844,6 +891,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
         raise _usage("--scenes goes with --gt LIST --pred-dir")
     if args.scene and args.pred_dir:
         raise _usage("--scene picks one entry for --pred; with --pred-dir each file's name does")
+    for option, folder in (("--gt-dir", args.gt_dir), ("--pred-dir", args.pred_dir)):
+        if folder is not None and not folder.is_dir():
+            raise _usage(f"{option} {folder}: no such folder")
+    if args.json is not None:
+        _check_writable(args.json, "--json")
     if args.pred_dir and args.gt and not args.gt_dir:
         found = pair_list(args.gt, args.pred_dir, args.scenes)
     elif args.gt_dir or args.pred_dir:
@@ -858,14 +910,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     apps = load_cad_appearances(args.cad_appearances) if args.cad_appearances else None
     if apps is not None and args.protocol != "scan2cad":
         found.warnings.append("--cad-appearances is used by --protocol scan2cad only")
-    for warning in found.warnings:
-        print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
     result = evaluate_protocol(found.pairs, args.protocol, apps)
     if not args.quiet:
+        for warning in found.warnings:
+            print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
         print(result.format_table(args.protocol))
         _print_eval_misses(result, found.pairs[0][2] if len(found.pairs) == 1 else None)
-    for note in result.notes:
-        print(f"note: {note}", file=sys.stderr)
+        for note in result.notes:
+            print(f"note: {note}", file=sys.stderr)
     if args.json:
         write_json_atomic(args.json, result.to_json())
     return 0
@@ -889,11 +941,12 @@ def _print_eval_misses(result, pred) -> None:
                 print(f"unmatched prediction {p.id if p.id is not None else j} ({p.cls})")
 
 
-def load_gt(path: Path):
-    """A scene.json, a Scan2CAD entry or a one-entry list (:func:`io.gt_files.load_gt`)."""
+def load_gt(path: Path, scene: str | None = None):
+    """A scene.json, a Scan2CAD entry, a one-entry list, or the ``scene`` entry of a list
+    (:func:`io.gt_files.load_gt`)."""
     from .io.gt_files import load_gt as _load
 
-    return _load(path)
+    return _load(path, scene)
 
 
 def _usage(message: str) -> Vid2CadError:

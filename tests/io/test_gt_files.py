@@ -115,3 +115,46 @@ def test_pair_list_with_a_scene_list(tmp_path):
     (tmp_path / "empty.txt").write_text("\n")
     with pytest.raises(InputError, match="at least one scene id"):
         pair_list(full, tmp_path / "pr", tmp_path / "empty.txt")
+
+
+def test_missing_or_empty_folders_are_errors(tmp_path):
+    (tmp_path / "gt").mkdir()
+    (tmp_path / "pr").mkdir()
+    with pytest.raises(InputError, match="nosuch: .*an existing folder"):
+        pair_dirs(tmp_path / "nosuch", tmp_path / "pr")
+    with pytest.raises(InputError, match="nosuch: .*an existing folder"):
+        pair_dirs(tmp_path / "gt", tmp_path / "nosuch")
+    with pytest.raises(InputError, match="at least one <scene>.json ground-truth"):
+        pair_dirs(tmp_path / "gt", tmp_path / "pr")
+    full = write(tmp_path / "full.json", [entry("a")])
+    with pytest.raises(InputError, match="nosuch: .*an existing folder"):
+        pair_list(full, tmp_path / "nosuch")
+    alignments(tmp_path / "pr" / "zz.json", None)          # a scene the list lacks
+    with pytest.raises(InputError, match="at least one <scene>.json prediction"):
+        pair_list(full, tmp_path / "pr")
+
+
+def _scene_json(path: Path, center: object) -> Path:
+    obj = {"class": "chair", "cad_id": "03001627/abc", "t": [0, 0, 0], "q": [1, 0, 0, 0],
+           "s": [1, 1, 1], "center": center}
+    return write(path, {"format": "vid2cad-scene", "version": 1, "scene": "s1",
+                        "objects": [obj]})
+
+
+def test_export_inputs_read_a_scene_json(tmp_path):
+    a = alignments(tmp_path / "a.json", "s1")
+    gt = _scene_json(tmp_path / "scene.json", [0, 0.2, 0])
+    scenes, centres, warnings = load_export_inputs([a], gt)
+    assert list(scenes) == ["s1"] and warnings == []
+    assert centres[("03001627", "abc")].tolist() == [0, 0.2, 0]
+    bad = _scene_json(tmp_path / "bad.json", [0, "x", 0])
+    with pytest.raises(InputError, match=r"bad.json: objects\[0\].center: expected 3 finite"):
+        load_export_inputs([a], bad)
+
+
+def test_export_inputs_warn_about_a_scene_the_list_lacks(tmp_path):
+    a = alignments(tmp_path / "a.json", "s9")
+    full = write(tmp_path / "full.json", [entry("s1"), entry("s2")])
+    _, centres, warnings = load_export_inputs([a], full)
+    assert list(centres) == [("03001627", "abc")]
+    assert warnings == [f"{full} has no entry for scene 's9'"]

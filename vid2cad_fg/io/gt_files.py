@@ -11,6 +11,7 @@ warnings (scene-name mismatch, predictions without ground truth) for the caller 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -136,9 +137,9 @@ def pair_dirs(gt_dir: Path, pred_dir: Path) -> Pairs:
     are warned about. A GT entry's prediction is also found under its ``id_scan``.
     """
     out = Pairs()
-    preds = {p.stem: p for p in sorted(Path(pred_dir).glob("*.json"))}
+    preds = {p.stem: p for p in _json_files(pred_dir)}
     used = set()
-    for path in sorted(Path(gt_dir).glob("*.json")):
+    for path in _json_files(gt_dir):
         g = load_gt(path)
         stem = path.stem if path.stem in preds else g.scene if g.scene in preds else None
         used.add(stem)
@@ -147,7 +148,18 @@ def pair_dirs(gt_dir: Path, pred_dir: Path) -> Pairs:
             out.warnings.append(f"{path} is scene {g.scene!r}, paired with {preds[stem]} by "
                                 f"file name")
     out.warnings += _orphans([p for s, p in preds.items() if s not in used], gt_dir)
+    if not out.pairs:
+        raise InputError(gt_dir, "$", "a folder with at least one <scene>.json ground-truth "
+                         "file")
     return out
+
+
+def _json_files(folder: Path) -> list[Path]:
+    """The ``*.json`` files of ``folder``, sorted; InputError when it is not a folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(folder, "$", "an existing folder of <scene>.json files")
+    return sorted(folder.glob("*.json"))
 
 
 def pair_list(gt_list: Path, pred_dir: Path, scenes: Path | None = None) -> Pairs:
@@ -161,7 +173,7 @@ def pair_list(gt_list: Path, pred_dir: Path, scenes: Path | None = None) -> Pair
     entries = load_entries(gt_list)
     out = Pairs()
     orphans = []
-    for path in sorted(Path(pred_dir).glob("*.json")):
+    for path in _json_files(pred_dir):
         p = load_scene(path)
         name = path.stem if path.stem in entries else p.scene
         if name not in entries:
@@ -171,6 +183,9 @@ def pair_list(gt_list: Path, pred_dir: Path, scenes: Path | None = None) -> Pair
     out.warnings += _orphans(orphans, gt_list)
     if scenes is not None:
         _add_listed(out, entries, read_scene_list(scenes), gt_list)
+    if not out.pairs:
+        raise InputError(pred_dir, "$", f"at least one <scene>.json prediction of a scene "
+                         f"that {gt_list} has an entry for (or --scenes naming one)")
     return out
 
 
@@ -199,8 +214,9 @@ def load_export_inputs(paths: list[Path], gt: Path | None = None, scene: str | N
                        ) -> tuple[dict[str, Scene], dict, list[str]]:
     """(``{scene: alignments}``, CAD centres from ``gt``, warnings) for ``vid2cad-fg export``.
 
-    A scene is named by ``scene``, else its ``scene`` key, else its file stem; ``gt`` (a
-    Scan2CAD entry or list of entries) gives ``{(catid, id_cad): centre}``.
+    A scene is named by ``scene``, else its ``scene`` key, else its file stem. ``gt`` (a
+    scene.json, a Scan2CAD entry or a list of entries) gives ``{(catid, id_cad): centre}`` from
+    its objects' ``extra["center"]`` (:func:`~.export.gt_centres`); a list gives every entry's.
 
     Raises:
         InputError: a bad file, or two inputs naming the same scene.
@@ -214,11 +230,30 @@ def load_export_inputs(paths: list[Path], gt: Path | None = None, scene: str | N
         scenes[name] = s
     if gt is None:
         return scenes, {}, []
+    truth = _gt_scenes(Path(gt))
+    names = {g.scene for g in truth}
+    warnings = [] if None in names else [f"{gt} has no entry for scene {n!r}" for n in scenes
+                                         if n not in names]
+    return scenes, gt_centres(truth), warnings
+
+
+def _gt_scenes(gt: Path) -> list[Scene]:
+    """Every ground-truth scene of ``gt``: each entry of a list, else the one of :func:`load_gt`."""
     doc = read_json(gt)
-    entries = [_entry(doc, Path(gt))] if _is_entry(doc) else list(load_entries(gt, doc).values())
-    warnings = [f"{gt} has no entry for scene {n!r}" for n in scenes
-                if n not in {e.scene for e in entries}]
-    return scenes, gt_centres(entries), warnings
+    if isinstance(doc, list):
+        return list(load_entries(gt, doc).values())
+    scene = load_gt(gt)
+    for i, obj in enumerate(scene.objects):      # a scene.json's extra keys are unchecked
+        if "center" in obj.extra and not _is_point(obj.extra["center"]):
+            raise InputError(gt, f"objects[{i}].center", "3 finite numbers (the CAD's "
+                             "bounding-box centre in its own frame)", obj.extra["center"])
+    return [scene]
+
+
+def _is_point(value: object) -> bool:
+    return (isinstance(value, list) and len(value) == 3
+            and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                    and math.isfinite(v) for v in value))
 
 
 def _orphans(paths: list[Path], where: Path) -> list[str]:
