@@ -407,7 +407,7 @@ def _add_batch(sub) -> None:
     p.add_argument("--gt-dir", type=Path, help="ground truth, <name>.json or <name>/scene.json "
                                                "per video: evaluate the batch into eval.json")
     p.add_argument("--model", type=Path, help="ONNX detector for scene folders")
-    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key (repeatable)")
     p.set_defaults(func=cmd_batch)
@@ -416,6 +416,7 @@ def _add_batch(sub) -> None:
 def cmd_batch(args: argparse.Namespace) -> int:
     """Every video of INPUT into OUT/<name>/; exit 0 all good, 1 some failed, 2 bad arguments."""
     from .batch import BatchSettings, discover, run_batch
+    from .config import config_path
 
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     if not 1 <= workers <= 1024:
@@ -424,23 +425,25 @@ def cmd_batch(args: argparse.Namespace) -> int:
         raise _usage("--address goes with --engine ray")
     if args.gt_dir is not None and not args.gt_dir.is_dir():
         raise _usage(f"--gt-dir {args.gt_dir}: no such folder")
+    config = config_path(args.config).resolve() if args.config else None  # a file or 'paper'
+    _check_writable(args.output, "-o", folder=True)
     plan = discover(args.input)
+    if plan.ignored and not args.quiet:
+        print(f"vid2cad-fg: warning: skipped {len(plan.ignored)} sub-folders without a video: "
+              f"{', '.join(plan.ignored)}", file=sys.stderr)
     settings = BatchSettings(out_dir=args.output.resolve(), overrides=tuple(args.overrides),
-                             config=args.config.resolve() if args.config else None,
+                             config=config,
                              model=args.model.resolve() if args.model else None)
     report = run_batch(plan, settings, args.engine, workers, args.address, args.force,
                        progress=not args.quiet and sys.stderr.isatty())
     if not args.quiet:
-        _print_batch(plan, report, args.output)
+        _print_batch(report, args.output)
     if args.gt_dir is not None:
         _eval_batch(plan, args)
     return report.exit_status
 
 
-def _print_batch(plan, report, out: Path) -> None:
-    if plan.ignored:
-        print(f"skipped {len(plan.ignored)} sub-folders without a video: "
-              f"{', '.join(plan.ignored)}", file=sys.stderr)
+def _print_batch(report, out: Path) -> None:
     for failure in report.failures:
         print(f"failed: {failure['name']}: {failure['error']}", file=sys.stderr)
     print(f"{len(report.solved)} solved, {len(report.skipped)} up to date, "

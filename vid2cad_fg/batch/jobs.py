@@ -14,14 +14,11 @@ A video's name (its folder name, or the stem of a detections file not called
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import InputError
 from ..io import read_json
-
-log = logging.getLogger(__name__)
 
 DETECTIONS = "detections"
 SCENE = "scene"
@@ -51,7 +48,8 @@ class Plan:
     Attributes:
         jobs: the videos, sorted by name.
         missing: ``(name, error line)`` of the listed paths that are no video.
-        ignored: sub-folders of an input folder that hold no video.
+        ignored: sub-folders of an input folder that hold no video (not logged: the caller
+            tells the user, once).
     """
 
     jobs: list[Job]
@@ -114,9 +112,6 @@ def _from_folder(folder: Path) -> Plan:
             ignored.append(sub.name)
         else:
             jobs.append(job)
-    if ignored:
-        log.warning("%s: %d sub-folders hold no video: %s", folder, len(ignored),
-                    ", ".join(ignored))
     return Plan(jobs, [], ignored)
 
 
