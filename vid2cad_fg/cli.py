@@ -17,6 +17,7 @@ from . import __version__
 from .errors import Vid2CadError
 
 EXIT_USAGE = 2
+MAX_FPS = 240
 CONFIG_HELP = ("YAML file over configs/default.yaml, or the name of a packaged one "
                "(e.g. paper)")
 
@@ -42,13 +43,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_verbosity(p: argparse.ArgumentParser) -> None:
-    """``-v`` (more: each dropped group, info messages) and ``-q`` (no summary, no warnings)."""
+def _add_verbosity(p: argparse.ArgumentParser, nested: bool = False) -> None:
+    """``-v`` (more: each dropped group, info messages) and ``-q`` (no summary, no warnings),
+    on ``p`` and on its own sub-commands (``import camera-frame ... -q``)."""
     group = p.add_mutually_exclusive_group()
-    group.add_argument("-v", "--verbose", action="store_true",
+    # a nested parser's defaults would overwrite its parent's flags (import -q camera-frame)
+    default = argparse.SUPPRESS if nested else False
+    group.add_argument("-v", "--verbose", action="store_true", default=default,
                        help="say more: every dropped group of detections, info messages")
-    group.add_argument("-q", "--quiet", action="store_true",
+    group.add_argument("-q", "--quiet", action="store_true", default=default,
                        help="no progress bar, summary or warnings (errors only)")
+    for action in p._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _add_verbosity(child, nested=True)
 
 
 class _Formatter(logging.Formatter):
@@ -130,7 +138,8 @@ def _add_overlay(sub) -> None:
     p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
     p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
     p.add_argument("-o", "--output", type=Path, default=Path("overlay"),
-                   help="folder for <frame index>.png (default: ./overlay)")
+                   help="folder for NNNNNN.png, the frame index zero-padded to 6 digits "
+                        "(default: ./overlay)")
     p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
     p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
     _add_frame_options(p)
@@ -147,7 +156,8 @@ def _add_overlay(sub) -> None:
     p.add_argument("--style", choices=["silhouette", "wireframe"], default="silhouette",
                    help="filled half-transparent silhouettes (default) or mesh edges")
     p.add_argument("--video", action="store_true", help="also write DIR/overlay.mp4")
-    p.add_argument("--fps", type=float, default=5.0, help="frame rate of the MP4 (default 5)")
+    p.add_argument("--fps", type=float, default=5.0,
+                   help=f"frame rate of the MP4 (above 0, at most {MAX_FPS}; default 5)")
     p.set_defaults(func=cmd_overlay)
 
 
@@ -180,6 +190,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
     require_rerun()                        # before any work: the optional dependency
     cfg = _video_config(args)
+    if args.save is not None:
+        _check_writable(args.save, "--save")
     scene, dets, library, gt = _viz_inputs(args, args.alignments, args.detections, args.gt)
     frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
                         **video_options(cfg["input"]))
@@ -214,10 +226,14 @@ def _viz_inputs(args: argparse.Namespace, al_path: Path, det_path: Path | None,
 
 def cmd_overlay(args: argparse.Namespace) -> int:
     """Draw the aligned CADs over the selected frames; PNGs (and an MP4 with --video)."""
+    if not 0 < args.fps <= MAX_FPS:                    # NaN fails too
+        raise _usage(f"--fps must be above 0 and at most {MAX_FPS}, got {args.fps:g}")
+    _check_writable(args.output, "-o", folder=True)
     paths = _overlay(args, _video_config(args), args.alignments, args.detections,
                      args.output, args.boxes, args.gt)
-    print(f"wrote {len(paths)} images to {args.output}"
-          + (f" and {args.output / 'overlay.mp4'}" if args.video else ""))
+    if not args.quiet:
+        print(f"wrote {len(paths)} images to {args.output}"
+              + (f" and {args.output / 'overlay.mp4'}" if args.video else ""))
     return 0
 
 
@@ -338,7 +354,9 @@ def cmd_detect(args: argparse.Namespace) -> int:
     from .diagnose import detection_summary
     from .io import read_json
 
-    path = _detect(args, _video_config(args), args.output)
+    cfg = _video_config(args)
+    _check_writable(args.output, "-o")
+    path = _detect(args, cfg, args.output)
     if not args.quiet:
         doc = read_json(path)
         if not any(m.get("path") for m in doc.get("cad_models", [])):
@@ -358,6 +376,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .pipeline import solve
 
     cfg = _video_config(args)
+    _check_writable(args.output, "-o", folder=True)
     gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
     det_path = _detect(args, cfg, args.output / "detections.json")
     if args.verbose:
@@ -384,7 +403,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         write_json_atomic(args.output / "eval.json", ev.to_json())
     if args.overlay:
         paths = _overlay(args, cfg, al_path, det_path, args.output / "overlay", False, args.gt)
-        print(f"wrote {len(paths)} overlay images to {args.output / 'overlay'}")
+        if not args.quiet:
+            print(f"wrote {len(paths)} overlay images to {args.output / 'overlay'}")
     return 0
 
 
@@ -683,13 +703,15 @@ def cmd_import(args: argparse.Namespace) -> int:
             size = ()
         if len(size) != 2 or min(size) < 1:
             raise _usage(f"--size must be 'WIDTH,HEIGHT' in pixels, got {args.size!r}")
+    _check_writable(args.output, "-o")
     preds = load_camera_frame(args.predictions)
     attach_cameras(preds, args.poses, args.intrinsics, size)
     doc = to_detections(preds, args.scene)
     parse_detections(doc, file=str(args.predictions))
     write_json_atomic(args.output, doc)
-    n = sum(len(f["detections"]) for f in doc["frames"])
-    print(f"wrote {n} detections in {len(doc['frames'])} frames to {args.output}")
+    if not args.quiet:
+        n = sum(len(f["detections"]) for f in doc["frames"])
+        print(f"wrote {n} detections in {len(doc['frames'])} frames to {args.output}")
     return 0
 
 
@@ -716,9 +738,10 @@ def _add_bench(sub) -> None:
                         "instead of procedural ones (--objects is then unused)")
     p.add_argument("--cad-index", dest="cad_index", type=Path,
                    help="vid2cad-cad-index JSON: real CAD models (for a layout's model ids)")
-    p.add_argument("--variant", default="standard",
-                   help="procedural room variant: standard, free-yaw, stacked, unaligned (the "
-                        "last three break the scene priors' assumptions)")
+    p.add_argument("--variant",
+                   help="procedural room variant: standard (default), free-yaw, stacked, "
+                        "unaligned (the last three break the scene priors' assumptions; not "
+                        "with --layouts)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="configuration override for every row, under the row's own settings "
                         "(repeatable; e.g. --set manhattan.max_cost_increase=0.1)")
@@ -748,20 +771,25 @@ def cmd_bench(args: argparse.Namespace) -> int:
                     for p in (args.layouts or "").split(",") if p)
     cad_index = _bench_file(args.cad_index, "--cad-index") if args.cad_index else None
     plots = not args.no_plots and _have_matplotlib(args.quiet)
-    if args.variant not in VARIANTS:
-        raise _usage(f"--variant: unknown {args.variant!r}; choose from {', '.join(VARIANTS)}")
+    if args.variant is not None and layouts:
+        raise _usage("--variant shapes procedural rooms; --layouts uses real ones instead")
+    variant = args.variant or "standard"
+    if variant not in VARIANTS:
+        raise _usage(f"--variant: unknown {variant!r}; choose from {', '.join(VARIANTS)}")
     overrides = _bench_overrides(args.overrides)
+    _check_writable(args.out, "--out", folder=True)
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
-                       progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts,
-                       variant=args.variant, overrides=overrides)
+                       progress=not args.quiet and sys.stderr.isatty(), cad_index=cad_index,
+                       layouts=layouts, variant=variant, overrides=overrides)
     report["command"] = "vid2cad-fg " + " ".join(args.argv)
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
                          f"{time.perf_counter() - start:.0f} s wall")
     paths = write_outputs(report, args.out, plots=plots)
-    print(format_report(report))
-    print("wrote " + ", ".join(str(p) for p in paths))
+    if not args.quiet:
+        print(format_report(report))
+        print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
@@ -836,6 +864,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
     overrides = list(args.overrides) + _flag_overrides(args)   # flags win over --config/--set
     cfg = load_config(args.config, overrides)
+    _check_writable(args.output, "-o")
     detections = load_detections(args.detections, args.cad_roots)
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = load_config(args.config, overrides,

@@ -39,10 +39,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="vid2cad-cad-index JSON: use its models (by absolute path)")
     parser.add_argument("--layout", type=Path,
                         help="Scan2CAD annotation entry: its objects and poses as the room")
-    parser.add_argument("--variant", default="standard",
+    parser.add_argument("--variant",
                         help=f"procedural room: {', '.join(VARIANTS)} (default standard; the "
                              "others break the scene priors' assumptions: wall-class furniture "
-                             "at any yaw, displays and bins on furniture)")
+                             "at any yaw, displays and bins on furniture; not with --layout)")
 
 
 def _int(args: argparse.Namespace, name: str) -> int:
@@ -81,7 +81,16 @@ def options(args: argparse.Namespace) -> dict:
             "box_kind": _choice(args, "boxes", BOX_KINDS),
             "cad_index": _file(args.cad_index, "--cad-index"),
             "layout": _file(args.layout, "--layout"),
-            "variant": _choice(args, "variant", VARIANTS)}
+            "variant": _variant(args)}
+
+
+def _variant(args: argparse.Namespace) -> str:
+    """--variant, checked; "standard" when not given; an error together with --layout."""
+    if args.variant is None:
+        return "standard"
+    if args.layout is not None:
+        raise Vid2CadError("--variant shapes a procedural room; --layout uses a real one instead")
+    return _choice(args, "variant", VARIANTS)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
     # detections.json last (and removed first): never beside a scene.json of another seed
     scene, det = write_json_group_atomic([(out / "scene.json", video.scene),
                                           (out / "detections.json", video.detections)])
+    if getattr(args, "quiet", False):
+        return 0
     n_det = sum(len(f["detections"]) for f in video.detections["frames"])
     print(f"wrote {det} ({len(video.detections['frames'])} frames, {n_det} detections, "
           f"profile {kwargs['profile']}) and {scene} ({len(video.objects)} objects)")
