@@ -17,6 +17,7 @@ from . import __version__
 from .errors import Vid2CadError
 
 EXIT_USAGE = 2
+MAX_FPS = 240
 CONFIG_HELP = ("YAML file over configs/default.yaml, or the name of a packaged one "
                "(e.g. paper)")
 
@@ -42,13 +43,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_verbosity(p: argparse.ArgumentParser) -> None:
-    """``-v`` (more: each dropped group, info messages) and ``-q`` (no summary, no warnings)."""
+def _add_verbosity(p: argparse.ArgumentParser, nested: bool = False) -> None:
+    """``-v`` (more: each dropped group, info messages) and ``-q`` (no summary, no warnings),
+    on ``p`` and on its own sub-commands (``import camera-frame ... -q``)."""
     group = p.add_mutually_exclusive_group()
-    group.add_argument("-v", "--verbose", action="store_true",
+    # a nested parser's defaults would overwrite its parent's flags (import -q camera-frame)
+    default = argparse.SUPPRESS if nested else False
+    group.add_argument("-v", "--verbose", action="store_true", default=default,
                        help="say more: every dropped group of detections, info messages")
-    group.add_argument("-q", "--quiet", action="store_true",
+    group.add_argument("-q", "--quiet", action="store_true", default=default,
                        help="no progress bar, summary or warnings (errors only)")
+    for action in p._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                _add_verbosity(child, nested=True)
 
 
 class _Formatter(logging.Formatter):
@@ -130,7 +138,8 @@ def _add_overlay(sub) -> None:
     p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
     p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
     p.add_argument("-o", "--output", type=Path, default=Path("overlay"),
-                   help="folder for <frame index>.png (default: ./overlay)")
+                   help="folder for NNNNNN.png, the frame index zero-padded to 6 digits "
+                        "(default: ./overlay)")
     p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
     p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
     _add_frame_options(p)
@@ -147,7 +156,8 @@ def _add_overlay(sub) -> None:
     p.add_argument("--style", choices=["silhouette", "wireframe"], default="silhouette",
                    help="filled half-transparent silhouettes (default) or mesh edges")
     p.add_argument("--video", action="store_true", help="also write DIR/overlay.mp4")
-    p.add_argument("--fps", type=float, default=5.0, help="frame rate of the MP4 (default 5)")
+    p.add_argument("--fps", type=float, default=5.0,
+                   help=f"frame rate of the MP4 (above 0, at most {MAX_FPS}; default 5)")
     p.set_defaults(func=cmd_overlay)
 
 
@@ -180,6 +190,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
     require_rerun()                        # before any work: the optional dependency
     cfg = _video_config(args)
+    if args.save is not None:
+        _check_writable(args.save, "--save")
     scene, dets, library, gt = _viz_inputs(args, args.alignments, args.detections, args.gt)
     frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
                         **video_options(cfg["input"]))
@@ -203,7 +215,7 @@ def _viz_inputs(args: argparse.Namespace, al_path: Path, det_path: Path | None,
     if det_path is None and (al_path.parent / "detections.json").is_file():
         det_path = al_path.parent / "detections.json"
     dets = load_detections(det_path) if det_path is not None else None
-    gt = load_gt(gt_path).objects if gt_path else ()
+    gt = load_gt(gt_path, getattr(args, "scene", None) or scene.scene).objects if gt_path else ()
     library, where = resolve_library(getattr(args, "cads", None),
                                      dets.cad_models if dets else None,
                                      getattr(args, "input", None))
@@ -214,10 +226,14 @@ def _viz_inputs(args: argparse.Namespace, al_path: Path, det_path: Path | None,
 
 def cmd_overlay(args: argparse.Namespace) -> int:
     """Draw the aligned CADs over the selected frames; PNGs (and an MP4 with --video)."""
+    if not 0 < args.fps <= MAX_FPS:                    # NaN fails too
+        raise _usage(f"--fps must be above 0 and at most {MAX_FPS}, got {args.fps:g}")
+    _check_writable(args.output, "-o", folder=True)
     paths = _overlay(args, _video_config(args), args.alignments, args.detections,
                      args.output, args.boxes, args.gt)
-    print(f"wrote {len(paths)} images to {args.output}"
-          + (f" and {args.output / 'overlay.mp4'}" if args.video else ""))
+    if not args.quiet:
+        print(f"wrote {len(paths)} images to {args.output}"
+              + (f" and {args.output / 'overlay.mp4'}" if args.video else ""))
     return 0
 
 
@@ -236,21 +252,6 @@ def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path 
     if getattr(args, "video", False):
         write_video(paths, out_dir / "overlay.mp4", args.fps)
     return paths
-
-
-def _export_glb(args: argparse.Namespace) -> None:
-    """alignments.json -> a GLB scene (one node per object, optional frustums and GT)."""
-    from .viz.glb import export_glb
-
-    if len(args.alignments) > 1:
-        raise _usage("--glb takes one alignments.json")
-    scene, dets, library, gt = _viz_inputs(args, args.alignments[0], args.detections, args.gt)
-    cameras = [f.camera for f in dets.frames] if dets and args.detections else []
-    path = export_glb(args.glb, scene.objects, library, gt=gt, cameras=cameras)
-    if not args.quiet:
-        print(f"wrote {len(scene.objects)} objects"
-              + (f", {len(gt)} ground-truth objects" if gt else "")
-              + (f", {len(cameras)} cameras" if cameras else "") + f" to {path}")
 
 
 def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
@@ -353,7 +354,9 @@ def cmd_detect(args: argparse.Namespace) -> int:
     from .diagnose import detection_summary
     from .io import read_json
 
-    path = _detect(args, _video_config(args), args.output)
+    cfg = _video_config(args)
+    _check_writable(args.output, "-o")
+    path = _detect(args, cfg, args.output)
     if not args.quiet:
         doc = read_json(path)
         if not any(m.get("path") for m in doc.get("cad_models", [])):
@@ -373,6 +376,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .pipeline import solve
 
     cfg = _video_config(args)
+    _check_writable(args.output, "-o", folder=True)
     gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
     det_path = _detect(args, cfg, args.output / "detections.json")
     if args.verbose:
@@ -399,7 +403,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         write_json_atomic(args.output / "eval.json", ev.to_json())
     if args.overlay:
         paths = _overlay(args, cfg, al_path, det_path, args.output / "overlay", False, args.gt)
-        print(f"wrote {len(paths)} overlay images to {args.output / 'overlay'}")
+        if not args.quiet:
+            print(f"wrote {len(paths)} overlay images to {args.output / 'overlay'}")
     return 0
 
 
@@ -422,7 +427,7 @@ def _add_batch(sub) -> None:
     p.add_argument("--gt-dir", type=Path, help="ground truth, <name>.json or <name>/scene.json "
                                                "per video: evaluate the batch into eval.json")
     p.add_argument("--model", type=Path, help="ONNX detector for scene folders")
-    p.add_argument("--config", type=Path, help="YAML file over configs/default.yaml")
+    p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key (repeatable)")
     p.set_defaults(func=cmd_batch)
@@ -431,6 +436,7 @@ def _add_batch(sub) -> None:
 def cmd_batch(args: argparse.Namespace) -> int:
     """Every video of INPUT into OUT/<name>/; exit 0 all good, 1 some failed, 2 bad arguments."""
     from .batch import BatchSettings, discover, run_batch
+    from .config import config_path
 
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     if not 1 <= workers <= 1024:
@@ -439,23 +445,25 @@ def cmd_batch(args: argparse.Namespace) -> int:
         raise _usage("--address goes with --engine ray")
     if args.gt_dir is not None and not args.gt_dir.is_dir():
         raise _usage(f"--gt-dir {args.gt_dir}: no such folder")
+    config = config_path(args.config).resolve() if args.config else None  # a file or 'paper'
+    _check_writable(args.output, "-o", folder=True)
     plan = discover(args.input)
+    if plan.ignored and not args.quiet:
+        print(f"vid2cad-fg: warning: skipped {len(plan.ignored)} sub-folders without a video: "
+              f"{', '.join(plan.ignored)}", file=sys.stderr)
     settings = BatchSettings(out_dir=args.output.resolve(), overrides=tuple(args.overrides),
-                             config=args.config.resolve() if args.config else None,
+                             config=config,
                              model=args.model.resolve() if args.model else None)
     report = run_batch(plan, settings, args.engine, workers, args.address, args.force,
                        progress=not args.quiet and sys.stderr.isatty())
     if not args.quiet:
-        _print_batch(plan, report, args.output)
+        _print_batch(report, args.output)
     if args.gt_dir is not None:
         _eval_batch(plan, args)
     return report.exit_status
 
 
-def _print_batch(plan, report, out: Path) -> None:
-    if plan.ignored:
-        print(f"skipped {len(plan.ignored)} sub-folders without a video: "
-              f"{', '.join(plan.ignored)}", file=sys.stderr)
+def _print_batch(report, out: Path) -> None:
     for failure in report.failures:
         print(f"failed: {failure['name']}: {failure['error']}", file=sys.stderr)
     print(f"{len(report.solved)} solved, {len(report.skipped)} up to date, "
@@ -547,59 +555,121 @@ def _add_export(sub) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """Write the requested scene and evaluator files; say what was left out."""
-    if not (args.glb or args.scan2cad_csv or args.roca_csv or args.roca_json):
+    """Write the requested scene and evaluator files; say what was left out.
+
+    Every input is read and checked before the first file is written."""
+    tables = args.scan2cad_csv or args.roca_csv or args.roca_json
+    if not (args.glb or tables):
         raise _usage("export: give at least one of --glb, --scan2cad-csv, --roca-csv, "
                      "--roca-json")
     if args.scene and len(args.alignments) > 1:
         raise _usage("--scene names a single alignments.json")
-    if args.glb:
-        _export_glb(args)
-    if args.scan2cad_csv or args.roca_csv or args.roca_json:
-        _export_tables(args)
+    if args.glb and len(args.alignments) > 1:
+        raise _usage("--glb takes one alignments.json")
+    for option in ("glb", "scan2cad_csv", "roca_csv", "roca_json"):
+        if getattr(args, option) is not None:
+            _check_writable(getattr(args, option), "--" + option.replace("_", "-"),
+                            folder=option == "scan2cad_csv"
+                            and args.scan2cad_csv.suffix != ".csv")
+    glb = _glb_inputs(args) if args.glb else None
+    plan = _table_inputs(args) if tables else None
+    if glb is not None:
+        _write_glb(args, *glb)
+    if plan is not None:
+        _write_tables(args, plan)
     return 0
 
 
-def _export_tables(args: argparse.Namespace) -> None:
-    """--scan2cad-csv / --roca-csv / --roca-json."""
-    from .io.export import write_roca_csv, write_roca_json
+def _glb_inputs(args: argparse.Namespace) -> tuple:
+    """(alignments scene, mesh library, ground-truth objects, cameras) of ``--glb``."""
+    scene, dets, library, gt = _viz_inputs(args, args.alignments[0], args.detections, args.gt)
+    cameras = [f.camera for f in dets.frames] if dets and args.detections else []
+    return scene, library, gt, cameras
+
+
+def _write_glb(args: argparse.Namespace, scene, library, gt, cameras) -> None:
+    """alignments.json -> a GLB scene (one node per object, optional frustums and GT)."""
+    from .viz.glb import export_glb
+
+    path = export_glb(args.glb, scene.objects, library, gt=gt, cameras=cameras)
+    if not args.quiet:
+        print(f"wrote {len(scene.objects)} objects"
+              + (f", {len(gt)} ground-truth objects" if gt else "")
+              + (f", {len(cameras)} cameras" if cameras else "") + f" to {path}")
+
+
+def _table_inputs(args: argparse.Namespace) -> dict:
+    """The scenes, CAD centres, warnings and submission paths of the table outputs."""
     from .io.gt_files import load_export_inputs
 
     scenes, centres, warnings = load_export_inputs(args.alignments, args.gt, args.scene)
-    reports = []
-    if args.scan2cad_csv:
-        reports += _export_scan2cad(args.scan2cad_csv, scenes, centres)
+    csv_paths = _scan2cad_paths(args.scan2cad_csv, scenes, warnings) if args.scan2cad_csv else {}
+    return {"scenes": scenes, "centres": centres, "warnings": warnings, "csv": csv_paths}
+
+
+def _scan2cad_paths(out: Path, scenes: dict, warnings: list[str]) -> dict[str, Path]:
+    """``{scene: csv path}``: OUT.csv for one scene, else OUT/<scene>.csv."""
+    if out.suffix != ".csv":
+        return {name: out / f"{name}.csv" for name in scenes}
+    if len(scenes) != 1:
+        raise _usage("--scan2cad-csv OUT.csv takes one scene; give a folder for several")
+    (name,) = scenes
+    if out.stem != name:
+        warnings.append(f"the benchmark script reads the scan id from the file name; "
+                        f"{out.name} is not {name}.csv")
+    return {name: out}
+
+
+def _write_tables(args: argparse.Namespace, plan: dict) -> None:
+    """--scan2cad-csv / --roca-csv / --roca-json."""
+    from .io.export import write_roca_csv, write_roca_json, write_scan2cad_csv
+
+    scenes, warnings = plan["scenes"], list(plan["warnings"])
+    reports = [write_scan2cad_csv(path, scenes[n], plan["centres"])
+               for n, path in plan["csv"].items()]
+    missing = sum(r.no_centre for r in reports)
+    if missing:
+        warnings.append(f"{missing} object(s) have no CAD centre (no 'center' or 'box_centre' "
+                        f"key, not in --gt): written at the CAD origin, which the benchmark "
+                        f"script does not compare")
     if args.roca_csv:
         reports.append(write_roca_csv(args.roca_csv, scenes))
     if args.roca_json:
         reports.append(write_roca_json(args.roca_json, scenes))
+    if args.quiet:
+        return
     for warning in warnings + [w for r in reports for w in r.left_out[:10]]:
         print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
     for rep in reports:
-        if not args.quiet:
-            print(f"wrote {rep.written} objects to {', '.join(str(p) for p in rep.paths)}")
+        print(f"wrote {rep.written} objects to {', '.join(str(p) for p in rep.paths)}")
 
 
-def _export_scan2cad(out: Path, scenes: dict, centres: dict) -> list:
-    from .io.export import write_scan2cad_csv
+def _check_writable(path: Path, option: str, folder: bool = False) -> None:
+    """Fail now, not after the work, when ``path`` (a file, or a ``folder``) cannot be written.
 
-    if out.suffix == ".csv":
-        if len(scenes) != 1:
-            raise _usage("--scan2cad-csv OUT.csv takes one scene; give a folder for several")
-        (name,) = scenes
-        if out.stem != name:
-            print(f"vid2cad-fg: warning: the benchmark script reads the scan id from the file "
-                  f"name; {out.name} is not {name}.csv", file=sys.stderr)
-        paths = {name: out}
-    else:
-        paths = {name: out / f"{name}.csv" for name in scenes}
-    reports = [write_scan2cad_csv(paths[n], s, centres) for n, s in scenes.items()]
-    missing = sum(r.no_centre for r in reports)
-    if missing:
-        print(f"vid2cad-fg: warning: {missing} object(s) have no CAD centre (no 'center' or "
-              f"'box_centre' key, not in --gt): written at the CAD origin, which the benchmark "
-              f"script does not compare", file=sys.stderr)
-    return reports
+    Creates nothing that stays: a probe file in the nearest existing folder above ``path`` is
+    removed at once.
+
+    Raises:
+        OutputError: ``path`` is of the wrong kind or its folder cannot be written.
+    """
+    import tempfile
+
+    from .errors import OutputError
+
+    if path.exists() and path.is_dir() != folder:
+        raise OutputError(f"{option} {path}: exists and is "
+                          f"{'not a folder' if folder else 'a folder'}")
+    above = path if folder else path.parent
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    try:
+        fd, probe = tempfile.mkstemp(dir=above, prefix=".vid2cad-fg-probe-")
+    except OSError as exc:
+        raise OutputError(f"{option} {path}: cannot write in {above}: "
+                          f"{exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def _add_import(sub) -> None:
@@ -633,13 +703,15 @@ def cmd_import(args: argparse.Namespace) -> int:
             size = ()
         if len(size) != 2 or min(size) < 1:
             raise _usage(f"--size must be 'WIDTH,HEIGHT' in pixels, got {args.size!r}")
+    _check_writable(args.output, "-o")
     preds = load_camera_frame(args.predictions)
     attach_cameras(preds, args.poses, args.intrinsics, size)
     doc = to_detections(preds, args.scene)
     parse_detections(doc, file=str(args.predictions))
     write_json_atomic(args.output, doc)
-    n = sum(len(f["detections"]) for f in doc["frames"])
-    print(f"wrote {n} detections in {len(doc['frames'])} frames to {args.output}")
+    if not args.quiet:
+        n = sum(len(f["detections"]) for f in doc["frames"])
+        print(f"wrote {n} detections in {len(doc['frames'])} frames to {args.output}")
     return 0
 
 
@@ -666,9 +738,10 @@ def _add_bench(sub) -> None:
                         "instead of procedural ones (--objects is then unused)")
     p.add_argument("--cad-index", dest="cad_index", type=Path,
                    help="vid2cad-cad-index JSON: real CAD models (for a layout's model ids)")
-    p.add_argument("--variant", default="standard",
-                   help="procedural room variant: standard, free-yaw, stacked, unaligned (the "
-                        "last three break the scene priors' assumptions)")
+    p.add_argument("--variant",
+                   help="procedural room variant: standard (default), free-yaw, stacked, "
+                        "unaligned (the last three break the scene priors' assumptions; not "
+                        "with --layouts)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="configuration override for every row, under the row's own settings "
                         "(repeatable; e.g. --set manhattan.max_cost_increase=0.1)")
@@ -698,20 +771,25 @@ def cmd_bench(args: argparse.Namespace) -> int:
                     for p in (args.layouts or "").split(",") if p)
     cad_index = _bench_file(args.cad_index, "--cad-index") if args.cad_index else None
     plots = not args.no_plots and _have_matplotlib(args.quiet)
-    if args.variant not in VARIANTS:
-        raise _usage(f"--variant: unknown {args.variant!r}; choose from {', '.join(VARIANTS)}")
+    if args.variant is not None and layouts:
+        raise _usage("--variant shapes procedural rooms; --layouts uses real ones instead")
+    variant = args.variant or "standard"
+    if variant not in VARIANTS:
+        raise _usage(f"--variant: unknown {variant!r}; choose from {', '.join(VARIANTS)}")
     overrides = _bench_overrides(args.overrides)
+    _check_writable(args.out, "--out", folder=True)
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
-                       progress=sys.stderr.isatty(), cad_index=cad_index, layouts=layouts,
-                       variant=args.variant, overrides=overrides)
+                       progress=not args.quiet and sys.stderr.isatty(), cad_index=cad_index,
+                       layouts=layouts, variant=variant, overrides=overrides)
     report["command"] = "vid2cad-fg " + " ".join(args.argv)
     report["machine"] = (f"{platform.platform()}, {os.cpu_count()} cores, Python "
                          f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, "
                          f"{time.perf_counter() - start:.0f} s wall")
     paths = write_outputs(report, args.out, plots=plots)
-    print(format_report(report))
-    print("wrote " + ", ".join(str(p) for p in paths))
+    if not args.quiet:
+        print(format_report(report))
+        print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 
 
@@ -786,6 +864,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
     overrides = list(args.overrides) + _flag_overrides(args)   # flags win over --config/--set
     cfg = load_config(args.config, overrides)
+    _check_writable(args.output, "-o")
     detections = load_detections(args.detections, args.cad_roots)
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = load_config(args.config, overrides,
@@ -844,6 +923,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
         raise _usage("--scenes goes with --gt LIST --pred-dir")
     if args.scene and args.pred_dir:
         raise _usage("--scene picks one entry for --pred; with --pred-dir each file's name does")
+    for option, folder in (("--gt-dir", args.gt_dir), ("--pred-dir", args.pred_dir)):
+        if folder is not None and not folder.is_dir():
+            raise _usage(f"{option} {folder}: no such folder")
+    if args.json is not None:
+        _check_writable(args.json, "--json")
     if args.pred_dir and args.gt and not args.gt_dir:
         found = pair_list(args.gt, args.pred_dir, args.scenes)
     elif args.gt_dir or args.pred_dir:
@@ -858,14 +942,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
     apps = load_cad_appearances(args.cad_appearances) if args.cad_appearances else None
     if apps is not None and args.protocol != "scan2cad":
         found.warnings.append("--cad-appearances is used by --protocol scan2cad only")
-    for warning in found.warnings:
-        print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
     result = evaluate_protocol(found.pairs, args.protocol, apps)
     if not args.quiet:
+        for warning in found.warnings:
+            print(f"vid2cad-fg: warning: {warning}", file=sys.stderr)
         print(result.format_table(args.protocol))
         _print_eval_misses(result, found.pairs[0][2] if len(found.pairs) == 1 else None)
-    for note in result.notes:
-        print(f"note: {note}", file=sys.stderr)
+        for note in result.notes:
+            print(f"note: {note}", file=sys.stderr)
     if args.json:
         write_json_atomic(args.json, result.to_json())
     return 0
@@ -889,11 +973,12 @@ def _print_eval_misses(result, pred) -> None:
                 print(f"unmatched prediction {p.id if p.id is not None else j} ({p.cls})")
 
 
-def load_gt(path: Path):
-    """A scene.json, a Scan2CAD entry or a one-entry list (:func:`io.gt_files.load_gt`)."""
+def load_gt(path: Path, scene: str | None = None):
+    """A scene.json, a Scan2CAD entry, a one-entry list, or the ``scene`` entry of a list
+    (:func:`io.gt_files.load_gt`)."""
     from .io.gt_files import load_gt as _load
 
-    return _load(path)
+    return _load(path, scene)
 
 
 def _usage(message: str) -> Vid2CadError:
