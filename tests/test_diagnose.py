@@ -15,6 +15,7 @@ import pytest
 
 import vid2cad_fg
 from vid2cad_fg.diagnose import (
+    DROP_REASONS,
     class_summary,
     describe_degenerate,
     describe_drop,
@@ -64,6 +65,50 @@ def test_tracker_records_low_score_tracks() -> None:
     assert [(d["stage"], d["reason"]) for d in result.dropped] == [("track", "low-score")]
     strict = vid2cad_fg.solve(one_detection_doc(), {"track": {"min_length": 2}})
     assert [(d["stage"], d["reason"]) for d in strict.dropped] == [("track", "too-short")]
+
+
+def test_detections_below_the_score_threshold_are_recorded_per_class() -> None:
+    doc = one_detection_doc(score=0.1)                          # track.score_threshold 0.2
+    doc["frames"][3]["detections"] = [
+        {"class": "chair", "score": 0.15, "box": [300, 200, 360, 300]},
+        {"class": "table", "score": 0.05, "box": [100, 100, 200, 200]},
+        {"class": "table", "score": 0.5, "box": [400, 100, 500, 200]}]   # tracked, too short
+    result = vid2cad_fg.solve(doc)
+    assert result.objects == []
+    below = [d for d in result.dropped if d["reason"] == "below-score-threshold"]
+    assert below == [
+        {"stage": "track", "reason": "below-score-threshold", "class": "chair",
+         "n_detections": 2, "frames": [2, 3], "mean_score": 0.125},
+        {"stage": "track", "reason": "below-score-threshold", "class": "table",
+         "n_detections": 1, "frames": [3], "mean_score": 0.05}]
+    assert describe_drop(below[0], result.config) == (
+        "chair: 2 detections (frames 2, 3, mean score 0.12) dropped by the tracker: scores "
+        "below track.score_threshold=0.2 (never tracked)")
+    assert class_summary([], result.dropped)[0] == "chair: 0 objects; dropped " \
+        "below-score-threshold 1"
+    kept = vid2cad_fg.solve(one_detection_doc(score=0.1), {"track": {"score_threshold": 0.05}})
+    assert all(d["reason"] != "below-score-threshold" for d in kept.dropped)
+
+
+def test_every_drop_reason_is_described_and_documented() -> None:
+    cfg = vid2cad_fg.solve(one_detection_doc()).config
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "formats.md").read_text()
+    for reason in DROP_REASONS:
+        record = {"stage": "track", "reason": reason, "class": "chair", "n_detections": 1,
+                  "frames": [0], "mean_score": 0.5}
+        assert not describe_drop(record, cfg).endswith(f": {reason}")   # has its own words
+        assert f"`{reason}`" in docs
+
+
+def test_cli_says_why_a_video_of_weak_detections_gives_nothing(tmp_path: Path) -> None:
+    (tmp_path / "weak.json").write_text(json.dumps(one_detection_doc(score=0.1)))
+    out = cli("solve", "weak.json", "-o", "al.json", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "wrote 0 objects" in out.stdout and "no object was solved:" in out.stdout
+    assert "chair: 1 detection (frame 2, mean score 0.10) dropped by the tracker: scores " \
+           "below track.score_threshold=0.2 (never tracked)" in out.stdout
+    dropped = json.loads((tmp_path / "al.json").read_text())["dropped"]
+    assert [d["reason"] for d in dropped] == ["below-score-threshold"]
 
 
 def test_inverted_poses_are_told_apart(caplog) -> None:

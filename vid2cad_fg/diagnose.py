@@ -77,17 +77,28 @@ def solve_warnings(detections: DetectionSet, objects: Sequence[dict]) -> list[st
     return out
 
 
+DROP_REASONS = ("below-score-threshold", "too-short", "low-score", "not-static", "short-weak")
+"""Every ``reason`` code of a ``dropped`` record (docs/formats.md)."""
+
+
 def drop_reason(record: dict, cfg: dict) -> str:
     """The reason of an alignments.json ``dropped`` record, in words with the config keys."""
+    return _reason_texts(cfg).get(record["reason"], record["reason"])
+
+
+def _reason_texts(cfg: dict) -> dict[str, str]:
+    """Reason code -> words, with the values of the config keys involved."""
     t, m = cfg.get("track", {}), cfg.get("merge", {})
     return {
+        "below-score-threshold": f"scores below track.score_threshold="
+                                 f"{t.get('score_threshold')} (never tracked)",
         "too-short": f"fewer detections than track.min_length={t.get('min_length')}",
         "low-score": f"mean score below track.min_mean_score={t.get('min_mean_score')}",
         "not-static": "its centres fit no static 3D point (a moving object, a tracking "
                       "mix-up or wrong poses)",
         "short-weak": f"fewer than merge.min_detections={m.get('min_detections')} detections "
                       f"and mean score below merge.short_min_score={m.get('short_min_score')}",
-    }.get(record["reason"], record["reason"])
+    }
 
 
 def describe_drop(record: dict, cfg: dict) -> str:

@@ -20,7 +20,9 @@ are 1 at the edge of the gate, so neither dominates. Each track and each detecti
 unlinked at cost 1 (:func:`assign`), so the assignment never trades one good link for two poor
 ones just to link more detections.
 
-Unmatched detections start tracks; a track unmatched for more than ``max_gap`` consecutive
+Detections scoring below ``score_threshold`` are never tracked; they are recorded as one
+``below-score-threshold`` drop per class (:func:`below_threshold`). Unmatched detections start
+tracks; a track unmatched for more than ``max_gap`` consecutive
 frames (positions in the frame list, not differences of ``index``) ends. Tracks shorter than
 ``min_length`` (or than the video, if it is shorter) or with a mean score below
 ``min_mean_score`` are dropped at the end; with ``use_3d``, a track that no static 3D point
@@ -148,7 +150,8 @@ def track_detections(detections: DetectionSet, cfg: dict,
     cfg : the resolved configuration (``track`` section; ``degenerate`` and
         ``solver.min_depth`` for the 3D prediction).
 
-    dropped : when given, a :func:`drop_record` is appended for every track dropped.
+    dropped : when given, a :func:`drop_record` is appended per class with detections below
+        ``score_threshold`` (:func:`below_threshold`), then for every track dropped.
 
     Returns
     -------
@@ -156,6 +159,7 @@ def track_detections(detections: DetectionSet, cfg: dict,
     by their first frame (ties: detection order).
     """
     p = TrackParams.from_config(cfg)
+    below_threshold(detections, p.score_threshold, dropped)
     tracks: list[Track] = []
     for pos, frame in enumerate(detections.frames):
         dets = [d for d in frame.detections if d.score >= p.score_threshold]
@@ -171,6 +175,22 @@ def track_detections(detections: DetectionSet, cfg: dict,
     p = replace(p, min_length=min(p.min_length, len(detections.frames)))
     return [part for t in tracks for part in static_parts(t, p, dropped)
             if keep(part, p, t.cls, dropped)]
+
+
+def below_threshold(detections: DetectionSet, threshold: float,
+                    dropped: list[dict] | None = None) -> None:
+    """Record the detections scoring below ``threshold`` (never tracked) in ``dropped``: one
+    ``below-score-threshold`` record per class (classes in alphabetical order) with all its
+    frames and its detection count."""
+    if dropped is None:
+        return
+    per_class: dict[str, list[Observation]] = defaultdict(list)
+    for frame in detections.frames:
+        for d in frame.detections:
+            if d.score < threshold:
+                per_class[d.cls].append((frame.index, frame.camera, d))
+    for cls in sorted(per_class):
+        _drop(dropped, "below-score-threshold", cls, per_class[cls])
 
 
 def static_parts(track: Track, p: TrackParams,
