@@ -21,6 +21,7 @@ from vid2cad_fg.diagnose import (
     describe_drop,
     detection_summary,
     poses_look_inverted,
+    solve_warnings,
 )
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.io.detections import rigid_inverse
@@ -109,6 +110,14 @@ def test_cli_says_why_a_video_of_weak_detections_gives_nothing(tmp_path: Path) -
            "below track.score_threshold=0.2 (never tracked)" in out.stdout
     dropped = json.loads((tmp_path / "al.json").read_text())["dropped"]
     assert [d["reason"] for d in dropped] == ["below-score-threshold"]
+
+
+def test_cad_library_without_meshes_names_the_input_not_a_flag() -> None:
+    doc = one_detection_doc(score=0.9)
+    doc["cad_models"] = [{"id": "c", "class": "chair"}]
+    warnings = solve_warnings(parse_detections(doc), [])
+    assert len(warnings) == 1 and "no mesh files" in warnings[0]
+    assert "cad_models" in warnings[0] and "--" not in warnings[0]
 
 
 def test_inverted_poses_are_told_apart(caplog) -> None:

@@ -23,6 +23,9 @@ INVERTED_MARGIN = 0.1   # the inverted poses' down axes must agree this much bet
                         #   0.93 given vs 0.32 inverted (python tools/check_inverted_poses.py)
 MIN_POSE_FRAMES = 5     # fewer frames: no judgement on the poses
 DEGENERATE = ("single-frame", "static-camera", "collinear-views", "behind-cameras")
+CAD_WITHOUT_MESHES = ("the CAD library has no mesh files (ids and codes only): every object is "
+                      "solved as its class's canonical box; give cad_models entries with a "
+                      "'path' to a mesh file")
 
 
 def down_axis_agreement(rotations: Sequence[np.ndarray]) -> float:
@@ -72,8 +75,7 @@ def solve_warnings(detections: DetectionSet, objects: Sequence[dict]) -> list[st
         out.append(f"{behind} of {len(objects)} objects are behind the cameras: check that "
                    "the poses are camera-to-world and the camera looks along +z (OpenCV)")
     if detections.cad_models and all(m.path is None for m in detections.cad_models):
-        out.append("the CAD library has no mesh files (ids and codes only): every object is "
-                   "solved as its class's canonical box; give --cads cad_models.json")
+        out.append(CAD_WITHOUT_MESHES)
     return out
 
 
