@@ -50,6 +50,27 @@ def test_both_objects_come_out_right():
         assert np.allclose(o["s"], 0.5, rtol=0.02)
 
 
+def test_a_short_intruder_run_is_recorded_as_not_static():
+    """8 frames of the left sofa, then 3 (< MIN_PART) of the right one continuing its track:
+    the track is split, and the detections that fit no part (the intruders and the one left
+    detection that the last part needs to reach MIN_PART) become one not-static record."""
+    n_left, n_right = 8, 3
+    assert n_right < split.MIN_PART
+    n = n_left + n_right
+    objs = [Obj("sofa", np.array([0.0, 0.2, 4.0]), s=np.full(3, 0.5)),
+            Obj("sofa", np.array([0.5, 0.2, 4.0]), s=np.full(3, 0.5))]
+    drop = {(i, 0) for i in range(n_left, n)} | {(i, 1) for i in range(n_left)}
+    ds, truth = make_video(objs, sideways(n, 0.04), drop=drop)
+    dropped: list[dict] = []
+    tracks = track_detections(ds, config(), dropped)
+    assert labels(tracks, truth) == [[0] * (n - split.MIN_PART)]       # left sofa, clean
+    assert dropped == [{"stage": "track", "reason": "not-static", "class": "sofa",
+                        "n_detections": split.MIN_PART,
+                        "frames": list(range(n - split.MIN_PART, n)), "mean_score": 0.9}]
+    assert sum(map(len, tracks)) + dropped[0]["n_detections"] == n     # nothing lost unsaid
+    assert dropped[0] in vid2cad_fg.solve(ds, {"solver": {"workers": 1}}).dropped
+
+
 def _mixed(part) -> float:
     """Toy static error: the share of a part's detections not of its majority label."""
     labels_ = [x for x, _, _ in part]
