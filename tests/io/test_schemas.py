@@ -144,3 +144,59 @@ def test_scene_schema_rejects_bad_objects() -> None:
         doc = copy.deepcopy(scene_doc())
         mutate(doc)
         assert not v.is_valid(doc)
+
+
+def _solved(score: float) -> dict:
+    """alignments.json (JSON types) of a solve of :func:`good_doc`'s detections, each at
+    ``score``, without its CAD library."""
+    from vid2cad_fg import solve
+    from vid2cad_fg.io.json_io import dumps
+
+    doc = good_doc()
+    doc.pop("cad_models")
+    for frame in doc["frames"]:
+        for det in frame["detections"]:
+            det["score"] = score
+            det.pop("cad_id", None)
+    return json.loads(dumps(solve(doc, {"solver": {"workers": 1}}).to_json()))
+
+
+def test_solver_output_with_config_solver_and_dropped_validates() -> None:
+    v = validator("alignments")
+    for score in (0.9, 0.1):                           # 0.1: below track.score_threshold
+        doc = _solved(score)
+        assert {"config", "solver", "dropped"} <= set(doc)
+        v.validate(doc)
+    assert doc["dropped"] and doc["dropped"][0]["reason"] == "below-score-threshold"
+
+
+BAD_DROPPED = [
+    ("dropped-object", lambda d: d.update(dropped={"stage": "track"})),
+    ("stage", lambda d: d["dropped"][0].update(stage="solve")),
+    ("reason", lambda d: d["dropped"][0].update(reason="unlucky")),
+    ("reason-missing", lambda d: d["dropped"][0].pop("reason")),
+    ("frames-str", lambda d: d["dropped"][0].update(frames="1-3")),
+    ("n-zero", lambda d: d["dropped"][0].update(n_detections=0)),
+    ("mean-score", lambda d: d["dropped"][0].update(mean_score=1.5)),
+    ("solver-seconds", lambda d: d.update(solver={"seconds": -1})),
+    ("config-list", lambda d: d.update(config=[])),
+]
+
+
+@pytest.mark.parametrize("mutate", [b[1] for b in BAD_DROPPED], ids=[b[0] for b in BAD_DROPPED])
+def test_bad_optional_keys_rejected_by_schema(mutate) -> None:
+    doc = alignments_doc()
+    doc.update(config={}, solver={"seconds": 0.5},
+               dropped=[{"stage": "track", "reason": "too-short", "class": "chair",
+                         "n_detections": 1, "frames": [3], "mean_score": 0.5}])
+    v = validator("alignments")
+    v.validate(doc)
+    mutate(doc)
+    assert not v.is_valid(doc)
+
+
+def test_schema_reason_codes_are_the_diagnosed_ones() -> None:
+    from vid2cad_fg.diagnose import DROP_REASONS
+
+    reasons = schema("alignments")["$defs"]["dropRecord"]["properties"]["reason"]["enum"]
+    assert sorted(reasons) == sorted(DROP_REASONS)
