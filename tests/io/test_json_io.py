@@ -210,3 +210,31 @@ def test_a_group_write_killed_midway_never_pairs_files_of_two_writes(tmp_path: P
     monkeypatch.setattr(json_io, "_commit", commit)
     json_io.write_json_group_atomic([(scene, {"seed": 3}), (det, {"seed": 3})])
     assert json.loads(det.read_text()) == json.loads(scene.read_text()) == {"seed": 3}
+
+
+def test_atomic_output_renames_on_success_and_removes_on_error(tmp_path: Path) -> None:
+    from vid2cad_fg.io.json_io import atomic_output
+
+    out = tmp_path / "sub" / "clip.mp4"
+    stale = tmp_path / "sub" / f".clip.mp4.{_dead_pid()}.0123456789ab.tmp.mp4"
+    stale.parent.mkdir()
+    stale.write_bytes(b"partial")                 # a killed writer's, with the suffix
+    with atomic_output(out, suffix=".mp4") as tmp:
+        assert tmp.parent == out.parent and tmp.name.endswith(".tmp.mp4")
+        assert not stale.exists()                 # orphans go first
+        tmp.write_bytes(b"whole")
+        assert not out.exists()
+    assert out.read_bytes() == b"whole" and sorted(out.parent.iterdir()) == [out]
+    with pytest.raises(RuntimeError, match="frame 3"), atomic_output(out, ".mp4") as tmp:
+        tmp.write_bytes(b"half")
+        raise RuntimeError("frame 3")
+    assert out.read_bytes() == b"whole" and sorted(out.parent.iterdir()) == [out]
+    with pytest.raises(OutputError, match="produced no file"), atomic_output(out):
+        pass
+
+
+def test_write_bytes_atomic(tmp_path: Path) -> None:
+    from vid2cad_fg.io.json_io import write_bytes_atomic
+
+    out = write_bytes_atomic(tmp_path / "a.png", b"\x89PNG\r\n")
+    assert out.read_bytes() == b"\x89PNG\r\n" and sorted(tmp_path.iterdir()) == [out]

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from tests.viz.scenes import H, W, box_object, camera, footprint
+from vid2cad_fg.errors import OutputError
 from vid2cad_fg.io.types import Detection
 from vid2cad_fg.viz.meshes import MeshLibrary, colour
 from vid2cad_fg.viz.overlay import (
@@ -98,3 +99,28 @@ def test_write_overlays_and_video(tmp_path) -> None:
     cap = cv2.VideoCapture(str(mp4))
     assert cap.isOpened() and int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 2
     cap.release()
+    assert not list(tmp_path.glob(".*"))                 # no temporary file left
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    return int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              capture_output=True, text=True, check=True).stdout)
+
+
+def test_overlay_temporary_files_are_per_process_and_cleaned_up(tmp_path) -> None:
+    dead = _dead_pid()
+    stale_png = tmp_path / f".000003.png.{dead}.0123456789ab.tmp"
+    stale_mp4 = tmp_path / f".overlay.mp4.{dead}.0123456789ab.tmp.mp4"
+    for p in (stale_png, stale_mp4):
+        p.write_bytes(b"partial")                        # left by a killed overlay run
+    frames = [OverlayFrame(k, grey(), camera()) for k in (3, 4, 5)]
+    paths = write_overlays(frames, [box_object([0.0, 0.0, 3.0])], MeshLibrary(), tmp_path)
+    assert not stale_png.exists()
+    paths[1].write_bytes(b"not a png")                   # a frame that cannot be read back
+    with pytest.raises(OutputError, match="000004.png"):
+        write_video(paths, tmp_path / "overlay.mp4", fps=2)
+    assert not (tmp_path / "overlay.mp4").exists() and not stale_mp4.exists()
+    assert not list(tmp_path.glob(".*"))                 # the MP4's temporary file is gone

@@ -23,8 +23,8 @@ from .jobs import DETECTIONS, Job, detection_cad_files, scene_cad_files
 RECORD_FILE = "batch.json"
 RECORD_FORMAT = "vid2cad-batch-record"
 CHUNK = 1 << 20
-TMP_NAME = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{12}\.tmp$")
-"""The temporary files of :func:`vid2cad_fg.io.json_io.write_text_atomic` (pid in the name)."""
+TMP_NAME = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{12}\.tmp(?:\.[A-Za-z0-9]+)?$")
+"""The temporary files of :func:`vid2cad_fg.io.json_io.staging_path` (pid in the name)."""
 
 
 def file_sha256(path: Path) -> str:

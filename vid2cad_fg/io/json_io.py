@@ -13,6 +13,8 @@ import numbers
 import os
 import re
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import NoReturn
 
@@ -181,12 +183,66 @@ def write_json_group_atomic(items: list[tuple[str | Path, object]]) -> list[Path
     return paths
 
 
-_TMP_NAME = re.compile(r"\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{12}\.tmp")
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (an encoded image...); see
+    :func:`write_json_atomic`."""
+    path = Path(path)
+    _commit(_stage(path, data), path)
+    return path
 
 
-def _stage(path: Path, text: str) -> Path:
-    """Write ``text`` to a new fsynced temporary file beside ``path``; returns its path."""
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp"
+@contextmanager
+def atomic_output(path: str | Path, suffix: str = "") -> Iterator[Path]:
+    """Atomic output through a writer that takes a file name (OpenCV's VideoWriter, rerun).
+
+    Yields a fresh :func:`staging_path` of ``path`` for the block to write; when the block
+    succeeds it is renamed onto ``path``, when it raises it is removed (``path`` untouched).
+    ``suffix`` ends the temporary name, for writers that pick a format by extension
+    (``".mp4"``). Missing folders are created; orphans of killed writers removed first.
+
+    Raises:
+        OutputError: the folder cannot be created, the block wrote no file, or the rename fails.
+    """
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    remove_orphans(path)
+    tmp = staging_path(path, suffix)
+    try:
+        yield tmp
+    except BaseException:
+        _unlink(tmp)
+        raise
+    if not tmp.is_file():
+        raise OutputError(f"{path}: cannot write: the writer produced no file")
+    _commit(tmp, path)
+
+
+def staging_path(path: str | Path, suffix: str = "") -> Path:
+    """A new temporary name beside ``path``: ``.<name>.<pid>.<12 hex>.tmp<suffix>``, the name
+    :func:`remove_orphans` (and batch's stale-file cleanup) recognise once its process is gone."""
+    path = Path(path)
+    return path.parent / f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp{suffix}"
+
+
+def commit_staged(tmp: str | Path, path: str | Path) -> None:
+    """Rename a written :func:`staging_path` onto ``path`` (durably; ``tmp`` removed on failure).
+
+    Raises:
+        OutputError: the rename fails.
+    """
+    _commit(Path(tmp), Path(path))
+
+
+_TMP_NAME = re.compile(r"\.(?P<name>.+)\.(?P<pid>\d+)\.[0-9a-f]{12}\.tmp(?:\.[A-Za-z0-9]+)?")
+
+
+def _stage(path: Path, text: str | bytes) -> Path:
+    """Write ``text`` (UTF-8) or bytes to a new fsynced temporary file beside ``path``;
+    returns its path."""
+    tmp = staging_path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         remove_orphans(path)
@@ -195,7 +251,8 @@ def _stage(path: Path, text: str) -> Path:
     except OSError as exc:
         raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        with (os.fdopen(fd, "wb") if isinstance(text, bytes)
+              else os.fdopen(fd, "w", encoding="utf-8")) as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
@@ -225,11 +282,12 @@ def _unlink(path: Path) -> None:
 
 
 def remove_orphans(path: str | Path) -> list[Path]:
-    """Remove the temporary files of ``path`` (``.<name>.<pid>.<id>.tmp``) whose writing
-    process no longer exists; returns them. Files of live processes are left alone."""
+    """Remove the temporary files of ``path`` (``.<name>.<pid>.<id>.tmp``, maybe with a
+    suffix such as ``.mp4``) whose writing process no longer exists; returns them. Files of
+    live processes are left alone."""
     path = Path(path)
     removed = []
-    for tmp in path.parent.glob(f".{glob_escape(path.name)}.*.tmp"):
+    for tmp in path.parent.glob(f".{glob_escape(path.name)}.*.tmp*"):
         m = _TMP_NAME.fullmatch(tmp.name)
         if m and m["name"] == path.name and not _alive(int(m["pid"])):
             try:

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError, OutputError
+from ..io.json_io import atomic_output, write_bytes_atomic
 from ..io.types import Camera, Detection, ObjectPose
 from .meshes import Mesh, MeshLibrary, colour, placed_vertices
 
@@ -188,17 +189,13 @@ class OverlayFrame:
 
 
 def write_png(path: Path, rgb: np.ndarray) -> Path:
-    """Write an (H, W, 3) RGB image as PNG, atomically (temporary file, then rename)."""
+    """Write an (H, W, 3) RGB image as PNG, atomically
+    (:func:`~vid2cad_fg.io.json_io.write_bytes_atomic`: a per-process temporary file, then
+    rename)."""
     ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise OutputError(f"{path}: cannot encode PNG")
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        tmp.write_bytes(data.tobytes())
-        tmp.replace(path)
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    return path
+    return write_bytes_atomic(path, data.tobytes())
 
 
 def write_overlays(frames: Iterable[OverlayFrame], objects: Sequence[ObjectPose],
@@ -223,27 +220,36 @@ def write_overlays(frames: Iterable[OverlayFrame], objects: Sequence[ObjectPose]
 
 
 def write_video(pngs: Sequence[Path], path: Path, fps: float = 5.0) -> Path:
-    """An MP4 (``mp4v``) of the PNGs in order, through OpenCV's VideoWriter.
+    """An MP4 (``mp4v``) of the PNGs in order, through OpenCV's VideoWriter, written
+    atomically (:func:`~vid2cad_fg.io.json_io.atomic_output`: nothing at ``path`` and no
+    temporary file left when a frame fails).
 
     Raises:
-        InputError: no images. OutputError: OpenCV cannot open the writer.
+        InputError: no images. OutputError: a PNG cannot be read, or OpenCV cannot open the
+        writer.
     """
     if not pngs:
         raise InputError(None, "overlay", "at least one frame to write a video of", "none")
-    first = cv2.imread(str(pngs[0]))
-    h, w = first.shape[:2]
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    if not writer.isOpened():
-        raise OutputError(f"{path}: OpenCV cannot write an mp4v video here")
-    try:
-        for p in pngs:
-            frame = cv2.imread(str(p))
-            writer.write(frame if frame.shape[:2] == (h, w) else cv2.resize(frame, (w, h)))
-    finally:
-        writer.release()
-    tmp.replace(path)
+    h, w = _read_png(pngs[0]).shape[:2]
+    with atomic_output(path, suffix=Path(path).suffix) as tmp:
+        writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+        if not writer.isOpened():
+            raise OutputError(f"{path}: OpenCV cannot write an mp4v video here")
+        try:
+            for p in pngs:
+                frame = _read_png(p)
+                writer.write(frame if frame.shape[:2] == (h, w) else cv2.resize(frame, (w, h)))
+        finally:
+            writer.release()
     return path
+
+
+def _read_png(path: Path) -> np.ndarray:
+    """(H, W, 3) uint8 BGR of an image file; OutputError when it cannot be read."""
+    image = cv2.imread(str(path))
+    if image is None:
+        raise OutputError(f"{path}: cannot read the overlay image back")
+    return image
 
 
 def video_frames(frames: Iterable) -> Iterable[OverlayFrame]:
