@@ -11,9 +11,12 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.test_cli_viz import alignments, scannet_folder
+from tests.viz.scenes import H, W, camera
+from vid2cad_fg.errors import InputError
 
 HAVE_RERUN = importlib.util.find_spec("rerun") is not None
 
@@ -67,3 +70,40 @@ def test_view_without_rerun_is_one_line(tmp_path: Path) -> None:
     assert out.stderr.strip() == ('vid2cad-fg: error: view needs rerun: pip install -e '
                                   '".[viewer]" (rerun-sdk)')
     assert not (tmp_path / "v.rrd").exists()
+
+
+def _frames(n: int, then_fail: bool = False):
+    """``n`` grey frames, then (``then_fail``) the error an unreadable frame raises."""
+    from vid2cad_fg.viz.overlay import OverlayFrame
+
+    for k in range(n):
+        yield OverlayFrame(k, np.full((H, W, 3), 90, np.uint8), camera())
+    if then_fail:
+        raise InputError("color/9.png", "$", "a readable image", "truncated file")
+
+
+@pytest.mark.skipif(not HAVE_RERUN, reason="rerun-sdk not installed (the viewer extra)")
+def test_a_recording_appears_whole_on_close_and_never_partially(tmp_path: Path) -> None:
+    from vid2cad_fg.viz.rerun_view import close, log_frames, recording, saved_recording
+
+    save = tmp_path / "rec" / "v.rrd"
+    rec = recording(save)
+    assert log_frames(rec, _frames(2)) == 2
+    assert not save.exists()                              # streaming into a temporary file
+    close(rec)
+    assert save.is_file() and [p.name for p in save.parent.iterdir()] == ["v.rrd"]
+    with pytest.raises(InputError, match="truncated"), \
+            saved_recording(tmp_path / "bad" / "v.rrd") as bad:
+        log_frames(bad, _frames(2, then_fail=True))
+    assert list((tmp_path / "bad").iterdir()) == []     # no partial .rrd, no temporary file
+
+
+@pytest.mark.skipif(not HAVE_RERUN, reason="rerun-sdk not installed (the viewer extra)")
+def test_view_with_an_unreadable_frame_leaves_no_recording(tmp_path: Path) -> None:
+    scene = scannet_folder(tmp_path / "scene", n=3)
+    (scene / "color" / "2.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")
+    alignments(tmp_path / "al.json")
+    (tmp_path / "rec").mkdir()
+    out = run("view", str(scene), "al.json", "--save", "rec/v.rrd", cwd=tmp_path)
+    assert out.returncode == 2 and "2.png" in out.stderr, out.stderr
+    assert list((tmp_path / "rec").iterdir()) == []

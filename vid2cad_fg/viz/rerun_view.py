@@ -5,17 +5,23 @@ Entities: ``world/objects/<id>_<class>`` (the placed CAD mesh, from the first fr
 the object), ``world/gt/<i>_<class>`` (ground truth, grey, static), ``world/camera`` (the
 camera pose and pinhole per frame) with ``world/camera/image`` (the frame) and
 ``world/camera/image/detections`` (its detection boxes); the timeline ``frame`` is the frame
-index. A recording can be written to an ``.rrd`` file instead of a viewer.
+index. A recording can be written to an ``.rrd`` file instead of a viewer, atomically: it
+streams into a temporary file beside the target (frames are read lazily, while it is written),
+renamed onto the target by :func:`close`; a recording that is never closed (an unreadable
+frame) leaves no file (:func:`saved_recording` removes it at once, else it goes at exit).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import weakref
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import OutputError, Vid2CadError
+from ..io.json_io import commit_staged, remove_orphans, staging_path
 from ..io.types import Detection, ObjectPose
 from .glb import GT_RGBA, node_name
 from .meshes import MeshLibrary, colour, placed_vertices
@@ -37,19 +43,42 @@ def _rerun():
     return rr
 
 
+_STAGED: dict[int, tuple[object, Path, Path]] = {}
+"""id(recording) -> (recording, temporary file, target) of the recordings being saved."""
+
+
 def recording(save: Path | None = None):
-    """A rerun recording stream that writes ``save`` (an .rrd file), else spawns a viewer."""
+    """A rerun recording stream that writes ``save`` (an .rrd file, whole once :func:`close`
+    returns), else spawns a viewer."""
     rr = _rerun()
     rec = rr.RecordingStream("vid2cad-fg")
     if save is None:
         rec.spawn()
         return rec
+    save = Path(save)
     try:
-        Path(save).parent.mkdir(parents=True, exist_ok=True)
-        rec.save(str(save))
+        save.parent.mkdir(parents=True, exist_ok=True)
+        remove_orphans(save)
+        tmp = staging_path(save)
+        rec.save(str(tmp))
     except (OSError, RuntimeError) as exc:
         raise OutputError(f"{save}: cannot write: {exc}") from None
+    _STAGED[id(rec)] = (rec, tmp, save)
+    weakref.finalize(rec, _remove, tmp)     # never closed: gone at exit (a no-op once renamed)
     return rec
+
+
+@contextmanager
+def saved_recording(save: Path | None = None) -> Iterator:
+    """:func:`recording` for a ``with`` block: closed (the .rrd in place) when the block
+    succeeds, discarded (no file left) when it raises."""
+    rec = recording(save)
+    try:
+        yield rec
+    except BaseException:
+        discard(rec)
+        raise
+    close(rec)
 
 
 def log_objects(rec, objects: Sequence[ObjectPose], library: MeshLibrary,
@@ -100,5 +129,30 @@ def log_frames(rec, frames: Iterable[OverlayFrame],
 
 
 def close(rec) -> None:
-    """Flush a recording (the whole .rrd is on disk afterwards)."""
+    """Flush a recording; one being saved is closed and renamed onto its target (the whole
+    .rrd appears at once).
+
+    Raises:
+        OutputError: the rename fails.
+    """
     rec.flush()
+    staged = _STAGED.pop(id(rec), None)
+    if staged is not None:
+        rec.disconnect()                    # closes the file (with its footer)
+        commit_staged(staged[1], staged[2])
+
+
+def discard(rec) -> None:
+    """Abandon a recording being saved: close it and remove its temporary file."""
+    staged = _STAGED.pop(id(rec), None)
+    if staged is not None:
+        rec.disconnect()
+        _remove(staged[1])
+
+
+def _remove(path: Path) -> None:
+    """Remove ``path`` if it exists (best effort)."""
+    try:
+        Path(path).unlink(missing_ok=True)
+    except OSError:
+        pass
