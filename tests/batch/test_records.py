@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
+import pytest
 
 from vid2cad_fg.batch.jobs import Job
 from vid2cad_fg.batch.records import (
@@ -20,6 +24,8 @@ from vid2cad_fg.batch.records import (
     write_outputs,
 )
 from vid2cad_fg.config import default_config
+from vid2cad_fg.errors import InputError
+from vid2cad_fg.io.video import open_video, video_options
 
 
 def _video(tmp_path):
@@ -54,6 +60,7 @@ def test_config_hash_follows_every_key():
     other["solver"]["max_iterations"] += 1
     assert config_digest(cfg) == config_digest(default_config())
     assert config_digest(cfg) != config_digest(other)
+
     assert config_digest(cfg) != config_digest(cfg, model="/m.onnx")
 
 
@@ -96,3 +103,24 @@ def test_a_scene_folder_hashes_its_selected_frames_poses_cads_and_model(tmp_path
     first = input_digest(input_files(Job("r", "scene", example), cfg, model))
     model.write_bytes(b"onnx2")
     assert input_digest(input_files(Job("r", "scene", example), cfg, model)) != first
+
+
+def test_a_scene_folder_is_opened_for_hashing_as_detection_opens_it(tmp_path, caplog):
+    from tests.test_cli_viz import scannet_folder
+
+    scene = scannet_folder(tmp_path / "s", n=4)
+    np.savetxt(scene / "pose" / "1.txt", np.full((4, 4), -np.inf))    # lost tracking
+    cfg, job = default_config(), Job("s", "scene", scene)
+    with caplog.at_level(logging.WARNING):
+        detected = open_video(scene, **video_options(cfg["input"]))   # as detection does
+        assert len(caplog.records) == 1 and "non-finite pose" in caplog.text
+        caplog.clear()
+        images = [r for r, _ in input_files(job, cfg, None) if r.startswith("image:")]
+    assert images == [f"image:color/{Path(f.image_path).name}" for f in detected]
+    assert images == ["image:color/0.png", "image:color/2.png", "image:color/3.png"]
+    assert caplog.records == []                    # the worker that detects warns, once
+    cfg["input"]["strict_poses"] = True
+    with pytest.raises(InputError, match="1.txt"):
+        open_video(scene, **video_options(cfg["input"]))
+    with pytest.raises(InputError, match="1.txt"):  # hashing fails as detection would
+        input_files(job, cfg, None)

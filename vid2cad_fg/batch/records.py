@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import re
 from pathlib import Path
@@ -49,9 +50,8 @@ def input_files(job: Job, cfg: dict, model: Path | None) -> list[tuple[str, Path
 
 
 def _scene_files(folder: Path, cfg: dict, model: Path | None) -> list[tuple[str, Path]]:
-    from ..io.video import open_video
-
-    frames = open_video(folder, frames=cfg["input"]["frames"], every=cfg["input"]["every"])
+    """The files of a scene folder: the frames detection will read, as it opens them."""
+    frames = selected_frames(folder, cfg)
     files = [(f"image:{Path(f.image_path).relative_to(folder)}", Path(f.image_path))
              for f in frames if f.image_path is not None]
     for sub in ("pose", "intrinsic"):
@@ -63,6 +63,31 @@ def _scene_files(folder: Path, cfg: dict, model: Path | None) -> list[tuple[str,
     if model is not None:
         files.append(("model", model))
     return files
+
+
+def selected_frames(folder: Path, cfg: dict) -> list:
+    """The frames of a scene folder that detection reads: ``open_video`` with the same
+    options (``video_options(cfg["input"])``: selection, strict_poses, matching), its
+    warnings held back (the worker that detects the video logs them, once).
+
+    Raises:
+        InputError: as ``open_video`` (a non-finite pose with ``input.strict_poses``...).
+    """
+    from ..io.video import logger, open_video, video_options
+
+    quiet = _DropWarnings()
+    logger.addFilter(quiet)
+    try:
+        return open_video(folder, **video_options(cfg["input"]))
+    finally:
+        logger.removeFilter(quiet)
+
+
+class _DropWarnings(logging.Filter):
+    """Drops warning (and lower) records."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno > logging.WARNING
 
 
 def input_digest(files: list[tuple[str, Path]]) -> str:
