@@ -61,7 +61,13 @@ def test_config_hash_follows_every_key():
     assert config_digest(cfg) == config_digest(default_config())
     assert config_digest(cfg) != config_digest(other)
 
-    assert config_digest(cfg) != config_digest(cfg, model="/m.onnx")
+
+def test_config_hash_leaves_the_model_to_scene_folders_input_hash():
+    cfg = default_config()
+    other = default_config()
+    other["detect"]["model"] = "/elsewhere/m.onnx"
+    assert config_digest(cfg) == config_digest(other)
+    assert cfg["detect"]["model"] != other["detect"]["model"]      # the input is untouched
 
 
 def test_record_matches_only_unchanged_outputs(tmp_path):

@@ -77,6 +77,21 @@ def test_changed_inputs_and_config_are_redone(tmp_path):
     assert doc["config"]["solver"]["max_iterations"] == 40
 
 
+def test_another_model_does_not_redo_detections_only_videos(tmp_path):
+    src = make_videos(tmp_path / "in", 2, seed=65)
+    out = tmp_path / "out"
+    for name in ("a.onnx", "b.onnx"):
+        (tmp_path / name).write_bytes(name.encode())
+    first = run_batch(discover(src), BatchSettings(out_dir=out, model=tmp_path / "a.onnx"))
+    assert first.solved == ["v00", "v01"]
+    for model in (tmp_path / "b.onnx", None):          # they never use a detector
+        again = run_batch(discover(src), BatchSettings(out_dir=out, model=model))
+        assert again.solved == [] and again.skipped == ["v00", "v01"]
+    report = run_batch(discover(src), BatchSettings(out_dir=out, overrides=(
+        "detect.model=" + str(tmp_path / "b.onnx"),)))
+    assert report.solved == [] and report.skipped == ["v00", "v01"]
+
+
 def test_a_video_that_breaks_loses_its_old_outputs(tmp_path):
     src = make_videos(tmp_path / "in", 2, seed=70)
     out = tmp_path / "out"

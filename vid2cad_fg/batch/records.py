@@ -3,7 +3,8 @@
 ``OUT/<name>/batch.json`` is written after the video's outputs (each atomically). It holds the
 SHA-256 of the inputs (the detections.json bytes and the CAD files it references; for a scene
 folder the selected images, every pose and intrinsics file, cad_models.json, its CAD files and
-the ONNX model), of the resolved configuration and of every output file. A later run skips the
+the ONNX model), of the resolved configuration (without the model's path) and of every output
+file. A later run skips the
 video when all of them still match; a run killed before the record is written redoes the video.
 """
 
@@ -107,10 +108,16 @@ def input_digest(files: list[tuple[str, Path]]) -> str:
     return h.hexdigest()
 
 
-def config_digest(cfg: dict, model: str | None = None) -> str:
-    """Hex SHA-256 of the resolved configuration, the --model path and the package version."""
-    text = json.dumps({"config": cfg, "model": model, "vid2cad_fg": __version__},
-                      sort_keys=True, default=str)
+def config_digest(cfg: dict) -> str:
+    """Hex SHA-256 of the resolved configuration and the package version.
+
+    The detector model (``--model``, ``detect.model``) is left out: only scene folders use
+    one, and their input digest holds its bytes (:func:`input_files`), so changing it redoes
+    the scene folders and never the detections.json videos.
+    """
+    if isinstance(cfg.get("detect"), dict):
+        cfg = {**cfg, "detect": {**cfg["detect"], "model": None}}
+    text = json.dumps({"config": cfg, "vid2cad_fg": __version__}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -70,7 +70,7 @@ def run_batch(plan: Plan, settings: BatchSettings, engine: str = "local", worker
     _check_engine(engine, address)
     start = time.perf_counter()
     cfg = settings.base_config()
-    config_sha = config_digest(cfg, str(settings.model) if settings.model else None)
+    config_sha = config_digest(cfg)        # the model: in a scene folder's input hash
     report = BatchReport()
     remove_stale_tmp(settings.out_dir)
     for name, error in plan.missing:
