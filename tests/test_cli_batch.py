@@ -12,9 +12,12 @@ from pathlib import Path
 
 import pytest
 
+from vid2cad_fg.batch.work import HOLD_ENV
+
 from .batch.videos import assert_same_alignments, make_videos
 
 ROOT = Path(__file__).resolve().parents[1]
+DONE_BEFORE_KILL = 3   # videos v00-v02 finish; the workers block on the others until killed
 
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -91,21 +94,24 @@ def test_bad_arguments_exit_2_and_write_nothing(six, tmp_path, args, message):
 def test_kill_9_mid_batch_then_resume(tmp_path):
     src = make_videos(tmp_path / "in", 8, seed=90, frames=16)
     out = tmp_path / "out"
+    held = [f"v{i:02d}" for i in range(DONE_BEFORE_KILL, 8)]   # workers block on these
+    env = {**os.environ, HOLD_ENV: ",".join(held)}
     proc = subprocess.Popen([sys.executable, "-m", "vid2cad_fg", "batch", str(src), "-o",
-                             str(out), "--workers", "2", "--quiet"], cwd=tmp_path,
+                             str(out), "--workers", "2", "--quiet"], cwd=tmp_path, env=env,
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 120
-        while not list(out.glob("*/batch.json")) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        deadline = time.monotonic() + 240
+        while len(list(out.glob("*/batch.json"))) < DONE_BEFORE_KILL:
+            assert time.monotonic() < deadline and proc.poll() is None, "batch stalled"
+            time.sleep(0.05)
         os.kill(proc.pid, signal.SIGKILL)                 # the driver, mid-batch
         proc.wait(timeout=30)
         _wait_gone(proc.pid)                              # its workers follow it
     finally:
         _kill_group(proc.pid)
     done = {p.parent.name for p in out.glob("*/batch.json")}
-    assert 1 <= len(done) < 8
+    assert done == {f"v{i:02d}" for i in range(DONE_BEFORE_KILL)}   # no more could finish
     for path in out.rglob("*"):                           # whatever is there is whole
         if path.is_file() and not path.name.startswith("."):
             json.loads(path.read_text())

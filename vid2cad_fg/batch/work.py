@@ -71,8 +71,14 @@ class Outcome:
     worker: str = ""
 
 
+HOLD_ENV = "VID2CAD_BATCH_TEST_HOLD"
+"""Test hook: comma-separated video names that a worker never starts (it blocks until it is
+killed), so that a test can kill a batch at a known point (tests/test_cli_batch.py)."""
+
+
 def process_job(job: Job, settings: BatchSettings) -> Outcome:
     """Process one video; never raises for the video's own errors (see :class:`Outcome`)."""
+    hold(job.name)
     start = time.perf_counter()
     try:
         docs, error = _documents(job, settings), None
@@ -80,6 +86,14 @@ def process_job(job: Job, settings: BatchSettings) -> Outcome:
         docs, error = {}, error_line(exc)
     return Outcome(name=job.name, docs=docs, error=error, seconds=time.perf_counter() - start,
                    peak_rss_mb=peak_rss_mb(), worker=f"{os.uname().nodename}:{os.getpid()}")
+
+
+def hold(name: str) -> None:
+    """Block forever when video ``name`` is listed in ``$VID2CAD_BATCH_TEST_HOLD``
+    (:data:`HOLD_ENV`); return at once otherwise."""
+    if name in os.environ.get(HOLD_ENV, "").split(","):
+        while True:
+            time.sleep(1.0)
 
 
 WARM_MODULES = ("vid2cad_fg.pipeline", "vid2cad_fg.track.tracker", "vid2cad_fg.track.verify",
