@@ -3,7 +3,8 @@
 ``OUT/<name>/batch.json`` is written after the video's outputs (each atomically). It holds the
 SHA-256 of the inputs (the detections.json bytes and the CAD files it references; for a scene
 folder the selected images, every pose and intrinsics file, cad_models.json, its CAD files and
-the ONNX model), of the resolved configuration and of every output file. A later run skips the
+the ONNX model), of the resolved configuration (without the model's path) and of every output
+file. A later run skips the
 video when all of them still match; a run killed before the record is written redoes the video.
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import re
 from pathlib import Path
@@ -23,8 +25,8 @@ from .jobs import DETECTIONS, Job, detection_cad_files, scene_cad_files
 RECORD_FILE = "batch.json"
 RECORD_FORMAT = "vid2cad-batch-record"
 CHUNK = 1 << 20
-TMP_NAME = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{12}\.tmp$")
-"""The temporary files of :func:`vid2cad_fg.io.json_io.write_text_atomic` (pid in the name)."""
+TMP_NAME = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{12}\.tmp(?:\.[A-Za-z0-9]+)?$")
+"""The temporary files of :func:`vid2cad_fg.io.json_io.staging_path` (pid in the name)."""
 
 
 def file_sha256(path: Path) -> str:
@@ -49,9 +51,8 @@ def input_files(job: Job, cfg: dict, model: Path | None) -> list[tuple[str, Path
 
 
 def _scene_files(folder: Path, cfg: dict, model: Path | None) -> list[tuple[str, Path]]:
-    from ..io.video import open_video
-
-    frames = open_video(folder, frames=cfg["input"]["frames"], every=cfg["input"]["every"])
+    """The files of a scene folder: the frames detection will read, as it opens them."""
+    frames = selected_frames(folder, cfg)
     files = [(f"image:{Path(f.image_path).relative_to(folder)}", Path(f.image_path))
              for f in frames if f.image_path is not None]
     for sub in ("pose", "intrinsic"):
@@ -63,6 +64,31 @@ def _scene_files(folder: Path, cfg: dict, model: Path | None) -> list[tuple[str,
     if model is not None:
         files.append(("model", model))
     return files
+
+
+def selected_frames(folder: Path, cfg: dict) -> list:
+    """The frames of a scene folder that detection reads: ``open_video`` with the same
+    options (``video_options(cfg["input"])``: selection, strict_poses, matching), its
+    warnings held back (the worker that detects the video logs them, once).
+
+    Raises:
+        InputError: as ``open_video`` (a non-finite pose with ``input.strict_poses``...).
+    """
+    from ..io.video import logger, open_video, video_options
+
+    quiet = _DropWarnings()
+    logger.addFilter(quiet)
+    try:
+        return open_video(folder, **video_options(cfg["input"]))
+    finally:
+        logger.removeFilter(quiet)
+
+
+class _DropWarnings(logging.Filter):
+    """Drops warning (and lower) records."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno > logging.WARNING
 
 
 def input_digest(files: list[tuple[str, Path]]) -> str:
@@ -82,10 +108,16 @@ def input_digest(files: list[tuple[str, Path]]) -> str:
     return h.hexdigest()
 
 
-def config_digest(cfg: dict, model: str | None = None) -> str:
-    """Hex SHA-256 of the resolved configuration, the --model path and the package version."""
-    text = json.dumps({"config": cfg, "model": model, "vid2cad_fg": __version__},
-                      sort_keys=True, default=str)
+def config_digest(cfg: dict) -> str:
+    """Hex SHA-256 of the resolved configuration and the package version.
+
+    The detector model (``--model``, ``detect.model``) is left out: only scene folders use
+    one, and their input digest holds its bytes (:func:`input_files`), so changing it redoes
+    the scene folders and never the detections.json videos.
+    """
+    if isinstance(cfg.get("detect"), dict):
+        cfg = {**cfg, "detect": {**cfg["detect"], "model": None}}
+    text = json.dumps({"config": cfg, "vid2cad_fg": __version__}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
