@@ -161,3 +161,10 @@ def test_moves_equal_the_pairwise_search(two_tables, tmp_path, margin):
     moves = proposed_moves(problems, results, margin, NEAR)
     assert moves == _pairwise_moves(problems, results, margin, NEAR)
     assert margin >= 0 or moves         # a negative margin moves many: a real comparison
+
+
+def test_no_objects_no_moves() -> None:
+    """A video whose every detection was dropped before the solve has nothing to move (the
+    projection table of no object used to fail to stack)."""
+    assert proposed_moves([], [], margin=0.1, near=0.1) == []
+    assert reassigned([], [], lambda obs: None, lambda p: None, 0.1, 0.1) == ([], [])

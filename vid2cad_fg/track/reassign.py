@@ -46,6 +46,8 @@ def proposed_moves(problems: list[ObjectProblem], results: list[ObjectResult], m
     objects x frames, where comparing every pair of objects projected anew was quadratic.
     Ties go as they did pair by pair: to the later object.
     """
+    if not problems:
+        return []
     views = Views(problems, results, near)
     best: list[Move] = []
     for i, p in enumerate(problems):
