@@ -316,8 +316,6 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
     path = _cads_file(args)
     if path is None:
         return None
-    if not getattr(args, "quiet", False):
-        print(f"CAD library: {path}", file=sys.stderr)
     entries = read_json(path)
     if not isinstance(entries, list):
         raise InputError(path, "$", "a list of cad_models entries")
@@ -330,6 +328,8 @@ def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
             entry["path"] = os.path.relpath(path.parent.resolve() / entry["path"],
                                             out_dir.resolve())
         out.append(entry)
+    if not getattr(args, "quiet", False):           # said once the library has been read
+        print(f"CAD library: {path} ({len(out)} models)", file=sys.stderr)
     return out
 
 
