@@ -192,7 +192,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     cfg = _video_config(args)
     if args.save is not None:
         _check_writable(args.save, "--save")
-    scene, dets, library, gt = _viz_inputs(args, args.alignments, args.detections, args.gt)
+    scene, dets, library, gt, _ = _viz_inputs(args, args.alignments, args.detections, args.gt)
     frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
                         **video_options(cfg["input"]))
     rec = recording(args.save)
@@ -206,22 +206,36 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def _viz_inputs(args: argparse.Namespace, al_path: Path, det_path: Path | None,
-                gt_path: Path | None):
-    """(alignments scene, detections or None, mesh library, ground-truth objects)."""
+                gt_path: Path | None, say: bool = True):
+    """(alignments scene, detections or None, mesh library, ground-truth objects); says where
+    the meshes come from unless ``say`` is off (:func:`_say_library` later)."""
     from .io import load_detections, load_scene
     from .viz.meshes import resolve_library
 
     scene = load_scene(al_path)
     if det_path is None and (al_path.parent / "detections.json").is_file():
         det_path = al_path.parent / "detections.json"
-    dets = load_detections(det_path) if det_path is not None else None
+    dets = load_detections(det_path, _viz_cad_roots(args)) if det_path is not None else None
     gt = load_gt(gt_path, getattr(args, "scene", None) or scene.scene).objects if gt_path else ()
     library, where = resolve_library(getattr(args, "cads", None),
                                      dets.cad_models if dets else None,
                                      getattr(args, "input", None))
+    if say:
+        _say_library(args, where)
+    return scene, dets, library, gt, where
+
+
+def _say_library(args: argparse.Namespace, where: str) -> None:
     if not getattr(args, "quiet", False):
         print(f"{args.command}: {where}", file=sys.stderr)
-    return scene, dets, library, gt
+
+
+def _viz_cad_roots(args: argparse.Namespace) -> list[Path]:
+    """Folders a drawn video's CAD files may lie under: the folders the command names (the
+    input video, the --cads file's folder, --cad-root), as ``run`` takes them."""
+    named = [getattr(args, "input", None), getattr(args, "cads", None)]
+    roots = [p if p.is_dir() else p.parent for p in named if isinstance(p, Path)]
+    return roots + list(getattr(args, "cad_roots", []))
 
 
 def cmd_overlay(args: argparse.Namespace) -> int:
@@ -242,7 +256,7 @@ def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path 
     from .io.video import open_video, video_options
     from .viz.overlay import Style, video_frames, write_overlays, write_video
 
-    scene, dets, library, gt = _viz_inputs(args, al_path, det_path, gt_path)
+    scene, dets, library, gt, _ = _viz_inputs(args, al_path, det_path, gt_path)
     frames = open_video(args.input, poses=args.poses, intrinsics=args.intrinsics,
                         **video_options(cfg["input"]))
     by_frame = {f.index: f.detections for f in dets.frames} if dets and boxes else None
@@ -573,18 +587,21 @@ def cmd_export(args: argparse.Namespace) -> int:
                             and args.scan2cad_csv.suffix != ".csv")
     glb = _glb_inputs(args) if args.glb else None
     plan = _table_inputs(args) if tables else None
-    if glb is not None:
-        _write_glb(args, *glb)
+    if glb is not None:                       # every input read: say where meshes came from
+        _say_library(args, glb[-1])
+        _write_glb(args, *glb[:-1])
     if plan is not None:
         _write_tables(args, plan)
     return 0
 
 
 def _glb_inputs(args: argparse.Namespace) -> tuple:
-    """(alignments scene, mesh library, ground-truth objects, cameras) of ``--glb``."""
-    scene, dets, library, gt = _viz_inputs(args, args.alignments[0], args.detections, args.gt)
+    """(alignments scene, mesh library, ground-truth objects, cameras, where the meshes come
+    from) of ``--glb``."""
+    scene, dets, library, gt, where = _viz_inputs(args, args.alignments[0], args.detections,
+                                                  args.gt, say=False)
     cameras = [f.camera for f in dets.frames] if dets and args.detections else []
-    return scene, library, gt, cameras
+    return scene, library, gt, cameras, where
 
 
 def _write_glb(args: argparse.Namespace, scene, library, gt, cameras) -> None:
