@@ -7,6 +7,11 @@ A problem that carries a floor (``ObjectProblem.floor``) also gets the support p
 layout prior of :mod:`.factors.manhattan`. A cold solve is repeated from its solution turned
 by +-90 degrees about the CAD up where per-frame rotations back the turn
 (:func:`yaw_hypotheses`), and the lower cost wins.
+
+The batch solve uses the default keys (:data:`~.factors.base.DEFAULT_KEYS`) and constant
+cameras. :func:`add_object_factors` adds the same terms of one object to any graph, under any
+:class:`~.factors.base.ObjectKeys` and with the cameras as ``Pose3`` variables if wanted, so
+that several objects and cameras can share one graph.
 """
 
 from __future__ import annotations
@@ -19,9 +24,23 @@ import numpy as np
 
 from ..errors import SolverError
 from ..geometry import matrix_to_quat, rot_y, skew
-from .factors.base import CENTRE, LOGSCALE, ROT, beta_key, kappa_key
+from .factors.base import (
+    CENTRE,
+    DEFAULT_KEYS,
+    LOGSCALE,
+    ROT,
+    Cameras,
+    ObjectKeys,
+    camera_keys,
+)
 from .factors.box import box_factor, box_mask
-from .factors.centre import centre_rays, paper_centre_factors, ray_factor, reprojection_factors
+from .factors.centre import (
+    centre_ray_factor,
+    centre_rays,
+    paper_centre_factors,
+    ray_factor,
+    reprojection_factors,
+)
 from .factors.floor import floor_factor
 from .factors.manhattan import manhattan_factor
 from .factors.rotation import rotation_factor
@@ -178,11 +197,9 @@ def initial_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs:
         t0 = box_depth_centre(problem, origins, dirs, s_guess)
     s0 = init_scale(problem, R0, t0, sol["near_clip"])
     values = gtsam.Values()
-    values.insert(ROT, gtsam.Rot3(R0))
-    values.insert(CENTRE, np.asarray(t0, dtype=float))
-    values.insert(LOGSCALE, np.log(s0))
+    insert_object_values(values, R0, t0, s0)
     if sol["centre_term"] == "paper":
-        _insert_auxiliaries(values, problem, t0, sol["min_depth"])
+        insert_auxiliaries(values, problem, t0, sol["min_depth"])
     return status, values
 
 
@@ -194,65 +211,144 @@ def warm_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np
     if status is None and start.status == "behind-cameras":
         status = start.status
     values = gtsam.Values()
-    values.insert(ROT, gtsam.Rot3(start.R))
-    values.insert(CENTRE, np.asarray(start.centre, dtype=float))
-    values.insert(LOGSCALE, np.log(start.s))
+    insert_object_values(values, start.R, start.centre, start.s)
     if cfg["solver"]["centre_term"] == "paper":
-        _insert_auxiliaries(values, problem, start.centre, cfg["solver"]["min_depth"])
+        insert_auxiliaries(values, problem, start.centre, cfg["solver"]["min_depth"])
     return status, values
 
 
-def _insert_auxiliaries(values: gtsam.Values, problem: ObjectProblem, t0: np.ndarray,
-                        min_depth: float) -> None:
-    depth = problem.T_cw[:, 2, :3] @ t0 + problem.T_cw[:, 2, 3]
-    for i in range(problem.n):
-        values.insert(kappa_key(i), problem.centres[i].astype(float))
-        values.insert(beta_key(i), np.array([np.log(max(depth[i] - min_depth, 1e-2))]))
+def insert_object_values(values: gtsam.Values, R: np.ndarray, centre: np.ndarray,
+                         s: np.ndarray, keys: ObjectKeys = DEFAULT_KEYS) -> None:
+    """Insert one object's variables: (3, 3) CAD -> world ``R`` (Rot3), (3,) world box
+    ``centre`` in metres (Point3) and (3,) positive scale ``s`` (as log s, Vector3)."""
+    values.insert(keys.rot, gtsam.Rot3(R))
+    values.insert(keys.centre, np.asarray(centre, dtype=float))
+    values.insert(keys.logscale, np.log(s))
+
+
+def object_estimate(values: gtsam.Values,
+                    keys: ObjectKeys = DEFAULT_KEYS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(3, 3) CAD -> world R, (3,) world box centre (metres) and (3,) scale of one object."""
+    return (values.atRot3(keys.rot).matrix(), values.atPoint3(keys.centre),
+            np.exp(values.atVector(keys.logscale)))
+
+
+def insert_auxiliaries(values: gtsam.Values, problem: ObjectProblem, centre: np.ndarray,
+                       min_depth: float, keys: ObjectKeys = DEFAULT_KEYS,
+                       aux_ids: np.ndarray | None = None) -> None:
+    """Initial kappa_i (the predicted centres, pixels) and u_i (log of the depth of the
+    (3,) ``centre`` in camera ``problem.T_cw[i]`` minus ``min_depth``) of the ``paper`` form;
+    ``aux_ids`` as in :func:`add_object_factors`."""
+    depth = problem.T_cw[:, 2, :3] @ centre + problem.T_cw[:, 2, 3]
+    ids = range(problem.n) if aux_ids is None else aux_ids
+    for i, aux in enumerate(ids):
+        values.insert(keys.kappa(aux), problem.centres[i].astype(float))
+        values.insert(keys.beta(aux), np.array([np.log(max(depth[i] - min_depth, 1e-2))]))
 
 
 def build_graph(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
                 symmetry: str) -> gtsam.NonlinearFactorGraph:
-    """The object's NonlinearFactorGraph with every enabled term."""
-    sol, w, rb = cfg["solver"], cfg["weights"], cfg["robust"]
-    units = _unit_scale(problem, sol["image_units"])            # (N, 2)
+    """The object's NonlinearFactorGraph with every enabled term, on the default keys and the
+    constant cameras ``problem.T_cw`` ((N, 3) centre rays given), with the weak priors."""
     graph = gtsam.NonlinearFactorGraph()
-    for factor in _centre_factors(problem, cfg, origins, dirs, units):
-        graph.add(factor)
-    if problem.has_rotation.any():
-        has = problem.has_rotation
-        graph.add(rotation_factor(problem.T_cw[has, :3, :3], problem.rotations[has], symmetry,
-                                  w["R"], rb["R"]))
-    if sol["use_box_term"]:
-        mask = box_mask(problem.boxes, problem.size[:, 0], problem.size[:, 1], problem.box_kind,
-                        cfg["modal"]["border_margin"])
-        graph.add(box_factor(problem.verts, problem.K, problem.T_cw, problem.boxes, mask,
-                             sol["near_clip"], w["sb"], rb["sb"], np.tile(units, (1, 2))))
-    if sol["use_scale_prior"] and problem.has_scale.any():
-        graph.add(scale_factor(problem.scales[problem.has_scale], w["s"], rb["s"]))
-    if problem.floor is not None:
-        up, height = problem.floor
-        graph.add(floor_factor(problem.verts, up, height, w["floor"] * problem.n, rb["floor"]))
-    if problem.layout is not None:
-        direction, up = problem.layout
-        graph.add(manhattan_factor(direction, up, w["manhattan"] * problem.n, rb["manhattan"]))
-    _add_weak_priors(graph)
+    _add_terms(graph, problem, cfg, DEFAULT_KEYS, problem.T_cw, (origins, dirs), symmetry, None)
+    add_weak_priors(graph)
     return graph
 
 
-def _centre_factors(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
-                    units: np.ndarray) -> list:
+def add_object_factors(graph: gtsam.NonlinearFactorGraph, problem: ObjectProblem, cfg: dict,
+                       keys: ObjectKeys = DEFAULT_KEYS, cameras: Cameras | None = None,
+                       aux_ids: np.ndarray | None = None) -> None:
+    """Add one object's enabled terms (centre, rotation, box, scale; floor and layout priors
+    when ``problem`` carries them) to ``graph``, without the weak priors
+    (:func:`add_weak_priors`, once per object).
+
+    Args:
+        graph: any graph; other objects and cameras may already be in it.
+        problem: the object's detections (all of them, or those of one new frame).
+        cfg: resolved configuration (``solver``, ``weights``, ``robust``, ``modal``).
+        keys: the object's variables (:meth:`ObjectKeys.for_object` for object i).
+        cameras: None for the constant ``problem.T_cw`` (world -> camera); else
+            ``problem.n`` keys of ``Pose3`` variables ``T_wc`` (camera -> world), one per
+            detection, which the image terms then also constrain (Jacobians w.r.t. the right
+            perturbation ``T_wc Exp([omega, v])``).
+        aux_ids: (N,) ints naming the per-frame auxiliaries of the ``paper`` centre form
+            (default 0 .. N-1); pass global frame indices when adding frames one at a time.
+
+    The floor and layout priors weigh ``problem.n`` detections; added once per detection
+    (frame by frame), their Huber costs sum to the batch ones exactly.
+    """
+    symmetry = problem.symmetry if cfg["solver"]["use_symmetry"] else "none"
+    if cameras is None:
+        rays = centre_rays(problem.K, problem.T_cw, problem.centres)
+        _add_terms(graph, problem, cfg, keys, problem.T_cw, rays, symmetry, aux_ids)
+    else:
+        _add_terms(graph, problem, cfg, keys, cameras, None, symmetry, aux_ids)
+
+
+def _add_terms(graph: gtsam.NonlinearFactorGraph, problem: ObjectProblem, cfg: dict,
+               keys: ObjectKeys, cameras: Cameras, rays: tuple | None, symmetry: str,
+               aux_ids: np.ndarray | None) -> None:
+    """Every enabled term, in the batch solve's order; ``rays`` (origins, dirs) only for
+    constant cameras."""
+    sol, w, rb = cfg["solver"], cfg["weights"], cfg["robust"]
+    units = _unit_scale(problem, sol["image_units"])            # (N, 2)
+    for factor in _centre_factors(problem, cfg, cameras, rays, units, keys, aux_ids):
+        graph.add(factor)
+    if problem.has_rotation.any():
+        has = problem.has_rotation
+        graph.add(rotation_factor(_rotation_cameras(cameras, has), problem.rotations[has],
+                                  symmetry, w["R"], rb["R"], keys=keys))
+    if sol["use_box_term"]:
+        mask = box_mask(problem.boxes, problem.size[:, 0], problem.size[:, 1], problem.box_kind,
+                        cfg["modal"]["border_margin"])
+        graph.add(box_factor(problem.verts, problem.K, cameras, problem.boxes, mask,
+                             sol["near_clip"], w["sb"], rb["sb"], np.tile(units, (1, 2)),
+                             keys=keys))
+    _add_object_priors(graph, problem, cfg, keys)
+
+
+def _rotation_cameras(cameras: Cameras, has: np.ndarray) -> Cameras:
+    """The cameras of the frames with a rotation prediction: (n, 3, 3) world -> camera
+    rotations of a constant stack, else their keys."""
+    keys = camera_keys(cameras)
+    if keys is None:
+        return cameras[has, :3, :3]
+    return [k for k, h in zip(keys, has) if h]
+
+
+def _add_object_priors(graph: gtsam.NonlinearFactorGraph, problem: ObjectProblem, cfg: dict,
+                       keys: ObjectKeys) -> None:
+    """The scale prior and, when the problem carries them, the floor and layout priors."""
+    sol, w, rb = cfg["solver"], cfg["weights"], cfg["robust"]
+    if sol["use_scale_prior"] and problem.has_scale.any():
+        graph.add(scale_factor(problem.scales[problem.has_scale], w["s"], rb["s"], keys=keys))
+    if problem.floor is not None:
+        up, height = problem.floor
+        graph.add(floor_factor(problem.verts, up, height, w["floor"] * problem.n, rb["floor"],
+                               keys=keys))
+    if problem.layout is not None:
+        direction, up = problem.layout
+        graph.add(manhattan_factor(direction, up, w["manhattan"] * problem.n, rb["manhattan"],
+                                   keys=keys))
+
+
+def _centre_factors(problem: ObjectProblem, cfg: dict, cameras: Cameras, rays: tuple | None,
+                    units: np.ndarray, keys: ObjectKeys, aux_ids: np.ndarray | None) -> list:
     sol, w, rb = cfg["solver"], cfg["weights"], cfg["robust"]
     mode = sol["centre_term"]
-    if mode == "ray":
-        return [ray_factor(origins, dirs, sol["min_depth"], w["t"], rb["t"])]
-    if mode == "angular":
-        return [ray_factor(origins, dirs, sol["min_depth"], w["t"], rb["t"],
-                           float(sol["ray_ref_depth"]))]
+    if mode in ("ray", "angular"):
+        ref = float(sol["ray_ref_depth"]) if mode == "angular" else None
+        if rays is not None:
+            return [ray_factor(*rays, sol["min_depth"], w["t"], rb["t"], ref, keys=keys)]
+        return [centre_ray_factor(problem.K, cameras, problem.centres, sol["min_depth"], w["t"],
+                                  rb["t"], ref, keys=keys)]
     if mode == "paper":
-        return paper_centre_factors(problem.K, problem.T_cw, problem.centres, cfg, units)
+        return paper_centre_factors(problem.K, cameras, problem.centres, cfg, units, keys=keys,
+                                    aux_ids=aux_ids)
     if mode == "reprojection":
-        return reprojection_factors(problem.K, problem.T_cw, problem.centres, w["kappa"],
-                                    rb["kappa"], units)
+        return reprojection_factors(problem.K, cameras, problem.centres, w["kappa"],
+                                    rb["kappa"], units, keys=keys)
     raise SolverError(f"unknown solver.centre_term '{mode}' (angular, ray, paper or reprojection)")
 
 
@@ -265,11 +361,15 @@ def _unit_scale(problem: ObjectProblem, units: str) -> np.ndarray:
     raise SolverError(f"unknown solver.image_units '{units}' (pixels or normalized)")
 
 
-def _add_weak_priors(graph: gtsam.NonlinearFactorGraph) -> None:
+def add_weak_priors(graph: gtsam.NonlinearFactorGraph, keys: ObjectKeys = DEFAULT_KEYS) -> None:
+    """Priors of :data:`WEAK_SIGMAS` on one object's rotation (identity), centre (origin) and
+    log-scale (0): they keep unobserved directions from making the system singular and are
+    far too weak to move a constrained solution. Add them once per object."""
     iso = gtsam.noiseModel.Isotropic.Sigma
-    graph.add(gtsam.PriorFactorRot3(ROT, gtsam.Rot3(), iso(3, WEAK_SIGMAS["rot"])))
-    graph.add(gtsam.PriorFactorPoint3(CENTRE, np.zeros(3), iso(3, WEAK_SIGMAS["centre"])))
-    graph.add(gtsam.PriorFactorVector(LOGSCALE, np.zeros(3), iso(3, WEAK_SIGMAS["logscale"])))
+    graph.add(gtsam.PriorFactorRot3(keys.rot, gtsam.Rot3(), iso(3, WEAK_SIGMAS["rot"])))
+    graph.add(gtsam.PriorFactorPoint3(keys.centre, np.zeros(3), iso(3, WEAK_SIGMAS["centre"])))
+    graph.add(gtsam.PriorFactorVector(keys.logscale, np.zeros(3),
+                                      iso(3, WEAK_SIGMAS["logscale"])))
 
 
 def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
@@ -346,9 +446,7 @@ def _behind_every_camera(problem: ObjectProblem, centre: np.ndarray, sol: dict) 
 
 def _result(problem: ObjectProblem, values: gtsam.Values, status: str, cost: float,
             initial_cost: float, iterations: int, cov: np.ndarray | None) -> ObjectResult:
-    R = values.atRot3(ROT).matrix()
-    centre = values.atPoint3(CENTRE)
-    s = np.exp(values.atVector(LOGSCALE))
+    R, centre, s = object_estimate(values)
     t = centre - R @ (s * problem.box_centre)
     return ObjectResult(R=R, centre=centre, s=s, t=t, q=matrix_to_quat(R), status=status,
                         cost=float(cost), initial_cost=float(initial_cost),

@@ -4,16 +4,32 @@ A factor in this package is a pure residual function ``(numpy inputs) -> (r, [J_
 the adapter below. GTSAM 4.3 crashes the process on a Jacobian of the wrong shape and returns
 the initial values silently on a NaN residual, so :func:`custom_factor` checks both in one place
 and raises :class:`~vid2cad_fg.errors.SolverError` instead.
+
+Keys and cameras (the conventions of every constructor in :mod:`vid2cad_fg.graph.factors`):
+
+* An object's variables are named by :class:`ObjectKeys`: a ``Rot3`` R (CAD -> world), a
+  ``Point3`` t (world position of the CAD's box centre, metres) and a ``Vector3`` log s (log of
+  the per-axis scale along the CAD axes). The defaults are the batch solve's r0, t0, s0;
+  :meth:`ObjectKeys.for_object` gives distinct keys per object index.
+* Image terms take ``cameras``: either a constant (N, 4, 4) stack of ``T_cw`` (world ->
+  camera, the pipeline's ``Camera.world_to_camera``) or N keys of ``Pose3`` variables, one per
+  frame. A ``Pose3`` variable is ``T_wc`` (camera -> world, gtsam's usual pose, what a SLAM
+  system holds), so ``X_c = T_wc^-1 X_w``.
+* Jacobians are w.r.t. gtsam's retraction of each variable: ``Rot3`` ``R Exp(w)`` (right
+  perturbation, ``w`` in the CAD frame), ``Pose3`` ``T_wc Exp(xi)`` with ``xi = [omega, v]``
+  (right perturbation, rotation first, both in the camera frame), vectors and points ``x + d``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
 
 from ...errors import SolverError
+from ...geometry import skew
 
 ROT = gtsam.symbol("r", 0)      # Rot3: CAD -> world rotation R
 CENTRE = gtsam.symbol("t", 0)   # Point3: world position of the object's box centre
@@ -28,6 +44,102 @@ def kappa_key(i: int) -> int:
 def beta_key(i: int) -> int:
     """Key of the per-frame depth auxiliary (Vector1 u_i, ``beta_i = min_depth + exp(u_i)``)."""
     return gtsam.symbol("b", i)
+
+
+AUX_FRAME_BITS = 32
+"""Bits of a per-frame auxiliary's symbol index that hold the frame; the object's
+:attr:`ObjectKeys.aux` namespace takes the bits above (gtsam symbols have 56)."""
+
+
+@dataclass(frozen=True)
+class ObjectKeys:
+    """The gtsam keys of one object's variables.
+
+    Attributes:
+        rot: ``Rot3`` R, CAD -> world (right perturbation ``R Exp(w)``, ``w`` in radians about
+            the CAD axes).
+        centre: ``Point3`` t, world position of the CAD's box centre, metres.
+        logscale: ``Vector3`` log s, log of the per-axis scale (s = exp(.) > 0, CAD axes).
+        aux: namespace of the paper form's per-frame auxiliaries (:meth:`kappa`,
+            :meth:`beta`); objects that share a graph need distinct values (0 .. 2^24 - 1).
+
+    The defaults are the batch solve's keys r0, t0, s0 (and auxiliaries k_i, b_i).
+    """
+
+    rot: int = ROT
+    centre: int = CENTRE
+    logscale: int = LOGSCALE
+    aux: int = 0
+
+    @classmethod
+    def for_object(cls, index: int) -> ObjectKeys:
+        """Keys r_index, t_index, s_index and auxiliary namespace ``index``, distinct per
+        object; ``for_object(0)`` equals the defaults."""
+        return cls(gtsam.symbol("r", index), gtsam.symbol("t", index),
+                   gtsam.symbol("s", index), int(index))
+
+    def kappa(self, frame: int) -> int:
+        """Key of the object's 2D centre auxiliary kappa (Vector2, pixels) of ``frame``."""
+        return gtsam.symbol("k", self._aux_index(frame))
+
+    def beta(self, frame: int) -> int:
+        """Key of the object's depth auxiliary u of ``frame`` (Vector1,
+        ``beta = min_depth + exp(u)`` metres)."""
+        return gtsam.symbol("b", self._aux_index(frame))
+
+    def _aux_index(self, frame: int) -> int:
+        frame, aux = int(frame), int(self.aux)
+        if not 0 <= frame < 2**AUX_FRAME_BITS or not 0 <= aux < 2**(56 - AUX_FRAME_BITS):
+            raise ValueError(f"auxiliary frame {frame} / namespace {aux} out of range")
+        return (aux << AUX_FRAME_BITS) | frame
+
+
+DEFAULT_KEYS = ObjectKeys()
+"""The batch solve's keys (r0, t0, s0): the default of every constructor."""
+
+Cameras = np.ndarray | Sequence[int]
+"""A constant (N, 4, 4) ``T_cw`` stack (world -> camera), or N ``Pose3`` keys (``T_wc``)."""
+
+
+def camera_keys(cameras: Cameras) -> list[int] | None:
+    """None for a constant float (N, 4, 4) ``T_cw`` stack; else the N ``Pose3`` keys.
+
+    Raises:
+        ValueError: a key given twice (one stacked factor cannot hold a key twice: use one
+            factor per frame for several detections seen by one camera).
+    """
+    if isinstance(cameras, np.ndarray) and cameras.dtype.kind == "f":
+        return None
+    keys = [int(k) for k in cameras]
+    if len(set(keys)) != len(keys):
+        raise ValueError("a camera key appears twice in one factor")
+    return keys
+
+
+def camera_poses(values: gtsam.Values, keys: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 4, 4) ``T_wc`` of the ``Pose3`` variables ``keys`` and their inverses ``T_cw``."""
+    poses = [values.atPose3(k) for k in keys]
+    return (np.stack([p.matrix() for p in poses]),
+            np.stack([p.inverse().matrix() for p in poses]))
+
+
+def camera_point_jacobian(P_c: np.ndarray) -> np.ndarray:
+    """(..., 3, 6) derivative of camera points ``X_c = T_wc^-1 X_w`` ((..., 3)) w.r.t. the
+    right perturbation ``T_wc Exp([omega, v])``: ``[[X_c]x, -I]``."""
+    eye = np.broadcast_to(np.eye(3), P_c.shape + (3,))
+    return np.concatenate([skew(P_c), -eye], axis=-1)
+
+
+def per_camera_blocks(J: np.ndarray) -> list[np.ndarray]:
+    """(N, m, d) per-frame derivatives -> N Jacobian blocks (N m, d) of a frame-major stacked
+    residual: block j holds frame j's rows, zero elsewhere."""
+    n, m, d = J.shape
+    blocks = []
+    for j in range(n):
+        block = np.zeros((n * m, d))
+        block[j * m:(j + 1) * m] = J[j]
+        blocks.append(block)
+    return blocks
 
 
 # residual(values, want_jacobians) -> (r, [J_k]); the list may be empty when not wanted

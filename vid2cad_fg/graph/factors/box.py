@@ -6,6 +6,9 @@ object was truncated, not where it ends, so that side is dropped (its row is a c
 Partly behind the camera: a vertex nearer than ``near_clip`` is projected as if it were at depth
 ``near_clip`` (its depth derivative is zero there), so the residual stays finite and continuous
 however the object sits; the solver's own bound keeps the centre in front.
+
+Cameras are constant (N, 4, 4) ``T_cw`` or ``Pose3`` variables ``T_wc`` (see
+:mod:`.base`); the vertices' camera points then also move with the camera.
 """
 
 from __future__ import annotations
@@ -14,7 +17,17 @@ import gtsam
 import numpy as np
 
 from ...geometry import skew
-from .base import CENTRE, LOGSCALE, ROT, custom_factor, robust_noise
+from .base import (
+    DEFAULT_KEYS,
+    Cameras,
+    ObjectKeys,
+    camera_keys,
+    camera_point_jacobian,
+    camera_poses,
+    custom_factor,
+    per_camera_blocks,
+    robust_noise,
+)
 
 
 def box_mask(boxes: np.ndarray, width: np.ndarray, height: np.ndarray, kind: str,
@@ -33,7 +46,8 @@ def box_mask(boxes: np.ndarray, width: np.ndarray, height: np.ndarray, kind: str
 
 def box_residual(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
                  K: np.ndarray, T_cw: np.ndarray, boxes: np.ndarray, mask: np.ndarray,
-                 near: float, jacobians: bool = True) -> tuple[np.ndarray, list[np.ndarray]]:
+                 near: float, jacobians: bool = True,
+                 camera_jacobian: bool = False) -> tuple[np.ndarray, list[np.ndarray]]:
     """Projected-box minus detected-box sides, stacked over frames.
 
     Args:
@@ -42,10 +56,12 @@ def box_residual(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndar
         K: (N, 3, 3). T_cw: (N, 4, 4). boxes: (N, 4) pixels. mask: (N, 4) from :func:`box_mask`.
         near: depth clamp in metres.
         jacobians: compute the Jacobians too (else an empty list is returned).
+        camera_jacobian: with ``jacobians``, append the (N, 4, 6) derivative of each frame's
+            four sides w.r.t. the right perturbation ``T_wc Exp([omega, v])`` of its camera.
 
     Returns:
         r: (4N,) pixels, and Jacobians (4N, 3) w.r.t. rotation (right perturbation),
-        centre, and log-scale.
+        centre, and log-scale (then the camera one, if asked).
     """
     n = len(K)
     sv = verts * np.exp(log_s)                                  # (M, 3)
@@ -64,7 +80,10 @@ def box_residual(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndar
     J_rot = D @ (-(E_R @ R) @ skew(sv[idx]))                    # (N, 4, 1, 3)
     J_t = D @ E_R
     J_s = D @ (E_R @ R) @ (np.eye(3) * sv[idx][..., None, :])
-    return r.reshape(-1), [J.reshape(4 * n, 3) for J in (J_rot, J_t, J_s)]
+    jac = [J.reshape(4 * n, 3) for J in (J_rot, J_t, J_s)]
+    if camera_jacobian:
+        jac.append((D @ camera_point_jacobian(P[rows, idx])).reshape(n, 4, 6))
+    return r.reshape(-1), jac
 
 
 def _side_derivative(P: np.ndarray, near: float, K: np.ndarray) -> np.ndarray:
@@ -85,14 +104,36 @@ def _side_derivative(P: np.ndarray, near: float, K: np.ndarray) -> np.ndarray:
     return out
 
 
-def box_factor(verts: np.ndarray, K: np.ndarray, T_cw: np.ndarray, boxes: np.ndarray,
+def box_factor(verts: np.ndarray, K: np.ndarray, cameras: Cameras, boxes: np.ndarray,
                mask: np.ndarray, near: float, weight: float, threshold: float,
-               unit_scale: np.ndarray) -> gtsam.CustomFactor:
-    """Stacked robust box factor on (ROT, CENTRE, LOGSCALE); ``unit_scale`` is (N, 4)."""
+               unit_scale: np.ndarray, *,
+               keys: ObjectKeys = DEFAULT_KEYS) -> gtsam.CustomFactor:
+    """Stacked robust box factor (pixels, divided per row by ``unit_scale``) on ``keys``
+    (rot, centre, logscale), and on the cameras when they are variables.
+
+    Args:
+        verts: (M, 3) CAD vertices about the CAD's box centre. K: (N, 3, 3).
+        cameras: (N, 4, 4) constant ``T_cw``, or N ``Pose3`` keys (``T_wc``).
+        boxes: (N, 4) detected ``x0, y0, x1, y1`` pixels. mask: (N, 4) from :func:`box_mask`.
+        near: depth clamp, metres. unit_scale: (N, 4) (image width/height, or ones).
+    """
     noise = robust_noise(weight, threshold, unit_scale.reshape(-1))
+    cams = camera_keys(cameras)
+    obj = [keys.rot, keys.centre, keys.logscale]
 
-    def residual(values: gtsam.Values, want: bool):
-        return box_residual(values.atRot3(ROT).matrix(), values.atPoint3(CENTRE),
-                            values.atVector(LOGSCALE), verts, K, T_cw, boxes, mask, near, want)
+    def state(values: gtsam.Values):
+        return (values.atRot3(keys.rot).matrix(), values.atPoint3(keys.centre),
+                values.atVector(keys.logscale))
 
-    return custom_factor(noise, [ROT, CENTRE, LOGSCALE], [3, 3, 3], residual, "box factor")
+    if cams is None:
+        def residual(values: gtsam.Values, want: bool):
+            return box_residual(*state(values), verts, K, cameras, boxes, mask, near, want)
+
+        return custom_factor(noise, obj, [3, 3, 3], residual, "box factor")
+
+    def keyed(values: gtsam.Values, want: bool):
+        T_cw = camera_poses(values, cams)[1]
+        r, jac = box_residual(*state(values), verts, K, T_cw, boxes, mask, near, want, want)
+        return r, (jac[:3] + per_camera_blocks(jac[3]) if want else [])
+
+    return custom_factor(noise, obj + cams, [3, 3, 3] + [6] * len(cams), keyed, "box factor")

@@ -14,7 +14,7 @@ import gtsam
 import numpy as np
 
 from ...geometry import skew
-from .base import CENTRE, LOGSCALE, ROT, custom_factor, robust_noise
+from .base import DEFAULT_KEYS, ObjectKeys, custom_factor, robust_noise
 
 
 def floor_residual(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
@@ -39,13 +39,16 @@ def floor_residual(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.nd
 
 
 def floor_factor(verts: np.ndarray, up: np.ndarray, height: float, weight: float,
-                 threshold: float) -> gtsam.CustomFactor:
-    """Robust support prior on (ROT, CENTRE, LOGSCALE)."""
+                 threshold: float, *,
+                 keys: ObjectKeys = DEFAULT_KEYS) -> gtsam.CustomFactor:
+    """Robust support prior (metres) on ``keys`` (rot, centre, logscale); ``verts`` (M, 3)
+    about the CAD's box centre, ``up`` (3,) unit world up, ``height`` along it."""
     noise = robust_noise(weight, threshold, np.ones(1))
     up = np.asarray(up, dtype=float)
 
     def residual(values: gtsam.Values, _want: bool):
-        return floor_residual(values.atRot3(ROT).matrix(), values.atPoint3(CENTRE),
-                              values.atVector(LOGSCALE), verts, up, float(height))
+        return floor_residual(values.atRot3(keys.rot).matrix(), values.atPoint3(keys.centre),
+                              values.atVector(keys.logscale), verts, up, float(height))
 
-    return custom_factor(noise, [ROT, CENTRE, LOGSCALE], [3, 3, 3], residual, "floor factor")
+    return custom_factor(noise, [keys.rot, keys.centre, keys.logscale], [3, 3, 3], residual,
+                         "floor factor")

@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 
 from ...geometry import skew
-from .base import ROT, custom_factor, robust_noise
+from .base import DEFAULT_KEYS, ObjectKeys, custom_factor, robust_noise
 
 E_X = np.array([1.0, 0.0, 0.0])
 
@@ -29,13 +29,15 @@ def manhattan_residual(R: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, l
 
 
 def manhattan_factor(direction: np.ndarray, up: np.ndarray, weight: float,
-                     threshold: float) -> gtsam.CustomFactor:
-    """Robust layout prior on ROT towards the (3,) world ``direction`` about (3,) ``up``."""
+                     threshold: float, *,
+                     keys: ObjectKeys = DEFAULT_KEYS) -> gtsam.CustomFactor:
+    """Robust layout prior (sine of the yaw) on ``keys.rot`` towards the (3,) world
+    ``direction`` about (3,) ``up``."""
     normal = np.cross(np.asarray(up, dtype=float), np.asarray(direction, dtype=float))
     normal /= np.linalg.norm(normal)
     noise = robust_noise(weight, threshold, np.ones(1))
 
     def residual(values: gtsam.Values, _want: bool):
-        return manhattan_residual(values.atRot3(ROT).matrix(), normal)
+        return manhattan_residual(values.atRot3(keys.rot).matrix(), normal)
 
-    return custom_factor(noise, [ROT], [3], residual, "manhattan factor")
+    return custom_factor(noise, [keys.rot], [3], residual, "manhattan factor")

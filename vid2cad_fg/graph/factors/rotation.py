@@ -3,6 +3,9 @@
 For ``rot2``/``rot4`` the residual of each frame is taken at the symmetric copy ``R Ry(2 pi k/n)``
 closest to the prediction; for ``inf`` it is ``sqrt(2) (E_R R e_y - R_i e_y)``, whose squared
 norm equals ``min_theta || R_i - E_R R Ry(theta) ||_F^2`` exactly.
+
+``E_R`` is the world -> camera rotation of frame i: constant, or that of a ``Pose3`` camera
+variable ``T_wc`` (``E_R = R_wc^T``), whose rotation the prediction then also constrains.
 """
 
 from __future__ import annotations
@@ -11,7 +14,16 @@ import gtsam
 import numpy as np
 
 from ...geometry import skew, symmetry_rotations
-from .base import ROT, custom_factor, robust_noise
+from .base import (
+    DEFAULT_KEYS,
+    Cameras,
+    ObjectKeys,
+    camera_keys,
+    camera_poses,
+    custom_factor,
+    per_camera_blocks,
+    robust_noise,
+)
 
 E_Y = np.array([0.0, 1.0, 0.0])
 
@@ -55,14 +67,50 @@ def _closest_copies(B: np.ndarray, R_pred: np.ndarray, symmetry: str) -> np.ndar
     return copies[np.argmax(traces, axis=1)]
 
 
-def rotation_factor(E_R: np.ndarray, R_pred: np.ndarray, symmetry: str, weight: float,
-                    threshold: float) -> gtsam.CustomFactor:
-    """Stacked robust rotation factor on the :data:`ROT` key for N frames ((N,3,3) inputs)."""
-    rows = rows_per_frame(symmetry) * len(E_R)
+def rotation_camera_jacobian(R: np.ndarray, E_R: np.ndarray, R_pred: np.ndarray,
+                             symmetry: str) -> np.ndarray:
+    """(N, rows, 6) derivative of each frame's rows of :func:`rotation_residual` w.r.t. the
+    right perturbation ``T_wc Exp([omega, v])`` of its camera (``E_R -> Exp(-omega) E_R``;
+    the ``v`` columns are zero). Arguments as in :func:`rotation_residual`."""
+    B = E_R @ R
+    if symmetry == "inf":
+        J_w = np.sqrt(2.0) * skew(B[:, :, 1])                # (N, 3, 3)
+    else:
+        C = B @ _closest_copies(B, R_pred, symmetry)         # (N, 3, 3)
+        J_w = skew(np.swapaxes(C, 1, 2)).reshape(len(E_R), 9, 3)   # d col_j = [col_j]x omega
+    return np.concatenate([J_w, np.zeros_like(J_w)], axis=2)
+
+
+def rotation_factor(cameras: Cameras, R_pred: np.ndarray, symmetry: str, weight: float,
+                    threshold: float, *,
+                    keys: ObjectKeys = DEFAULT_KEYS) -> gtsam.CustomFactor:
+    """Stacked robust rotation factor on ``keys.rot`` for N frames (Frobenius units).
+
+    Args:
+        cameras: (N, 3, 3) world -> camera rotations ``E_R``, or (N, 4, 4) ``T_cw`` (rotation
+            part used), or N ``Pose3`` keys (``T_wc``; the factor then also has those keys,
+            Jacobians w.r.t. ``T_wc Exp([omega, v])``).
+        R_pred: (N, 3, 3) predicted CAD -> camera rotations.
+        symmetry: ``none``, ``rot2``, ``rot4`` or ``inf``.
+    """
+    rows = rows_per_frame(symmetry) * len(R_pred)
     noise = robust_noise(weight, threshold, np.ones(rows))
+    cams = camera_keys(cameras)
+    if cams is None:
+        E_R = np.asarray(cameras)[:, :3, :3]
 
-    def residual(values: gtsam.Values, _want: bool):
-        r, J = rotation_residual(values.atRot3(ROT).matrix(), E_R, R_pred, symmetry)
-        return r, [J]
+        def residual(values: gtsam.Values, _want: bool):
+            r, J = rotation_residual(values.atRot3(keys.rot).matrix(), E_R, R_pred, symmetry)
+            return r, [J]
 
-    return custom_factor(noise, [ROT], [3], residual, "rotation factor")
+        return custom_factor(noise, [keys.rot], [3], residual, "rotation factor")
+
+    def keyed(values: gtsam.Values, want: bool):
+        R, E_R = values.atRot3(keys.rot).matrix(), camera_poses(values, cams)[1][:, :3, :3]
+        r, J = rotation_residual(R, E_R, R_pred, symmetry)
+        if not want:
+            return r, []
+        return r, [J] + per_camera_blocks(rotation_camera_jacobian(R, E_R, R_pred, symmetry))
+
+    return custom_factor(noise, [keys.rot] + cams, [3] + [6] * len(cams), keyed,
+                         "rotation factor")

@@ -8,7 +8,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from .base import LOGSCALE, custom_factor, robust_noise
+from .base import DEFAULT_KEYS, ObjectKeys, custom_factor, robust_noise
 
 
 def scale_residual(log_s: np.ndarray, s_pred: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -27,12 +27,14 @@ def scale_residual(log_s: np.ndarray, s_pred: np.ndarray) -> tuple[np.ndarray, n
     return r, J
 
 
-def scale_factor(s_pred: np.ndarray, weight: float, threshold: float) -> gtsam.CustomFactor:
-    """Stacked robust scale prior on :data:`LOGSCALE` for (N, 3) predicted scales."""
+def scale_factor(s_pred: np.ndarray, weight: float, threshold: float, *,
+                 keys: ObjectKeys = DEFAULT_KEYS) -> gtsam.CustomFactor:
+    """Stacked robust scale prior on ``keys.logscale`` for (N, 3) predicted scales (scale
+    units, i.e. metres per CAD unit along each CAD axis)."""
     noise = robust_noise(weight, threshold, np.ones(3 * len(s_pred)))
 
     def residual(values: gtsam.Values, _want: bool):
-        r, J = scale_residual(values.atVector(LOGSCALE), s_pred)
+        r, J = scale_residual(values.atVector(keys.logscale), s_pred)
         return r, [J]
 
-    return custom_factor(noise, [LOGSCALE], [3], residual, "scale prior")
+    return custom_factor(noise, [keys.logscale], [3], residual, "scale prior")
