@@ -132,14 +132,14 @@ def box_state(seed: int, kind: str, near_case: bool, n: int = 4, near: float = 0
 
 
 def make_values(items: dict[int, object]) -> gtsam.Values:
-    """``gtsam.Values`` from ``{key: Rot3 | (3,3) rotation | Point3 / vector}``.
+    """``gtsam.Values`` from ``{key: Rot3 | Pose3 | (3,3) rotation | Point3 / vector}``.
 
     A (3, 3) array becomes a ``Rot3``; a 1-D array is inserted as a vector, except that the
     value of a key whose character is ``t`` (the :data:`CENTRE` convention) becomes a Point3.
     """
     values = gtsam.Values()
     for key, value in items.items():
-        if isinstance(value, gtsam.Rot3):
+        if isinstance(value, (gtsam.Rot3, gtsam.Pose3)):
             values.insert(key, value)
         elif np.ndim(value) == 2:
             values.insert(key, gtsam.Rot3(np.asarray(value, dtype=float)))
