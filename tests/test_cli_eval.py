@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.io.gt_files import load_gt
 from vid2cad_fg.io.scene import scene_to_json
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "scan2cad").resolve()
 SCENES = ("scene0470_00", "scene0339_00")

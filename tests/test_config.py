@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from vid2cad_fg.config import default_config, load_config, merge, parse_override
-from vid2cad_fg.errors import ConfigError
+from vid2cad_fg.core.config import default_config, load_config, merge, parse_override
+from vid2cad_fg.core.errors import ConfigError
 
 
 def test_paper_config_restores_the_paper_weights():
-    from vid2cad_fg.config import default_config_path
+    from vid2cad_fg.core.config import default_config_path
 
     cfg = load_config(default_config_path().parent / "paper.yaml")
     w = cfg["weights"]
@@ -24,7 +24,7 @@ def test_paper_config_restores_the_paper_weights():
 def test_the_bench_paper_rows_use_exactly_configs_paper_yaml():
     import yaml
 
-    from vid2cad_fg.config import default_config_path
+    from vid2cad_fg.core.config import default_config_path
     from vid2cad_fg.eval.bench import PAPER
 
     text = (default_config_path().parent / "paper.yaml").read_text()

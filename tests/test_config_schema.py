@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from vid2cad_fg.config import (
+from vid2cad_fg.core.config import (
     check_recommendation,
     check_tree,
     default_config,
@@ -13,8 +13,8 @@ from vid2cad_fg.config import (
     load_config,
     merge,
 )
-from vid2cad_fg.config_schema import RECOMMENDABLE, SCHEMA, is_recommendable
-from vid2cad_fg.errors import ConfigError
+from vid2cad_fg.core.config_schema import RECOMMENDABLE, SCHEMA, is_recommendable
+from vid2cad_fg.core.errors import ConfigError
 
 # The absurd values the fuzzing of issue 20 got through (type-checked only, then a crash,
 # a hang or NaN output).

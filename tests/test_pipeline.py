@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import vid2cad_fg
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.synth.video import synth_video
 

@@ -34,12 +34,12 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from vid2cad_fg.detect.runner import Detector, detections_frames
-from vid2cad_fg.geometry import (
+from vid2cad_fg.core.geometry import (
     project_points,
     quat_to_matrix,
     symmetric_rotation_error,
 )
+from vid2cad_fg.detect.runner import Detector, detections_frames
 
 IOU = 0.5
 MIN_DEPTH = 0.3

@@ -33,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from vid2cad_fg.config import default_config, merge
+from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.io import parse_detections, write_json_atomic
 from vid2cad_fg.pipeline import solve
 from vid2cad_fg.synth.video import synth_video
@@ -136,7 +136,7 @@ def crowded_child(n: int) -> None:
     :func:`crowded_frame`)."""
     import numpy as np
 
-    from vid2cad_fg.io.types import Camera, Detection, DetectionSet, Frame
+    from vid2cad_fg.core.types import Camera, Detection, DetectionSet, Frame
     from vid2cad_fg.track.tracker import track_detections
 
     rng = np.random.default_rng(0)

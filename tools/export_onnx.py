@@ -29,10 +29,10 @@ from typing import Any, NoReturn
 import numpy as np
 
 try:
-    from vid2cad_fg.errors import Vid2CadError
+    from vid2cad_fg.core.errors import Vid2CadError
 except ImportError:  # run from a checkout that is not installed
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from vid2cad_fg.errors import Vid2CadError
+    from vid2cad_fg.core.errors import Vid2CadError
 
 PROG = "export_onnx"
 INSTALL_HINT = "pip install 'vid2cad-fg[export]'"
@@ -145,8 +145,8 @@ def _solver_config(text: str | None) -> dict:
     """The --solver-config object, checked against configs/default.yaml's keys."""
     if text is None:
         return {}
-    from vid2cad_fg.config import check_overrides
-    from vid2cad_fg.errors import ConfigError
+    from vid2cad_fg.core.config import check_overrides
+    from vid2cad_fg.core.errors import ConfigError
 
     try:
         value = json.loads(text)

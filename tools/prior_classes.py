@@ -17,8 +17,8 @@ from collections import defaultdict
 
 import numpy as np
 
+from vid2cad_fg.core.geometry import quat_to_matrix
 from vid2cad_fg.eval.scan2cad import benchmark_class
-from vid2cad_fg.geometry import quat_to_matrix
 
 
 def per_class(doc: dict) -> tuple[dict, dict]:

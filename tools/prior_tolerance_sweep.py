@@ -24,11 +24,11 @@ from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 
+from vid2cad_fg.core.types import ObjectPose
 from vid2cad_fg.eval.scan2cad import benchmark_class, object_errors
 from vid2cad_fg.graph import priors
 from vid2cad_fg.graph.solve import data_cost, solve_object
 from vid2cad_fg.io import parse_detections, parse_scene
-from vid2cad_fg.io.types import ObjectPose
 from vid2cad_fg.pipeline import solve
 from vid2cad_fg.synth.video import synth_video
 

@@ -64,8 +64,8 @@ def scene_samples(seed: int, n_frames: int) -> list[tuple[np.ndarray, list[dict]
 
 
 def _target(det: dict, obj, tf) -> dict:
+    from vid2cad_fg.core.geometry import SYMMETRY_ORDER, quat_to_matrix
     from vid2cad_fg.detect.net import CLASSES
-    from vid2cad_fg.geometry import SYMMETRY_ORDER, quat_to_matrix
 
     order = 0 if obj.symmetry == "inf" else SYMMETRY_ORDER[obj.symmetry]
     return {"cls": CLASSES.index(obj.cls), "box": tf.boxes_to_input(det["box"]),

@@ -2,7 +2,7 @@
 
 import logging
 
-from .errors import CadError, ConfigError, InputError, OutputError, SolverError, Vid2CadError
+from .core.errors import CadError, ConfigError, InputError, OutputError, SolverError, Vid2CadError
 
 __version__ = "0.1.0"
 logging.getLogger(__name__).addHandler(logging.NullHandler())

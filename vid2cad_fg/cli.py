@@ -1,6 +1,6 @@
 """``vid2cad-fg``: a thin command line over the library.
 
-Known errors (:class:`~vid2cad_fg.errors.Vid2CadError`) become one line on stderr and exit
+Known errors (:class:`~vid2cad_fg.core.errors.Vid2CadError`) become one line on stderr and exit
 status 2; outputs are written atomically, so a failed run leaves no partial file.
 """
 
@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .errors import Vid2CadError
+from .core.errors import Vid2CadError
 
 EXIT_USAGE = 2
 MAX_FPS = 240
@@ -255,7 +255,7 @@ def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path 
 
 
 def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
-    from .config import load_config
+    from .core.config import load_config
 
     overrides = list(args.overrides) + _flag_overrides(args)
     for key, value in (("frames", args.frames), ("every", args.every)):
@@ -310,7 +310,7 @@ def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
 def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
     """``cad_models`` entries from --cads (or INPUT/cad_models.json), paths made right from
     ``out_dir``; None when there is no such file (the model's own table is used)."""
-    from .errors import InputError
+    from .core.errors import InputError
     from .io import read_json
 
     path = _cads_file(args)
@@ -436,7 +436,7 @@ def _add_batch(sub) -> None:
 def cmd_batch(args: argparse.Namespace) -> int:
     """Every video of INPUT into OUT/<name>/; exit 0 all good, 1 some failed, 2 bad arguments."""
     from .batch import BatchSettings, discover, run_batch
-    from .config import config_path
+    from .core.config import config_path
 
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     if not 1 <= workers <= 1024:
@@ -655,7 +655,7 @@ def _check_writable(path: Path, option: str, folder: bool = False) -> None:
     """
     import tempfile
 
-    from .errors import OutputError
+    from .core.errors import OutputError
 
     if path.exists() and path.is_dir() != folder:
         raise OutputError(f"{option} {path}: exists and is "
@@ -808,7 +808,7 @@ def _have_matplotlib(quiet: bool) -> bool:
 def _bench_overrides(items: list[str]) -> dict:
     """The ``--set`` items of bench as one partial configuration, checked against the keys of
     configs/default.yaml."""
-    from .config import check_overrides, parse_override
+    from .core.config import check_overrides, parse_override
 
     out: dict = {}
     for item in items:
@@ -843,8 +843,8 @@ def _bench_rows(spec: str | None, rows: tuple) -> tuple:
 def _recommended(detections, file: Path, quiet: bool) -> dict:
     """The detections' ``solver_config``, checked against the configuration's schema and the
     allow-list of recommendable keys."""
-    from .config import check_recommendation
-    from .errors import ConfigError, InputError
+    from .core.config import check_recommendation
+    from .core.errors import ConfigError, InputError
 
     try:
         check_recommendation(detections.solver_config)
@@ -859,7 +859,7 @@ def _recommended(detections, file: Path, quiet: bool) -> dict:
 
 def cmd_solve(args: argparse.Namespace) -> int:
     """Load, solve, write alignments.json atomically, print a summary."""
-    from .config import load_config
+    from .core.config import load_config
     from .io import load_detections
 
     overrides = list(args.overrides) + _flag_overrides(args)   # flags win over --config/--set

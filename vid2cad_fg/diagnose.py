@@ -12,8 +12,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .core.types import DetectionSet
 from .io.poses import intrinsics_problem
-from .io.types import DetectionSet
 
 INVERTED_MARGIN = 0.1   # the inverted poses' down axes must agree this much better (resultant
                         #   length, 0..1) than the given ones before the poses are called

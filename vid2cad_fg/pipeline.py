@@ -21,12 +21,12 @@ from tqdm import tqdm
 
 from .cad.mesh import model_for
 from .cad.vote import vote_cad, vote_class
-from .config import check_recommendation, default_config, merge
-from .errors import CadError, ConfigError, InputError
+from .core.config import check_recommendation, default_config, merge
+from .core.errors import CadError, ConfigError, InputError
+from .core.types import Camera, Detection, DetectionSet
 from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
-from .io.types import Camera, Detection, DetectionSet
 from .track.cluster import ClusterThresholds, cluster_objects
 
 log = logging.getLogger(__name__)

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from vid2cad_fg.cad import canonical_box
-from vid2cad_fg.geometry import rot_y
-from vid2cad_fg.io.types import Camera, Detection
+from vid2cad_fg.core.geometry import rot_y
+from vid2cad_fg.core.types import Camera, Detection
 
 WIDTH, HEIGHT = 640, 480
 K = np.array([[576.0, 0.0, 320.0], [0.0, 576.0, 240.0], [0.0, 0.0, 1.0]])

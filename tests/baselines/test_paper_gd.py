@@ -8,11 +8,11 @@ import pytest
 import vid2cad_fg
 from tests.baselines import cameras, observations, truth
 from vid2cad_fg.baselines import paper_gd as pg
-from vid2cad_fg.config import default_config, merge
-from vid2cad_fg.geometry import symmetric_rotation_error
+from vid2cad_fg.core.config import default_config, merge
+from vid2cad_fg.core.geometry import symmetric_rotation_error
+from vid2cad_fg.core.types import DetectionSet, Frame
 from vid2cad_fg.graph.factors.centre import translation_residual
 from vid2cad_fg.graph.problem import build_problem
-from vid2cad_fg.io.types import DetectionSet, Frame
 
 
 def problem(seed: int, symmetry: str = "none", n: int = 20, offset=(0.0, 0.0, 0.0)):

@@ -10,10 +10,10 @@ import vid2cad_fg
 from tests.baselines import cameras, detection, truth
 from vid2cad_fg.baselines import single_frame as sf
 from vid2cad_fg.cad import load_cad
-from vid2cad_fg.config import default_config, merge
-from vid2cad_fg.errors import ConfigError
-from vid2cad_fg.geometry import quat_to_matrix
-from vid2cad_fg.io.types import CadModelRef, DetectionSet, Frame
+from vid2cad_fg.core.config import default_config, merge
+from vid2cad_fg.core.errors import ConfigError
+from vid2cad_fg.core.geometry import quat_to_matrix
+from vid2cad_fg.core.types import CadModelRef, DetectionSet, Frame
 
 
 def config(mode: str = "given", **single_frame) -> dict:

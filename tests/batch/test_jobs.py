@@ -7,7 +7,7 @@ import json
 import pytest
 
 from vid2cad_fg.batch.jobs import DETECTIONS, SCENE, detection_cad_files, discover
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.errors import InputError
 
 
 def _detections(folder, cads=()):

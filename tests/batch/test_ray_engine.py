@@ -12,7 +12,7 @@ import pytest
 
 from vid2cad_fg.batch import BatchSettings, discover, run_batch
 from vid2cad_fg.batch.ray_engine import check_reachable, import_ray
-from vid2cad_fg.errors import Vid2CadError
+from vid2cad_fg.core.errors import Vid2CadError
 
 from .videos import assert_same_alignments, make_videos
 

@@ -23,8 +23,8 @@ from vid2cad_fg.batch.records import (
     remove_stale_tmp,
     write_outputs,
 )
-from vid2cad_fg.config import default_config
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.config import default_config
+from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.io.video import open_video, video_options
 
 

@@ -6,8 +6,8 @@ import pytest
 
 from vid2cad_fg.batch.jobs import Job
 from vid2cad_fg.batch.work import BatchSettings, error_line, process_job
-from vid2cad_fg.config import load_config
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.config import load_config
+from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.io import load_detections
 from vid2cad_fg.pipeline import solve
 

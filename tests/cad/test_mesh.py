@@ -8,7 +8,7 @@ import trimesh
 
 from vid2cad_fg.cad import CadModel, canonical_box, load_cad
 from vid2cad_fg.cad.mesh import clear_cache, farthest_point_subset
-from vid2cad_fg.errors import CadError
+from vid2cad_fg.core.errors import CadError
 
 LO = np.array([0.0, -2.0, -0.5])
 HI = np.array([2.3, 0.3, 3.5])

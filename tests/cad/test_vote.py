@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from vid2cad_fg.cad.vote import vote_cad, vote_class
-from vid2cad_fg.io.types import CadModelRef, Detection
+from vid2cad_fg.core.types import CadModelRef, Detection
 
 
 def det(cls="chair", score=0.5, code=None, cad_id=None) -> Detection:

@@ -9,8 +9,8 @@ import pytest
 
 onnx = pytest.importorskip("onnx")
 
+from vid2cad_fg.core.errors import Vid2CadError
 from vid2cad_fg.detect.contract import ModelError, ModelInfo, check_model
-from vid2cad_fg.errors import Vid2CadError
 
 from .onnx_models import CLASSES, INPUT_HW, base_meta, constant_outputs, make_model, save
 

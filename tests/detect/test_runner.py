@@ -9,10 +9,10 @@ import pytest
 
 pytest.importorskip("onnx")
 
+from vid2cad_fg.core.errors import ConfigError, InputError
 from vid2cad_fg.detect.contract import ModelError
 from vid2cad_fg.detect.preprocess import letterbox_transform, resize_transform
 from vid2cad_fg.detect.runner import Detector, detections_frames, nms
-from vid2cad_fg.errors import ConfigError, InputError
 from vid2cad_fg.io.detections import parse_detections
 
 from .onnx_models import CLASSES, INPUT_HW, base_meta, constant_outputs, make_model, save

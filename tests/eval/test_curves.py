@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval.curves import accuracy_curves
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 
 def obj(t, s=1.0, cls="chair", score=0.9) -> ObjectPose:

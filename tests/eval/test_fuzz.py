@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vid2cad_fg.config_schema import SCHEMA
+from vid2cad_fg.core.config_schema import SCHEMA
 from vid2cad_fg.eval.fuzz import (
     DEEP,
     HOSTILE_NUMBERS,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval.odam import aggregate_odam, box_iou, odam_metrics
-from vid2cad_fg.geometry import matrix_to_quat, rot_y
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 CUBE = (np.full(3, -0.5), np.full(3, 0.5))     # unit cube
 

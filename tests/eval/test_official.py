@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval.official import (
     SubmissionRow,
     _State,
@@ -19,8 +21,6 @@ from vid2cad_fg.eval.official import (
 )
 from vid2cad_fg.eval.protocols import evaluate_protocol
 from vid2cad_fg.eval.scan2cad import EvalResult
-from vid2cad_fg.geometry import matrix_to_quat, rot_y
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 CHAIR, TABLE, BED, LAMP = "03001627", "04379243", "02818832", "03636649"
 CLASS = {CHAIR: "chair", TABLE: "table", BED: "other", LAMP: "other"}

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval.official import evaluate_scan2cad
 from vid2cad_fg.eval.protocols import PROTOCOLS, evaluate_protocol
 from vid2cad_fg.eval.roca import evaluate_vid2cad
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 
 def obj(cls: str, t=(0.0, 0.0, 0.0), score: float | None = 0.9) -> ObjectPose:

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.geometry import normalize_symmetry
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval import aggregate, benchmark_class, evaluate, object_errors
-from vid2cad_fg.geometry import normalize_symmetry
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
 ROCA = DATA / "roca" / "roca_eval_output.json"

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval.protocols import PROTOCOLS, evaluate_protocol
 from vid2cad_fg.eval.roca import ROCA_CLASSES, evaluate_vid2cad, roca_metrics, roca_synset
 from vid2cad_fg.eval.scan2cad import EvalResult
-from vid2cad_fg.geometry import matrix_to_quat, rot_y
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 CHAIR, TABLE, BED, SOFA = "03001627", "04379243", "02818832", "04256520"
 CLASS = {CHAIR: "chair", TABLE: "table", BED: "bed", SOFA: "sofa"}

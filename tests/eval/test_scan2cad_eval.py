@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval import (
     BENCHMARK_CLASSES,
     EvalResult,
@@ -17,8 +19,6 @@ from vid2cad_fg.eval import (
     evaluate_dirs,
     object_errors,
 )
-from vid2cad_fg.geometry import matrix_to_quat, rot_y
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 
 def rot_x(deg: float) -> np.ndarray:

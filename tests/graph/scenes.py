@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vid2cad_fg.config import default_config, merge
+from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.pipeline import associate, build_problems
 from vid2cad_fg.synth.cads import MODELS
@@ -37,7 +37,7 @@ def video_problem(tmp: Path, symmetry: str, n_frames: int = 20, seed: int = 0,
 
 def errors(result, gt: dict) -> tuple[float, float, float]:
     """(metres, degrees, scale fraction) errors of an ObjectResult against a scene object."""
-    from vid2cad_fg.geometry import quat_to_matrix, symmetric_rotation_error
+    from vid2cad_fg.core.geometry import quat_to_matrix, symmetric_rotation_error
 
     t_err = float(np.linalg.norm(result.t - np.asarray(gt["t"])))
     r_err = np.degrees(symmetric_rotation_error(result.R, quat_to_matrix(gt["q"]),

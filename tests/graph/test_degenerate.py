@@ -9,7 +9,7 @@ import pytest
 
 from tests.graph.scenes import config, video_problem
 from vid2cad_fg.cad.mesh import load_cad
-from vid2cad_fg.geometry import matrix_to_quat, project_points, quat_to_matrix
+from vid2cad_fg.core.geometry import matrix_to_quat, project_points, quat_to_matrix
 from vid2cad_fg.graph.solve import solve_object
 
 

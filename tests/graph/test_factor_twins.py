@@ -24,7 +24,7 @@ from tests.graph.helpers import (
     make_values,
     random_rotation,
 )
-from vid2cad_fg.errors import SolverError
+from vid2cad_fg.core.errors import SolverError
 from vid2cad_fg.graph.factors.base import (
     CENTRE,
     LOGSCALE,
@@ -324,7 +324,7 @@ def run_isolated(body: str) -> subprocess.CompletedProcess:
         import sys
         import numpy as np
         from tests.graph.test_factor_twins import guarded
-        from vid2cad_fg.errors import SolverError
+        from vid2cad_fg.core.errors import SolverError
     """)
     return subprocess.run([sys.executable, "-c", prelude + textwrap.dedent(body)],
                           capture_output=True, text=True, timeout=120, cwd=ROOT,

@@ -34,7 +34,7 @@ from tests.graph.helpers import (
     random_rotation,
     small_rotation,
 )
-from vid2cad_fg.geometry import rot_y, symmetry_rotations
+from vid2cad_fg.core.geometry import rot_y, symmetry_rotations
 from vid2cad_fg.graph.factors.base import (
     CENTRE,
     LOGSCALE,

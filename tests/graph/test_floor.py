@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from tests.track import Obj, make_video, sideways
-from vid2cad_fg.config import default_config, merge
-from vid2cad_fg.geometry import rot_y
+from vid2cad_fg.core.config import default_config, merge
+from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.graph.floor import bottom_height, estimate_up, weighted_median
 from vid2cad_fg.pipeline import solve
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from tests.track import Obj, make_video, sideways
-from vid2cad_fg.config import default_config, merge
-from vid2cad_fg.geometry import quat_to_matrix, rot_y, rotation_angle
+from vid2cad_fg.core.config import default_config, merge
+from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
 from vid2cad_fg.graph.manhattan import (
     estimate_layout,
     horizontal_basis,

@@ -10,9 +10,9 @@ import pytest
 
 from tests.graph.test_manhattan import FLIP, ROOM, rotation_errors
 from tests.track import Obj, make_video, sideways
-from vid2cad_fg.config import default_config, merge
+from vid2cad_fg.core.config import default_config, merge
+from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.eval.scan2cad import evaluate
-from vid2cad_fg.geometry import rot_y
 from vid2cad_fg.graph.solve import data_cost, solve_object
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.pipeline import solve

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from tests.graph.scenes import config, errors, video_problem
-from vid2cad_fg.geometry import quat_to_matrix, rot_y, rotation_angle
+from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
 from vid2cad_fg.graph.factors.base import CENTRE, LOGSCALE, ROT
 from vid2cad_fg.graph.factors.centre import centre_rays
 from vid2cad_fg.graph.solve import (
@@ -92,7 +92,7 @@ def test_covariance_is_psd_and_shrinks_with_more_frames(tmp_path):
 
 
 def _quat(q):
-    from vid2cad_fg.geometry import quat_to_matrix
+    from vid2cad_fg.core.geometry import quat_to_matrix
 
     return quat_to_matrix(np.asarray(q))
 
@@ -204,7 +204,7 @@ def test_a_raising_initialisation_is_isolated_to_its_object(tmp_path, monkeypatc
 
 @pytest.mark.parametrize("term", ["R", "sb", "t", "s"])
 def test_a_zero_weight_turns_a_term_off_without_dividing_by_zero(tmp_path, term):
-    from vid2cad_fg.config import default_config, merge
+    from vid2cad_fg.core.config import default_config, merge
 
     problem, _, _ = video_problem(tmp_path, "none", n_frames=8)
     cfg = merge(default_config(), {"weights": {term: 0.0}})

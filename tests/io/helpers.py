@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.errors import InputError
 
 
 @contextmanager

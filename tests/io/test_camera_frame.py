@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vid2cad_fg.geometry import matrix_to_quat, quat_to_matrix, rot_y
+from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix, rot_y
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.io.camera_frame import (
     CSV_REQUIRED,

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from tests.io.helpers import raises_naming
-from vid2cad_fg.errors import InputError
-from vid2cad_fg.geometry import quat_to_matrix, rot_y
+from vid2cad_fg.core.errors import InputError
+from vid2cad_fg.core.geometry import quat_to_matrix, rot_y
 from vid2cad_fg.io import DetectionSet, load_detections, parse_detections
 
 FILE = "dets_under_test.json"

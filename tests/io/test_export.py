@@ -12,10 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval.official import SubmissionRow, _State, appearances_of, evaluate_rows
 from vid2cad_fg.eval.protocols import evaluate_protocol
 from vid2cad_fg.eval.scan2cad import EvalResult
-from vid2cad_fg.geometry import matrix_to_quat, rot_y
 from vid2cad_fg.io.export import (
     ROCA_CSV_HEADER,
     scan2cad_csv_text,
@@ -23,7 +24,6 @@ from vid2cad_fg.io.export import (
     write_roca_json,
 )
 from vid2cad_fg.io.scene import scene_to_json
-from vid2cad_fg.io.types import ObjectPose, Scene
 
 CHAIR = "03001627"
 

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.errors import InputError
+from vid2cad_fg.core.types import Scene
 from vid2cad_fg.io.gt_files import (
     load_cad_appearances,
     load_entries,
@@ -18,7 +19,6 @@ from vid2cad_fg.io.gt_files import (
     pair_list,
 )
 from vid2cad_fg.io.scene import scene_to_json
-from vid2cad_fg.io.types import Scene
 
 TRS = {"translation": [0, 0, 0], "rotation": [1, 0, 0, 0], "scale": [1, 1, 1]}
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tests.io.helpers import raises_naming
-from vid2cad_fg.errors import InputError, OutputError
+from vid2cad_fg.core.errors import InputError, OutputError
 from vid2cad_fg.io import read_json, write_json_atomic
 
 

@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from vid2cad_fg.core import classes
+from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval import official, roca, scan2cad
-from vid2cad_fg.io import classes, export
-from vid2cad_fg.io.types import ObjectPose, Scene
+from vid2cad_fg.io import export
 
 IO = Path(__file__).resolve().parents[2] / "vid2cad_fg" / "io"
-ALLOWED = {"io", "errors", "geometry", "config", "config_schema", "schemas"}
+ALLOWED = {"io", "core", "schemas"}
 
 
 def _imported(tree: ast.AST) -> set[str]:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.io.helpers import raises_naming
-from vid2cad_fg.geometry import matrix_to_quat, quat_to_matrix
+from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix
 from vid2cad_fg.io.poses import (
     check_rigid,
     parse_intrinsics,

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vid2cad_fg.errors import InputError
-from vid2cad_fg.geometry import matrix_to_quat, quat_to_matrix, rot_y
+from vid2cad_fg.core.errors import InputError
+from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix, rot_y
 from vid2cad_fg.io.scan2cad import load_scan2cad_entry, scan2cad_entry_to_scene
 
 DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()

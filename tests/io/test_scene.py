@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vid2cad_fg.errors import InputError
-from vid2cad_fg.geometry import matrix_to_quat, quat_to_matrix, rot_y
+from vid2cad_fg.core.errors import InputError
+from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix, rot_y
 from vid2cad_fg.io import (
     ObjectPose,
     Scene,

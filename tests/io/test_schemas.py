@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import vid2cad_fg.schemas
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.io import parse_detections, parse_scene
 
 from .test_detections import FORMATS_EXAMPLE, good_doc

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from tests.io.helpers import raises_naming
-from vid2cad_fg.errors import ConfigError
-from vid2cad_fg.geometry import is_rotation, matrix_to_quat, quat_to_matrix
+from vid2cad_fg.core.errors import ConfigError
+from vid2cad_fg.core.geometry import is_rotation, matrix_to_quat, quat_to_matrix
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.io.video import VideoFrame, frames_skeleton, open_video, select_frames
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vid2cad_fg.errors import Vid2CadError
-from vid2cad_fg.geometry import rotation_angle
+from vid2cad_fg.core.errors import Vid2CadError
+from vid2cad_fg.core.geometry import rotation_angle
 from vid2cad_fg.synth.camera import (
     INTRINSICS,
     handheld_trajectory,

@@ -86,7 +86,7 @@ def test_bad_layout_file_is_one_line(tmp_path, capsys):
 
 
 def test_preset_names_match_the_camera_module():
-    from vid2cad_fg.io.types import BOX_KINDS
+    from vid2cad_fg.core.types import BOX_KINDS
     from vid2cad_fg.synth.camera import INTRINSICS
 
     assert tuple(INTRINSICS) == cli.INTRINSICS and tuple(BOX_KINDS) == cli.BOX_KINDS

@@ -7,8 +7,8 @@ import pytest
 
 from tests.synth.conftest import need_data
 from vid2cad_fg.cad.mesh import load_cad
-from vid2cad_fg.errors import InputError
-from vid2cad_fg.geometry import project_points, quat_to_matrix
+from vid2cad_fg.core.errors import InputError
+from vid2cad_fg.core.geometry import project_points, quat_to_matrix
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.io.scan2cad import load_scan2cad_entry
 from vid2cad_fg.synth import generate

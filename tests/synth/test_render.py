@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vid2cad_fg.geometry import project_points
+from vid2cad_fg.core.geometry import project_points
 from vid2cad_fg.synth.render import augment, default_style, render, render_frames
 from vid2cad_fg.synth.video import generate
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from vid2cad_fg.cad.mesh import load_cad
-from vid2cad_fg.errors import Vid2CadError
-from vid2cad_fg.geometry import matrix_to_quat, project_points, quat_to_matrix, rot_y
+from vid2cad_fg.core.errors import Vid2CadError
+from vid2cad_fg.core.geometry import matrix_to_quat, project_points, quat_to_matrix, rot_y
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.synth import PROFILES, NoiseProfile, generate, synth_video
 from vid2cad_fg.synth.cads import CLASSES

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vid2cad_fg.cad.mesh import canonical_box
-from vid2cad_fg.config import default_config, merge
-from vid2cad_fg.geometry import rot_y
-from vid2cad_fg.io.types import Camera, Detection, DetectionSet, Frame
+from vid2cad_fg.core.config import default_config, merge
+from vid2cad_fg.core.geometry import rot_y
+from vid2cad_fg.core.types import Camera, Detection, DetectionSet, Frame
 
 F, W, H = 500.0, 640, 480
 K = np.array([[F, 0.0, W / 2], [0.0, F, H / 2], [0.0, 0.0, 1.0]])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vid2cad_fg.geometry import matrix_to_quat, rot_y
+from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
 from vid2cad_fg.track.cluster import ClusterThresholds, cluster_objects, same_object
 
 

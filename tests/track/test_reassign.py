@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vid2cad_fg.config import default_config, merge
+from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.graph.solve import solve_object
 from vid2cad_fg.pipeline import problem_for, reassign_detections
 from vid2cad_fg.track.boxes import row_iou

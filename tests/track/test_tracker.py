@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vid2cad_fg.config import default_config
-from vid2cad_fg.io.types import Detection, DetectionSet, Frame
+from vid2cad_fg.core.config import default_config
+from vid2cad_fg.core.types import Detection, DetectionSet, Frame
 from vid2cad_fg.track import motion, tracker
 from vid2cad_fg.track.boxes import iou_matrix, scale_about
 from vid2cad_fg.track.cluster import ClusterThresholds
@@ -407,7 +407,7 @@ def test_sparse_assignment_reaches_the_dense_optimum():
 
 
 def _crowd(n: int, seed: int = 0) -> DetectionSet:
-    from vid2cad_fg.io.types import Camera
+    from vid2cad_fg.core.types import Camera
 
     rng = np.random.default_rng(seed)
     K = np.array([[1000.0, 0, 648], [0, 1000, 484], [0, 0, 1]])

@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vid2cad_fg.config import default_config, merge
-from vid2cad_fg.geometry import rot_y
+from vid2cad_fg.core.config import default_config, merge
+from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.graph.solve import solve_object
 from vid2cad_fg.pipeline import problem_for, verify_fragments
 from vid2cad_fg.track.cluster import ClusterThresholds, same_object

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vid2cad_fg.io.types import Camera, ObjectPose
+from vid2cad_fg.core.types import Camera, ObjectPose
 
 W, H, F = 320, 240, 250.0
 HALF = 1.0 / (2.0 * np.sqrt(3.0))   # half side of the canonical box

@@ -6,8 +6,8 @@ import numpy as np
 import trimesh
 
 from tests.viz.scenes import camera
-from vid2cad_fg.geometry import matrix_to_quat, rot_y
-from vid2cad_fg.io.types import CadModelRef, ObjectPose
+from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
+from vid2cad_fg.core.types import CadModelRef, ObjectPose
 from vid2cad_fg.viz.glb import export_glb, frustum_segments
 from vid2cad_fg.viz.meshes import MeshLibrary
 

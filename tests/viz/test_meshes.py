@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.errors import InputError
+from vid2cad_fg.core.types import CadModelRef, ObjectPose
 from vid2cad_fg.io.detections import load_cad_models
-from vid2cad_fg.io.types import CadModelRef, ObjectPose
 from vid2cad_fg.viz.meshes import canonical_box_mesh, object_transform, resolve_library
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from tests.viz.scenes import H, W, box_object, camera, footprint
-from vid2cad_fg.errors import OutputError
-from vid2cad_fg.io.types import Detection
+from vid2cad_fg.core.errors import OutputError
+from vid2cad_fg.core.types import Detection
 from vid2cad_fg.viz.meshes import MeshLibrary, colour
 from vid2cad_fg.viz.overlay import (
     OverlayFrame,

@@ -16,7 +16,7 @@ import pytest
 
 from tests.test_cli_viz import alignments, scannet_folder
 from tests.viz.scenes import H, W, camera
-from vid2cad_fg.errors import InputError
+from vid2cad_fg.core.errors import InputError
 
 HAVE_RERUN = importlib.util.find_spec("rerun") is not None
 

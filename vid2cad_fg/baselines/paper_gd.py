@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import matrix_to_quat, quat_to_matrix
+from ..core.geometry import matrix_to_quat, quat_to_matrix
 from ..graph.factors.box import box_mask, box_residual
 from ..graph.factors.centre import centre_rays
 from ..graph.factors.rotation import rotation_residual, rows_per_frame

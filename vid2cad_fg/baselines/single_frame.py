@@ -28,10 +28,10 @@ import numpy as np
 
 from ..cad.mesh import CadModel, model_for
 from ..cad.vote import vote_cad
-from ..errors import ConfigError
-from ..geometry import matrix_to_quat
+from ..core.errors import ConfigError
+from ..core.geometry import matrix_to_quat
+from ..core.types import Camera, Detection, DetectionSet, Frame
 from ..graph.factors.box import box_mask
-from ..io.types import Camera, Detection, DetectionSet, Frame
 from ..track.cluster import ClusterThresholds, cluster_objects
 
 DEPTH_RANGE = (0.1, 20.0)   # metres searched by the box-reprojection depth

@@ -19,7 +19,7 @@ import socket
 from collections.abc import Iterator
 from dataclasses import replace
 
-from ..errors import Vid2CadError
+from ..core.errors import Vid2CadError
 from .jobs import Job
 from .work import BatchSettings, Outcome, process_job
 

@@ -18,7 +18,7 @@ import re
 from pathlib import Path
 
 from .. import __version__
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io import read_json, write_json_atomic
 from .jobs import DETECTIONS, Job, detection_cad_files, scene_cad_files
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..errors import Vid2CadError
+from ..core.errors import Vid2CadError
 from ..io import write_json_atomic
 from .jobs import SCENE, Job, Plan
 from .records import (

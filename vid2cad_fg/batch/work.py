@@ -16,8 +16,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config import check_overrides, load_config
-from ..errors import ConfigError, InputError
+from ..core.config import check_overrides, load_config
+from ..core.errors import ConfigError, InputError
 from ..io.json_io import dumps
 from .jobs import CAD_LIST_FILE, DETECTIONS, Job
 
@@ -112,7 +112,7 @@ def warm_up() -> None:
 
 def error_line(exc: BaseException) -> str:
     """One line for ``failures.json``: the message of a known error, else its type too."""
-    from ..errors import Vid2CadError
+    from ..core.errors import Vid2CadError
 
     text = (str(exc).strip().splitlines() or [""])[0]
     if isinstance(exc, Vid2CadError):

@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import CadError
+from ..core.errors import CadError
 
 if TYPE_CHECKING:
-    from ..io.types import CadModelRef
+    from ..core.types import CadModelRef
 
 SUPPORTED_TYPES = ("obj", "ply", "off", "glb", "gltf", "stl")
 MAX_COORD = 1e6

@@ -6,7 +6,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from ..io.types import CadModelRef, Detection
+from ..core.types import CadModelRef, Detection
 
 
 def vote_cad(detections: list[Detection], cad_models: list[CadModelRef], cls: str,

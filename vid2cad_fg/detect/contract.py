@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import Vid2CadError
+from ..core.errors import Vid2CadError
 
 __all__ = [
     "CONTRACT_VERSION", "INPUT_NAME", "META", "OPTIONAL_OUTPUTS", "OUTPUTS", "CadCodes",
@@ -420,8 +420,8 @@ def _meta_solver_config(meta: dict[str, str], name: str) -> dict:
         return {}
     if not isinstance(value, dict):
         raise _bad(name, "solver_config", what, value)
-    from ..config import check_recommendation
-    from ..errors import ConfigError
+    from ..core.config import check_recommendation
+    from ..core.errors import ConfigError
 
     try:
         check_recommendation(value)

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, InputError
+from ..core.errors import ConfigError, InputError
 from .contract import ALL_OUTPUTS, INPUT_NAME, ModelError, ModelInfo, check_model, open_session
 from .preprocess import Transform, prepare
 

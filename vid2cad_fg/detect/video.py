@@ -7,7 +7,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ..errors import ConfigError
+from ..core.errors import ConfigError
 from ..io.video import VideoFrame, open_video, video_options
 from .runner import Detector, detections_frames
 

@@ -21,9 +21,9 @@ import numpy as np
 from tqdm import tqdm
 
 from ..cad.mesh import load_cad
-from ..config import default_config, merge
+from ..core.config import default_config, merge
+from ..core.types import DetectionSet, ObjectPose, Scene
 from ..io import parse_detections, parse_scene
-from ..io.types import DetectionSet, ObjectPose, Scene
 from .bootstrap import paired_interval, video_counts
 from .curves import accuracy_curves
 from .odam import UNIT_BOX, aggregate_odam, odam_metrics
@@ -127,7 +127,7 @@ def oracle_solve(detections: DetectionSet, cfg: dict, gt: Scene):
     """b1: the single-frame baseline given each detection's ground-truth depth and scale
     (the detection's ``track_id`` is the ground-truth object's ``id``)."""
     from ..baselines.single_frame import single_frame_objects
-    from ..geometry import quat_to_matrix
+    from ..core.geometry import quat_to_matrix
     from ..pipeline import SolveResult
 
     box_of = cad_boxes(detections)

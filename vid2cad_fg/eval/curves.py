@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..io.types import Scene
+from ..core.types import Scene
 from .scan2cad import aggregate, evaluate, pair_errors
 
 SWEEPS = {

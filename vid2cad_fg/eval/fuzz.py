@@ -1,7 +1,7 @@
 """Structured mutations of a valid detections.json, and the one property every input must meet.
 
 The property (issue 20): reading and solving any file ends in a clean
-:class:`~vid2cad_fg.errors.Vid2CadError` (InputError, ConfigError, ...) or in a result whose
+:class:`~vid2cad_fg.core.errors.Vid2CadError` (InputError, ConfigError, ...) or in a result whose
 alignments.json is strict JSON with finite poses -- never another exception, never NaN or
 infinity, never a hang. :func:`check_case` runs one file and classifies the outcome;
 :func:`mutate` applies one mutation (set, delete, duplicate, nest) at a JSON path of the
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config_schema import SCHEMA
-from ..errors import Vid2CadError
+from ..core.config_schema import SCHEMA
+from ..core.errors import Vid2CadError
 
 Path_ = tuple  # a JSON path: keys and indices from the document root
 

@@ -13,8 +13,8 @@ import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
-from ..geometry import quat_to_matrix
-from ..io.types import ObjectPose, Scene
+from ..core.geometry import quat_to_matrix
+from ..core.types import ObjectPose, Scene
 from .scan2cad import benchmark_class
 
 IOU_THRESHOLDS = (0.25, 0.5, 0.7)

@@ -25,10 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import normalize_symmetry
-from ..io.classes import CLASS_TO_SYNSET, benchmark_class, cad_key
+from ..core.classes import CLASS_TO_SYNSET, benchmark_class, cad_key
+from ..core.geometry import normalize_symmetry
+from ..core.types import Scene
 from ..io.export import SubmissionRow, centre_offset, gt_centres, submission_rows
-from ..io.types import Scene
 from .scan2cad import EvalResult, ObjectRecord
 
 SCRIPT_SYMMETRY_STEPS = {"rot2": 2, "rot4": 4, "inf": 36}

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from ..io.types import Scene
+from ..core.types import Scene
 from .official import evaluate_scan2cad
 from .roca import evaluate_vid2cad
 from .scan2cad import EvalResult, aggregate, evaluate

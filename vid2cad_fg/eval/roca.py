@@ -30,9 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import normalize_symmetry
-from ..io.classes import ROCA_TAXONOMY, cad_key, roca_synset, score_order
-from ..io.types import Scene
+from ..core.classes import ROCA_TAXONOMY, cad_key, roca_synset, score_order
+from ..core.geometry import normalize_symmetry
+from ..core.types import Scene
 from .official import script_rotation_diff
 from .scan2cad import EvalResult, ObjectRecord
 

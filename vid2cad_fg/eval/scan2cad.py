@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import normalize_symmetry, quat_to_matrix, symmetric_rotation_error
-from ..io.classes import (  # re-exported: the vocabulary lives in io
+from ..core.classes import (  # re-exported: the vocabulary lives in io
     BENCHMARK_CLASSES,
     SYNSET_TO_CLASS,  # noqa: F401
     benchmark_class,
     score_order,
 )
-from ..io.types import ObjectPose, Scene
+from ..core.geometry import normalize_symmetry, quat_to_matrix, symmetric_rotation_error
+from ..core.types import ObjectPose, Scene
 
 _TABLE_HEADER = (
     "bath", "bookshelf", "cabinet", "chair", "display", "sofa", "table", "trash bin", "other",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import project_orthonormal, symmetry_rotations
+from ..core.geometry import project_orthonormal, symmetry_rotations
 from .factors.box import box_mask, box_residual
 from .problem import ObjectProblem
 

@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..config import merge
+from ..core.config import merge
 from .floor import bottom_height, estimate_up, weighted_median
 from .manhattan import estimate_layout, horizontal_basis, nearest_direction, offset, yaws
 from .problem import ObjectProblem

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..io.types import Camera, Detection
+from ..core.types import Camera, Detection
 
 
 @dataclass

@@ -17,8 +17,8 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
-from ..errors import SolverError
-from ..geometry import matrix_to_quat, rot_y, skew
+from ..core.errors import SolverError
+from ..core.geometry import matrix_to_quat, rot_y, skew
 from .factors.base import CENTRE, LOGSCALE, ROT, beta_key, kappa_key
 from .factors.box import box_factor, box_mask
 from .factors.centre import centre_rays, paper_centre_factors, ray_factor, reprojection_factors

@@ -1,9 +1,6 @@
 """Reading and writing the interchange files of docs/formats.md (detections, scene, alignments)."""
 
-from .detections import load_detections, parse_detections
-from .json_io import read_json, write_json_atomic
-from .scene import load_scene, parse_scene, scene_to_json, write_scene
-from .types import (
+from ..core.types import (
     BOX_KINDS,
     SYMMETRIES,
     CadModelRef,
@@ -14,6 +11,9 @@ from .types import (
     ObjectPose,
     Scene,
 )
+from .detections import load_detections, parse_detections
+from .json_io import read_json, write_json_atomic
+from .scene import load_scene, parse_scene, scene_to_json, write_scene
 
 __all__ = [
     "BOX_KINDS",

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import quat_to_matrix
+from ..core.errors import InputError
+from ..core.geometry import quat_to_matrix
 from .json_io import MISSING, Checker, key_path, read_json
 from .poses import (
     check_rigid,

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import is_rotation, quat_to_matrix
+from ..core.geometry import is_rotation, quat_to_matrix
+from ..core.types import BOX_KINDS, CadModelRef, Camera, Detection, DetectionSet, Frame
 from .json_io import MISSING, Checker, key_path, read_json
-from .types import BOX_KINDS, CadModelRef, Camera, Detection, DetectionSet, Frame
 
 __all__ = ["load_detections", "parse_detections"]
 
@@ -117,9 +117,9 @@ def _parse(ck: Checker, doc: dict, base_dir: Path | None,
 
 def _solver_config(ck: Checker, value: object) -> dict:
     """``solver_config``: optional (null = absent) recommended configuration overrides, which
-    may only touch the keys of :data:`vid2cad_fg.config_schema.RECOMMENDABLE`, in range."""
-    from ..config import check_recommendation
-    from ..errors import ConfigError
+    may only touch the keys of :data:`vid2cad_fg.core.config_schema.RECOMMENDABLE`, in range."""
+    from ..core.config import check_recommendation
+    from ..core.errors import ConfigError
 
     if value is None:
         return {}

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import quat_to_matrix
-from .classes import cad_key, roca_synset, score_order
+from ..core.classes import cad_key, roca_synset, score_order
+from ..core.geometry import quat_to_matrix
+from ..core.types import ObjectPose, Scene
 from .json_io import write_json_atomic, write_text_atomic
-from .types import ObjectPose, Scene
 
 ROCA_CSV_HEADER = ("id_scan", "objectCategory", "alignedModelId", "tx", "ty", "tz", "qw", "qx",
                    "qy", "qz", "sx", "sy", "sz", "object_score")

@@ -15,12 +15,12 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import InputError
+from ..core.errors import InputError
+from ..core.types import Scene
 from .export import gt_centres
 from .json_io import key_path, read_json
 from .scan2cad import scan2cad_entry_to_scene
 from .scene import load_scene, parse_scene
-from .types import Scene
 
 
 def _is_entry(doc: object) -> bool:

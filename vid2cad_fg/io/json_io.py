@@ -20,8 +20,8 @@ from typing import NoReturn
 
 import numpy as np
 
-from ..errors import InputError, OutputError
-from ..geometry import is_rotation, normalize_symmetry
+from ..core.errors import InputError, OutputError
+from ..core.geometry import is_rotation, normalize_symmetry
 
 QUAT_NORM_TOL = 2e-2
 """A quaternion is accepted when its norm is within this of 1 (then renormalised).

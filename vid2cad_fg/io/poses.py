@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import quat_to_matrix
+from ..core.errors import InputError
+from ..core.geometry import quat_to_matrix
 from .detections import _rigid, rigid_inverse
 from .json_io import QUAT_NORM_TOL, Checker
 

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import matrix_to_quat, normalize_symmetry, project_orthonormal, quat_to_matrix
-from .classes import benchmark_class
-from .types import ObjectPose, Scene
+from ..core.classes import benchmark_class
+from ..core.errors import InputError
+from ..core.geometry import matrix_to_quat, normalize_symmetry, project_orthonormal, quat_to_matrix
+from ..core.types import ObjectPose, Scene
 
 DECOMPOSE_TOL = 1e-6
 

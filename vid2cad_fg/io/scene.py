@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import matrix_to_quat
+from ..core.geometry import matrix_to_quat
+from ..core.types import ObjectPose, Scene
 from .json_io import MISSING, Checker, key_path, read_json, to_jsonable_tree, write_json_atomic
-from .types import ObjectPose, Scene
 
 __all__ = ["SCENE_KINDS", "load_scene", "parse_scene", "scene_to_json", "write_scene"]
 

@@ -1,6 +1,6 @@
 """``vid2cad-fg synth``: write a synthetic video (detections.json, scene.json, CAD files).
 
-Every option is checked here and a bad one raises :class:`~vid2cad_fg.errors.Vid2CadError`
+Every option is checked here and a bad one raises :class:`~vid2cad_fg.core.errors.Vid2CadError`
 with a one-line message (the command line prints it), so values are read as strings rather
 than through argparse types.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import OutputError, Vid2CadError
+from ..core.errors import OutputError, Vid2CadError
 from .noise import PROFILES
 from .variants import VARIANTS
 

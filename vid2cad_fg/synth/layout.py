@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import quat_to_matrix
+from ..core.geometry import quat_to_matrix
+from ..core.types import ObjectPose
 from ..io.scan2cad import load_scan2cad_entry
-from ..io.types import ObjectPose
 from .cads import variants_of
 from .models import ModelLibrary, SynthModel
 from .room import Room, SynthObject

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from ..cad.mesh import CadModel, canonical_box, load_cad
-from ..errors import Vid2CadError
-from ..geometry import normalize_symmetry
+from ..core.errors import Vid2CadError
+from ..core.geometry import normalize_symmetry
 from . import cads
 
 MAX_RENDER_FACES = 3000

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import defaults
-from ..geometry import quat_to_matrix, symmetric_rotation_error
+from ..core.config import defaults
+from ..core.geometry import quat_to_matrix, symmetric_rotation_error
 
 
 @dataclass(frozen=True)

@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import project_points
+from ..core.geometry import project_points
+from ..core.types import Camera, Detection
 from ..graph.factors.centre import centre_rays
 from ..graph.init import geometry_status, triangulate
-from ..io.types import Camera, Detection
 from .boxes import scale_about
 
 Observation = tuple[int, Camera, Detection]

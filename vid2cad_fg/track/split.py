@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..io.types import Camera, Detection
+from ..core.types import Camera, Detection
 
 Observation = tuple[int, Camera, Detection]
 

@@ -39,8 +39,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ..config import defaults
-from ..io.types import Camera, Detection, DetectionSet
+from ..core.config import defaults
+from ..core.types import Camera, Detection, DetectionSet
 from . import motion
 from .boxes import iou_matrix, row_iou
 from .motion import MIN_PARALLAX_DEG, Prediction, predict, static_error, track_centre

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import defaults
+from ..core.config import defaults
 from ..graph.factors.box import box_residual
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OutputError
-from ..io.types import Camera, ObjectPose
+from ..core.errors import OutputError
+from ..core.types import Camera, ObjectPose
 from .meshes import Mesh, MeshLibrary, colour, object_transform
 
 GT_RGBA = (160, 160, 160, 255)

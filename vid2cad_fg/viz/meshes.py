@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CadError
-from ..geometry import quat_to_matrix
-from ..io.types import CadModelRef, ObjectPose
+from ..core.errors import CadError
+from ..core.geometry import quat_to_matrix
+from ..core.types import CadModelRef, ObjectPose
 
 log = logging.getLogger(__name__)
 

@@ -16,9 +16,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import InputError, OutputError
+from ..core.errors import InputError, OutputError
+from ..core.types import Camera, Detection, ObjectPose
 from ..io.json_io import atomic_output, write_bytes_atomic
-from ..io.types import Camera, Detection, ObjectPose
 from .meshes import Mesh, MeshLibrary, colour, placed_vertices
 
 log = logging.getLogger(__name__)

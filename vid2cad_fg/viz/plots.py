@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import Vid2CadError
+from ..core.errors import Vid2CadError
 
 DEFAULT_THRESHOLDS = {"translation": 0.20, "rotation": 20.0, "scale": 0.20}
 UNITS = {"translation": "m", "rotation": "deg", "scale": "fraction"}

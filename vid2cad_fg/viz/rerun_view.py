@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import OutputError, Vid2CadError
+from ..core.errors import OutputError, Vid2CadError
+from ..core.types import Detection, ObjectPose
 from ..io.json_io import commit_staged, remove_orphans, staging_path
-from ..io.types import Detection, ObjectPose
 from .glb import GT_RGBA, node_name
 from .meshes import MeshLibrary, colour, placed_vertices
 from .overlay import OverlayFrame

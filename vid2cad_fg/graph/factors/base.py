@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 import gtsam
 import numpy as np
 
-from ...errors import SolverError
+from ...core.errors import SolverError
 
 ROT = gtsam.symbol("r", 0)      # Rot3: CAD -> world rotation R
 CENTRE = gtsam.symbol("t", 0)   # Point3: world position of the object's box centre

@@ -13,7 +13,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ...geometry import skew
+from ...core.geometry import skew
 from .base import CENTRE, LOGSCALE, ROT, custom_factor, robust_noise
 
 

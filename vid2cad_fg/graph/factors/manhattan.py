@@ -14,7 +14,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ...geometry import skew
+from ...core.geometry import skew
 from .base import ROT, custom_factor, robust_noise
 
 E_X = np.array([1.0, 0.0, 0.0])

@@ -10,7 +10,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ...geometry import skew, symmetry_rotations
+from ...core.geometry import skew, symmetry_rotations
 from .base import ROT, custom_factor, robust_noise
 
 E_Y = np.array([0.0, 1.0, 0.0])

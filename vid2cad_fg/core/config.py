@@ -2,7 +2,7 @@
 
 The defaults live in ``configs/default.yaml`` (installed as ``vid2cad_fg.configs``), each key
 commented where it is defined. Every value, wherever it comes from, is checked against its
-declared range or choice set in :mod:`vid2cad_fg.config_schema` (:func:`merge` for overrides,
+declared range or choice set in :mod:`vid2cad_fg.core.config_schema` (:func:`merge` for overrides,
 :func:`check_tree` for the packaged file); a detector's recommendation goes through
 :func:`check_recommendation`, which also holds it to the allow-list.
 """
@@ -78,7 +78,7 @@ def _short(value: Any, limit: int = 60) -> str:
 
 def check_recommendation(overrides: dict) -> None:
     """Raise ConfigError unless a detector's recommended ``overrides`` touch only allow-listed
-    keys (:data:`~vid2cad_fg.config_schema.RECOMMENDABLE`) with values in range."""
+    keys (:data:`~vid2cad_fg.core.config_schema.RECOMMENDABLE`) with values in range."""
     if not isinstance(overrides, dict):
         raise ConfigError("a recommended configuration must be a mapping")
     for name in leaves(overrides):
@@ -90,7 +90,7 @@ def check_recommendation(overrides: dict) -> None:
 
 def default_config_path() -> Path:
     """Path of ``configs/default.yaml``: the source tree's, else the installed copy."""
-    source = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
+    source = Path(__file__).resolve().parents[2] / "configs" / "default.yaml"
     if source.is_file():
         return source
     return Path(str(resources.files("vid2cad_fg.configs").joinpath("default.yaml")))

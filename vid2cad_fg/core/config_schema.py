@@ -2,7 +2,7 @@
 recommend.
 
 One table, :data:`SCHEMA`, maps every key of ``configs/default.yaml`` (dotted: ``solver.workers``)
-to a :class:`Spec`. :mod:`vid2cad_fg.config` checks every value against it wherever a value
+to a :class:`Spec`. :mod:`vid2cad_fg.core.config` checks every value against it wherever a value
 enters: the packaged YAML, ``--config`` files, ``--set`` overrides and the ``solver_config`` a
 detections.json or an ONNX model recommends. A recommendation may only touch the keys matched by
 :data:`RECOMMENDABLE` (term weights, robust thresholds and gates): never the method, iteration
