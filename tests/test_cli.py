@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vid2cad_fg.synth.video import synth_video
+from vid2cad_fg.kit.synth.simulate import synth_video
 
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from vid2cad_fg.synth.video import synth_video
+from vid2cad_fg.kit.synth.simulate import synth_video
 
 NAME = "bad_detections.json"
 

@@ -25,7 +25,7 @@ def test_the_bench_paper_rows_use_exactly_configs_paper_yaml():
     import yaml
 
     from vid2cad_fg.core.config import default_config_path
-    from vid2cad_fg.eval.bench import PAPER
+    from vid2cad_fg.kit.bench import PAPER
 
     text = (default_config_path().parent / "paper.yaml").read_text()
     assert yaml.safe_load(text) == PAPER

@@ -25,7 +25,7 @@ from vid2cad_fg.diagnose import (
 )
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.io.detections import rigid_inverse
-from vid2cad_fg.synth.video import synth_video
+from vid2cad_fg.kit.synth.simulate import synth_video
 
 
 def one_detection_doc(score: float = 0.4) -> dict:

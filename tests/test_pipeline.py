@@ -8,7 +8,7 @@ import pytest
 import vid2cad_fg
 from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.io import parse_detections, parse_scene
-from vid2cad_fg.synth.video import synth_video
+from vid2cad_fg.kit.synth.simulate import synth_video
 
 
 @pytest.fixture(scope="module")

@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from vid2cad_fg.io import write_json_atomic
-from vid2cad_fg.synth.video import synth_video
+from vid2cad_fg.kit.synth.simulate import synth_video
 
 RAY_START = ("import logging, os, ray, time; os.environ.setdefault('RAY_USAGE_STATS_ENABLED', "
              "'0'); t = time.perf_counter(); "

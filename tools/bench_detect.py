@@ -47,8 +47,8 @@ MIN_DEPTH = 0.3
 
 def held_out_video(folder: Path, seed: int, n_frames: int, n_objects: int):
     """A held-out synthetic video (VGA camera, clean ground truth) and its rendered frames."""
-    from vid2cad_fg.synth.render import render_frames
-    from vid2cad_fg.synth.video import generate
+    from vid2cad_fg.kit.synth.render import render_frames
+    from vid2cad_fg.kit.synth.simulate import generate
 
     video = generate(folder, seed=seed, n_objects=n_objects, n_frames=n_frames,
                      profile="clean", intrinsics="vga")
@@ -317,7 +317,7 @@ def run(model: Path, n_scenes: int, n_frames: int, n_objects: int, seed: int,
             "pipeline": {k: summary(v) for k, v in per_pipe.items()},
             "settings": {"model": _relative(model), "scenes": n_scenes, "frames": n_frames,
                          "objects": n_objects, "seeds": [seed, seed + n_scenes - 1],
-                         "image": "640x480 (VGA preset), rendered by vid2cad_fg.synth.render"}}
+                         "image": "640x480 (VGA preset), rendered by vid2cad_fg.kit.synth.render"}}
 
 
 def machine() -> dict:

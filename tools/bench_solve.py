@@ -35,8 +35,8 @@ sys.path.insert(0, str(ROOT))
 
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.io import parse_detections, write_json_atomic
+from vid2cad_fg.kit.synth.simulate import synth_video
 from vid2cad_fg.pipeline import solve
-from vid2cad_fg.synth.video import synth_video
 
 REAL_CADS = ROOT.parent / "shared" / "data" / "cads" / "cads.json"
 

@@ -2,7 +2,7 @@
 """Long fuzzing campaign of ``vid2cad-fg solve`` (issue 20); writes ``benchmarks/fuzz.md``.
 
 Each case is a valid simulated detections.json with 1-3 structured mutations
-(:mod:`vid2cad_fg.eval.fuzz`: hostile numbers, other JSON kinds, deletions, duplicated items,
+(:mod:`vid2cad_fg.kit.fuzz`: hostile numbers, other JSON kinds, deletions, duplicated items,
 deep nesting, recommended configurations, CAD paths out of the folder). It is loaded and
 solved in a worker process with a time limit; every ``--cli-every``-th case also runs through
 the command line (``python -m vid2cad_fg solve``), where the exit status must be 0 with a
@@ -34,8 +34,8 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np
 
-from vid2cad_fg.eval.fuzz import Outcome, check_case, dump, random_case
-from vid2cad_fg.synth.video import synth_video
+from vid2cad_fg.kit.fuzz import Outcome, check_case, dump, random_case
+from vid2cad_fg.kit.synth.simulate import synth_video
 
 _FOLDER: Path | None = None
 
@@ -129,7 +129,7 @@ def report(args: argparse.Namespace, res: dict, seconds: float) -> str:
         f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}, {seconds:.0f} s wall"
         f"{' (' + args.note + ')' if args.note else ''}"), "",
         ("Each case: a valid 3-object, 6-frame `noisy` simulated video with 1-"
-        f"{args.mutations} structured mutations (vid2cad_fg/eval/fuzz.py), loaded and solved "
+        f"{args.mutations} structured mutations (vid2cad_fg/kit/fuzz.py), loaded and solved "
         f"in a worker process with a {args.timeout:g} s limit. Property: a clean error or a "
         "strict alignments.json with finite poses."), "",
         "| outcome | in-process | through the CLI |", "|---|---:|---:|",

@@ -29,8 +29,8 @@ from vid2cad_fg.eval.scan2cad import benchmark_class, object_errors
 from vid2cad_fg.graph import priors
 from vid2cad_fg.graph.solve import data_cost, solve_object
 from vid2cad_fg.io import parse_detections, parse_scene
+from vid2cad_fg.kit.synth.simulate import synth_video
 from vid2cad_fg.pipeline import solve
-from vid2cad_fg.synth.video import synth_video
 
 TOLS = [0.0, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 3.0, 10.0, math.inf]
 CADS = Path(__file__).resolve().parents[1] / "../shared/data/cads/cads.json"

@@ -6,7 +6,7 @@
 Every training scene is a procedural room of the simulator (seeds ``seed_base + i``, disjoint
 from the held-out seeds 0..9999 that the benchmark and the tests use) filmed by the
 simulator's handheld camera at the VGA preset resized to 320 x 240; frames are rendered with
-a random :class:`vid2cad_fg.synth.render.Style`, photometrically augmented, and fitted to the
+a random :class:`vid2cad_fg.kit.synth.render.Style`, photometrically augmented, and fitted to the
 network's 160 x 120 input with the runner's own preprocessing. Targets are the noise-free
 ("clean" profile) detections: amodal box, projected 3D box centre, CAD -> camera rotation,
 scale, class and the true model's shape code. The network is
@@ -46,8 +46,8 @@ def scene_samples(seed: int, n_frames: int) -> list[tuple[np.ndarray, list[dict]
     """Rendered, augmented, resized frames of one training scene with their targets."""
     from vid2cad_fg.detect.net import INPUT_HW
     from vid2cad_fg.detect.preprocess import letterbox
-    from vid2cad_fg.synth.render import augment, random_style, render
-    from vid2cad_fg.synth.video import generate
+    from vid2cad_fg.kit.synth.render import augment, random_style, render
+    from vid2cad_fg.kit.synth.simulate import generate
 
     rng = np.random.default_rng([seed, 77])
     n_obj = int(rng.integers(3, 13))
@@ -77,7 +77,7 @@ def _target(det: dict, obj, tf) -> dict:
 def build_dataset(seeds: list[int], n_frames: int, workers: int) -> dict[str, np.ndarray]:
     """Images (M, H, W, 3) uint8 and padded per-image target arrays of all scenes."""
     CACHE.mkdir(parents=True, exist_ok=True)
-    from vid2cad_fg.synth.models import procedural_library
+    from vid2cad_fg.kit.synth.models import procedural_library
 
     procedural_library(CACHE)                      # write the OBJ files once
     jobs = [(s, n_frames) for s in seeds]
@@ -300,7 +300,7 @@ def export(checkpoint: Path, output: Path, log) -> None:
 
 def _cad_codes(path: Path) -> Path:
     """Write the procedural library's code table (vid2cad.cad_codes) to ``path``."""
-    from vid2cad_fg.synth.cads import MODELS, shape_code
+    from vid2cad_fg.kit.synth.cads import MODELS, shape_code
 
     ids = list(MODELS)
     doc = {"ids": ids, "classes": [MODELS[k][0] for k in ids],

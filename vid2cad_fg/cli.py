@@ -716,7 +716,7 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def _add_synth(sub) -> None:
-    from .synth import cli as synth_cli
+    from .kit.synth import cli as synth_cli
 
     p = sub.add_parser("synth", help="write a simulated video: detections.json + scene.json")
     synth_cli.add_arguments(p)
@@ -756,9 +756,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     import platform
     import time
 
-    from .eval.bench import ROWS, format_report, run_bench, write_outputs
-    from .synth.variants import VARIANTS
-    from .synth.video import PROFILES
+    from .kit.bench import ROWS, format_report, run_bench, write_outputs
+    from .kit.synth.simulate import PROFILES
+    from .kit.synth.variants import VARIANTS
 
     profiles = [p for p in args.profiles.split(",") if p]
     unknown = [p for p in profiles if p not in PROFILES]

@@ -6,7 +6,7 @@ import json
 import math
 from pathlib import Path
 
-from vid2cad_fg.synth.video import synth_video
+from vid2cad_fg.kit.synth.simulate import synth_video
 
 EXCLUDED = (("solver", "seconds"),)
 """Fields that differ between two runs of the same solve: the wall time. Everything else of

@@ -33,8 +33,8 @@ def test_default_model_follows_the_contract():
 
 
 def test_default_model_finds_the_objects_of_a_held_out_scene(tmp_path):
-    from vid2cad_fg.synth.render import render_frames
-    from vid2cad_fg.synth.video import generate
+    from vid2cad_fg.kit.synth.render import render_frames
+    from vid2cad_fg.kit.synth.simulate import generate
 
     video = generate(tmp_path, seed=HELD_OUT_SEED, n_objects=6, n_frames=3, profile="clean",
                      intrinsics="vga")

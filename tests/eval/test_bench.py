@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from vid2cad_fg.core.geometry import quat_to_matrix
-from vid2cad_fg.eval.bench import ROWS, format_report, run_bench, write_outputs
+from vid2cad_fg.kit.bench import ROWS, format_report, run_bench, write_outputs
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +42,9 @@ def test_rows_and_metrics(report):
 
 def test_b1_oracle_is_exact_in_depth_and_scale_under_noise(tmp_path):
     from vid2cad_fg.core.config import default_config, merge
-    from vid2cad_fg.eval.bench import GIVEN, cad_boxes, oracle_solve
     from vid2cad_fg.io import parse_detections, parse_scene
-    from vid2cad_fg.synth import synth_video
+    from vid2cad_fg.kit.bench import GIVEN, cad_boxes, oracle_solve
+    from vid2cad_fg.kit.synth import synth_video
 
     det, scene = synth_video(tmp_path, seed=5, n_objects=3, n_frames=10, profile="high")
     ds = parse_detections(det, base_dir=tmp_path)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vid2cad_fg.eval.bootstrap import class_averages, paired_interval, video_counts
 from vid2cad_fg.eval.scan2cad import BENCHMARK_CLASSES, EvalResult, aggregate
+from vid2cad_fg.kit.bootstrap import class_averages, paired_interval, video_counts
 
 
 def _result(correct: dict, gt: dict) -> EvalResult:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vid2cad_fg.core.types import ObjectPose, Scene
-from vid2cad_fg.eval.curves import accuracy_curves
+from vid2cad_fg.kit.curves import accuracy_curves
 
 
 def obj(t, s=1.0, cls="chair", score=0.9) -> ObjectPose:
@@ -30,7 +30,7 @@ def test_each_error_type_is_swept_alone():
 
 def test_plot_is_written(tmp_path):
     pytest.importorskip("matplotlib")
-    from vid2cad_fg.viz.plots import plot_accuracy_curves
+    from vid2cad_fg.kit.plots import plot_accuracy_curves
 
     gt = Scene([obj([0, 0, 0])])
     curves = {"A": accuracy_curves([(gt, Scene([obj([0.05, 0, 0])]))]),

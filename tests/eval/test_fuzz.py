@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from vid2cad_fg.core.config_schema import SCHEMA
-from vid2cad_fg.eval.fuzz import (
+from vid2cad_fg.kit.fuzz import (
     DEEP,
     HOSTILE_NUMBERS,
     HOSTILE_OTHERS,
@@ -25,7 +25,7 @@ from vid2cad_fg.eval.fuzz import (
     mutate,
     random_case,
 )
-from vid2cad_fg.synth.video import synth_video
+from vid2cad_fg.kit.synth.simulate import synth_video
 
 hypothesis = pytest.importorskip("hypothesis")
 st = hypothesis.strategies

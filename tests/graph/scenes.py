@@ -8,9 +8,9 @@ import numpy as np
 
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.io import parse_detections
+from vid2cad_fg.kit.synth.cads import MODELS
+from vid2cad_fg.kit.synth.simulate import NoiseProfile, synth_video
 from vid2cad_fg.pipeline import associate, build_problems
-from vid2cad_fg.synth.cads import MODELS
-from vid2cad_fg.synth.video import NoiseProfile, synth_video
 
 CAD_FOR_SYMMETRY = {sym: cad_id for cad_id, (_, sym) in MODELS.items()}
 

@@ -15,9 +15,9 @@ from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.eval.scan2cad import evaluate
 from vid2cad_fg.graph.solve import data_cost, solve_object
 from vid2cad_fg.io import parse_detections, parse_scene
+from vid2cad_fg.kit.synth.room import ALIGNED, VARIANTS
+from vid2cad_fg.kit.synth.simulate import generate
 from vid2cad_fg.pipeline import solve
-from vid2cad_fg.synth.room import ALIGNED, VARIANTS
-from vid2cad_fg.synth.video import generate
 
 TURN = np.radians(14.0)       # table 0 stands this far off the walls
 

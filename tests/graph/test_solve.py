@@ -18,7 +18,7 @@ from vid2cad_fg.graph.solve import (
     solve_object,
     yaw_hypotheses,
 )
-from vid2cad_fg.synth.video import NoiseProfile
+from vid2cad_fg.kit.synth.simulate import NoiseProfile
 
 SYMMETRIES = ["none", "rot2", "rot4", "inf"]
 OUTLIERS_20 = NoiseProfile(box_px=1.0, centre_px=1.0, rot_deg=1.0, scale_rel=0.01,

@@ -21,6 +21,6 @@ def need_data(*parts: str) -> Path:
 @pytest.fixture(scope="module")
 def library(tmp_path_factory):
     """The procedural library written to a temporary folder."""
-    from vid2cad_fg.synth.models import procedural_library
+    from vid2cad_fg.kit.synth.models import procedural_library
 
     return procedural_library(tmp_path_factory.mktemp("lib"))

@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 from vid2cad_fg.cad.mesh import load_cad
 from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.eval.scan2cad import BENCHMARK_CLASSES, benchmark_class
-from vid2cad_fg.synth import cads
+from vid2cad_fg.kit.synth import cads
 
 LIBRARY_CLASSES = [c for c in BENCHMARK_CLASSES if c != "other"] + [
     "bed", "lamp", "plant", "nightstand"]

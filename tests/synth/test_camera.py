@@ -7,14 +7,14 @@ import pytest
 
 from vid2cad_fg.core.errors import Vid2CadError
 from vid2cad_fg.core.geometry import rotation_angle
-from vid2cad_fg.synth.camera import (
+from vid2cad_fg.kit.synth.camera import (
     INTRINSICS,
     handheld_trajectory,
     intrinsics,
     sample_frames,
     smooth_noise,
 )
-from vid2cad_fg.synth.room import place_objects
+from vid2cad_fg.kit.synth.room import place_objects
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from vid2cad_fg.synth import cli
+from vid2cad_fg.kit.synth import cli
 
 
 def synth(argv: list[str], cwd: Path, _capsys=None) -> tuple[int, str, str]:
@@ -87,6 +87,6 @@ def test_bad_layout_file_is_one_line(tmp_path, capsys):
 
 def test_preset_names_match_the_camera_module():
     from vid2cad_fg.core.types import BOX_KINDS
-    from vid2cad_fg.synth.camera import INTRINSICS
+    from vid2cad_fg.kit.synth.camera import INTRINSICS
 
     assert tuple(INTRINSICS) == cli.INTRINSICS and tuple(BOX_KINDS) == cli.BOX_KINDS

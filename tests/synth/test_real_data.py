@@ -11,7 +11,7 @@ from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.core.geometry import project_points, quat_to_matrix
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.io.scan2cad import load_scan2cad_entry
-from vid2cad_fg.synth import generate
+from vid2cad_fg.kit.synth import generate
 
 
 @pytest.fixture(scope="module")

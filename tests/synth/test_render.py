@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from vid2cad_fg.core.geometry import project_points
-from vid2cad_fg.synth.render import augment, default_style, render, render_frames
-from vid2cad_fg.synth.video import generate
+from vid2cad_fg.kit.synth.render import augment, default_style, render, render_frames
+from vid2cad_fg.kit.synth.simulate import generate
 
 
 @pytest.fixture(scope="module")

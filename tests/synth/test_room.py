@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vid2cad_fg.synth.cads import CLASSES
-from vid2cad_fg.synth.room import (
+from vid2cad_fg.kit.synth.cads import CLASSES
+from vid2cad_fg.kit.synth.room import (
     ALIGNED,
     STACKABLE,
     VARIANTS,

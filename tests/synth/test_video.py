@@ -13,8 +13,8 @@ from vid2cad_fg.cad.mesh import load_cad
 from vid2cad_fg.core.errors import Vid2CadError
 from vid2cad_fg.core.geometry import matrix_to_quat, project_points, quat_to_matrix, rot_y
 from vid2cad_fg.io import parse_detections, parse_scene
-from vid2cad_fg.synth import PROFILES, NoiseProfile, generate, synth_video
-from vid2cad_fg.synth.cads import CLASSES
+from vid2cad_fg.kit.synth import PROFILES, NoiseProfile, generate, synth_video
+from vid2cad_fg.kit.synth.cads import CLASSES
 
 
 @pytest.fixture(scope="module")
@@ -182,7 +182,7 @@ def test_high_profile_flips_come_in_runs(high):
 
 
 def test_object_noise_jitter_is_an_ar1_process():
-    from vid2cad_fg.synth.noise import ObjectNoise
+    from vid2cad_fg.kit.synth.noise import ObjectNoise
 
     state = ObjectNoise(0.0, np.zeros(3), False, "chair")
     rng, ref = np.random.default_rng(0), np.random.default_rng(0)

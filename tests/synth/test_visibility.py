@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from vid2cad_fg.synth.camera import INTRINSICS, look_at
-from vid2cad_fg.synth.visibility import Canvas, frame_visibility, rasterize
+from vid2cad_fg.kit.synth.camera import INTRINSICS, look_at
+from vid2cad_fg.kit.synth.visibility import Canvas, frame_visibility, rasterize
 
 CAM = INTRINSICS["vga"]
 

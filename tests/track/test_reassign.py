@@ -148,8 +148,8 @@ def _pairwise_moves(problems, results, margin, near):
 @pytest.mark.parametrize("margin", [-0.5, 0.0, 0.1])
 def test_moves_equal_the_pairwise_search(two_tables, tmp_path, margin):
     from vid2cad_fg.io import parse_detections
+    from vid2cad_fg.kit.synth.simulate import synth_video
     from vid2cad_fg.pipeline import associate, build_problems
-    from vid2cad_fg.synth.video import synth_video
 
     _, _, problems, results, _ = two_tables
     moves = proposed_moves(problems, results, margin, NEAR)

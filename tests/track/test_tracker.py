@@ -427,7 +427,7 @@ def _crowd(n: int, seed: int = 0) -> DetectionSet:
 @pytest.mark.parametrize("profile", ["mask2cad", "high"])
 def test_sparse_and_dense_links_agree_on_videos(tmp_path, monkeypatch, profile):
     from vid2cad_fg.io import parse_detections
-    from vid2cad_fg.synth.video import synth_video
+    from vid2cad_fg.kit.synth.simulate import synth_video
 
     det, _ = synth_video(tmp_path, seed=4, n_objects=10, n_frames=20, profile=profile)
     video = parse_detections(det, base_dir=tmp_path)

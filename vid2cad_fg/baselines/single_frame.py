@@ -12,7 +12,7 @@ Every kept detection of every frame becomes one 3D object on its own:
   depth of the box centre (Mask2CAD as its paper evaluates it), from a ``truth`` table;
 * variant ``avg`` (b2/b3): the class-average depth ``single_frame.average_depth`` and the
   class-average scale (``single_frame.average_scale[class]``, else the simulator's class size
-  priors ``vid2cad_fg.synth.cads.CLASS_SIZES`` divided by the CAD's extent, else 1).
+  priors ``vid2cad_fg.kit.synth.cads.CLASS_SIZES`` divided by the CAD's extent, else 1).
 
 Depth is the paper's beta: the camera z of the box centre, ``centre = o + beta E_R^T K^-1 [c; 1]``.
 Association ``given`` keeps the detections that carry a ``track_id`` (the paper's ground-truth
@@ -221,9 +221,9 @@ def class_scale(cls: str, model: CadModel, cfg: dict) -> np.ndarray:
 
 
 def _class_sizes() -> dict:
-    """``vid2cad_fg.synth.cads.CLASS_SIZES`` ({class: (extent xyz m, relative std)}) or {}."""
+    """``vid2cad_fg.kit.synth.cads.CLASS_SIZES`` ({class: (extent xyz m, relative std)}) or {}."""
     try:
-        from ..synth.cads import CLASS_SIZES
+        from ..kit.synth.cads import CLASS_SIZES
     except ImportError:
         return {}
     return CLASS_SIZES

@@ -23,11 +23,11 @@ from tqdm import tqdm
 from ..cad.mesh import load_cad
 from ..core.config import default_config, merge
 from ..core.types import DetectionSet, ObjectPose, Scene
+from ..eval.odam import UNIT_BOX, aggregate_odam, odam_metrics
+from ..eval.scan2cad import aggregate, evaluate
 from ..io import parse_detections, parse_scene
 from .bootstrap import paired_interval, video_counts
 from .curves import accuracy_curves
-from .odam import UNIT_BOX, aggregate_odam, odam_metrics
-from .scan2cad import aggregate, evaluate
 
 GIVEN = {"association": {"mode": "given"}}
 AUTO = {"association": {"mode": "auto"}}
@@ -93,13 +93,13 @@ def run_video(profile: str, seed: int, rows: tuple[Row, ...], n_frames: int,
               overrides: dict | None = None) -> list[VideoRun]:
     """Simulate one video and run every row on it.
 
-    ``cad_index`` and ``layout`` are passed to :func:`~vid2cad_fg.synth.video.synth_video`:
+    ``cad_index`` and ``layout`` are passed to :func:`~vid2cad_fg.kit.synth.simulate.synth_video`:
     real CAD models and a Scan2CAD annotation as the room (then ``n_objects`` is unused);
-    ``variant`` names a procedural room variant (:data:`~vid2cad_fg.synth.room.VARIANTS`);
+    ``variant`` names a procedural room variant (:data:`~vid2cad_fg.kit.synth.room.VARIANTS`);
     ``overrides`` (a partial configuration) go over the defaults, under each row's own.
     """
     from ..pipeline import solve
-    from ..synth.video import synth_video
+    from .synth.simulate import synth_video
 
     with tempfile.TemporaryDirectory() as tmp:
         kwargs = {"n_objects": n_objects} if n_objects else {}
@@ -215,7 +215,7 @@ def summarise(runs: list[VideoRun], rows: tuple[Row, ...]) -> dict:
 def protocol_summary(runs: list[VideoRun]) -> dict:
     """The same videos under the official scripts' rules (docs/evaluation.md): Scan2CAD's
     class / global averages and ROCA's Vid2CAD numbers (percent, rounded as ROCA does)."""
-    from .protocols import evaluate_protocol
+    from ..eval.protocols import evaluate_protocol
 
     pairs = [(f"video{k}", r.gt, r.pred) for k, r in enumerate(runs)]
     s2c = evaluate_protocol(pairs, "scan2cad")
@@ -356,7 +356,7 @@ def _rooms(settings: dict) -> list[str]:
         lines.append(f"Configuration over the defaults: `{settings['overrides']}`.  ")
     if settings.get("variant") not in (None, "standard"):
         lines.append(f"Room variant: `{settings['variant']}` (breaks the scene priors' "
-                     "assumptions; vid2cad_fg/synth/room.py VARIANTS).  ")
+                     "assumptions; vid2cad_fg/kit/synth/room.py VARIANTS).  ")
     if settings.get("cad_index"):
         lines.append(f"CAD models: `{Path(settings['cad_index']).name}` "
                      f"({settings['cad_index']}).  ")
@@ -377,7 +377,7 @@ def write_outputs(report: dict, out_dir: Path, plots: bool = True) -> list[Path]
     written = [write_json_atomic(out_dir / "bench.json", _no_nan(report)),
                write_text_atomic(out_dir / "bench.md", format_report(report))]
     if plots:
-        from ..viz.plots import plot_accuracy_curves
+        from .plots import plot_accuracy_curves
 
         for name, summary in report["profiles"].items():
             curves = {rid: r["curves"] for rid, r in summary.items()

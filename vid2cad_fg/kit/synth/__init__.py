@@ -1,7 +1,7 @@
 """ScanNet-like synthetic videos: procedural CAD library, rooms, handheld cameras, z-buffer
-visibility and detector noise profiles (see :func:`vid2cad_fg.synth.video.generate`).
+visibility and detector noise profiles (see :func:`vid2cad_fg.kit.synth.simulate.generate`).
 
-Names are imported on first use, so ``vid2cad_fg.synth.cli`` loads without trimesh / scipy.
+Names are imported on first use, so ``vid2cad_fg.kit.synth.cli`` loads without trimesh / scipy.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import importlib
 _EXPORTS = {
     "CLASSES": "cads", "CLASS_SIZES": "cads", "MODELS": "cads",
     "PROFILES": "noise", "NoiseProfile": "noise",
-    "SynthVideo": "video", "generate": "video", "synth_video": "video",
+    "SynthVideo": "simulate", "generate": "simulate", "synth_video": "simulate",
 }
 
 __all__ = ["CLASSES", "CLASS_SIZES", "MODELS", "PROFILES", "NoiseProfile", "SynthVideo",

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from ..core.errors import Vid2CadError
-from ..core.geometry import rot_y
+from ...core.errors import Vid2CadError
+from ...core.geometry import rot_y
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ def plot_accuracy_curves(curves: dict[str, dict], path: Path, title: str = "") -
     """Write a PNG of accuracy-vs-threshold curves, one panel per error type.
 
     Args:
-        curves: ``{method: accuracy_curves(...)}`` (see :mod:`vid2cad_fg.eval.curves`).
+        curves: ``{method: accuracy_curves(...)}`` (see :mod:`vid2cad_fg.kit.curves`).
         path: PNG to write.
     """
     plt = _pyplot()

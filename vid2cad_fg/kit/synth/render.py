@@ -2,7 +2,7 @@
 
 The room (floor, four walls, ceiling) is ray-cast analytically per pixel (the camera is inside
 the box); the objects' render meshes are rasterised with the numpy z-buffer of
-:mod:`vid2cad_fg.synth.visibility` at full image resolution, after clipping every triangle to
+:mod:`vid2cad_fg.kit.synth.visibility` at full image resolution, after clipping every triangle to
 the near plane, and depth-tested against the room. Shading is flat Lambert under a fixed
 light plus a head-light term. Every class has its own pair of colours (the base of an object,
 its lower 30 %, gets the second one) and every object a deterministic colour jitter, so the
@@ -140,7 +140,7 @@ def render(scene, K: np.ndarray, camera_to_world: np.ndarray, width: int, height
 
     Parameters
     ----------
-    scene : a :class:`~vid2cad_fg.synth.video.SynthVideo`, or a ``(room, objects)`` pair.
+    scene : a :class:`~vid2cad_fg.kit.synth.simulate.SynthVideo`, or a ``(room, objects)`` pair.
     K : (3, 3) intrinsics in pixels of the ``width`` x ``height`` image.
     camera_to_world : (4, 4) OpenCV camera-to-world pose (inside the room).
     width, height : image size in pixels.
@@ -329,7 +329,7 @@ def augment(image: np.ndarray, rng: np.random.Generator, strength: float = 1.0) 
 def render_frames(video, width: int | None = None, height: int | None = None,
                   frames: Sequence[int] | None = None, style: Style | None = None
                   ) -> list[np.ndarray]:
-    """Render frames of a :class:`~vid2cad_fg.synth.video.SynthVideo` at its camera.
+    """Render frames of a :class:`~vid2cad_fg.kit.synth.simulate.SynthVideo` at its camera.
 
     Parameters
     ----------

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.geometry import quat_to_matrix
-from ..core.types import ObjectPose
-from ..io.scan2cad import load_scan2cad_entry
+from ...core.geometry import quat_to_matrix
+from ...core.types import ObjectPose
+from ...io.scan2cad import load_scan2cad_entry
 from .cads import variants_of
 from .models import ModelLibrary, SynthModel
 from .room import Room, SynthObject

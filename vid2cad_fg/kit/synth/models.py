@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cad.mesh import CadModel, canonical_box, load_cad
-from ..core.errors import Vid2CadError
-from ..core.geometry import normalize_symmetry
+from ...cad.mesh import CadModel, canonical_box, load_cad
+from ...core.errors import Vid2CadError
+from ...core.geometry import normalize_symmetry
 from . import cads
 
 MAX_RENDER_FACES = 3000

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scan2cad import BENCHMARK_CLASSES, EvalResult
+from ..eval.scan2cad import BENCHMARK_CLASSES, EvalResult
 
 KINDS = ("ratio", "gap")
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.errors import Vid2CadError
+from ...core.errors import Vid2CadError
 from .paths import FreeSpace
 from .room import Room, SynthObject
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.errors import Vid2CadError
+from ...core.errors import Vid2CadError
 from .cads import FRONT, SIZE_JITTER, class_size
 from .models import ModelLibrary, SynthModel
 from .variants import VARIANTS, RoomVariant  # noqa: F401  (VARIANTS: re-exported)

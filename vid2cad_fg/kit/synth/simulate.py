@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import Vid2CadError
-from ..core.geometry import matrix_to_quat, project_points
-from ..core.types import BOX_KINDS
+from ...core.errors import Vid2CadError
+from ...core.geometry import matrix_to_quat, project_points
+from ...core.types import BOX_KINDS
 from . import noise as N
 from .cads import CODE_DIM, MODELS, class_prototype, class_size, shape_code
 from .camera import Intrinsics, handheld_trajectory, sample_frames

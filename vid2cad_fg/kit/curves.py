@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.types import Scene
-from .scan2cad import aggregate, evaluate, pair_errors
+from ..eval.scan2cad import aggregate, evaluate, pair_errors
 
 SWEEPS = {
     "translation": ("t", np.linspace(0.0, 0.5, 26)),     # metres

@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..core.errors import OutputError, Vid2CadError
+from ...core.errors import OutputError, Vid2CadError
 from .noise import PROFILES
 from .variants import VARIANTS
 
 BOX_KINDS = ("amodal", "modal")
-INTRINSICS = ("scannet", "vga")      # the presets of vid2cad_fg.synth.camera.INTRINSICS
+INTRINSICS = ("scannet", "vga")      # the presets of vid2cad_fg.kit.synth.camera.INTRINSICS
 
 DEFAULT_PROFILE = "medium"
 LIMITS = {"seed": (0, 2**32 - 1), "objects": (1, 50), "frames": (1, 2000)}
@@ -71,7 +71,7 @@ def _file(path: Path | None, option: str) -> Path | None:
 
 
 def options(args: argparse.Namespace) -> dict:
-    """The checked keyword arguments of :func:`vid2cad_fg.synth.video.generate`."""
+    """The checked keyword arguments of :func:`vid2cad_fg.kit.synth.simulate.generate`."""
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise Vid2CadError(f"--out {out}: exists and is not a folder")
@@ -96,8 +96,8 @@ def _variant(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> int:
     """Generate the video, write ``scene.json`` and ``detections.json`` atomically as a group into
     ``--out`` (the CAD models into ``--out/cads``), print one line; returns 0."""
-    from ..io.json_io import write_json_group_atomic
-    from .video import generate
+    from ...io.json_io import write_json_group_atomic
+    from .simulate import generate
 
     kwargs = options(args)
     out = kwargs["out_dir"]
