@@ -65,7 +65,7 @@ association:
   mode: auto                 # auto: tracking-by-detection + 3D fragment merging (paper F);
                              #   given: group detections by their track_id
 
-track:                       # tracking-by-detection (vid2cad_fg/track/tracker.py)
+track:                       # tracking-by-detection (vid2cad_fg/associate/tracker.py)
   score_threshold: 0.2       # detections below this score are ignored (the paper's 0.2)
   min_iou: 0.2               # smallest 2D box IoU of a link to a track's predicted box
   max_centre_dist: 0.2       # largest centre distance of a link, fraction of the image diagonal
@@ -86,11 +86,11 @@ merge:                       # fragment merging: cluster per-track results in 3D
   min_detections: 3          # merged objects with fewer detections are dropped ...
   short_min_score: 0.7       # ... unless their mean score reaches this (above 1: drop them all)
   verify: true               # join same-class fragments without a shared frame when one object
-                             #   solved from both fits each one's boxes (track/verify.py)
+                             #   solved from both fits each one's boxes (merge/verify.py)
   verify_radius: 3.0         # ... pairs whose box centres are within this many mean half-diagonals
   verify_max_drop: 0.1       # ... joined when each fragment's box IoU drops at most this
   reassign: true             # move detections to the solved object whose projection fits their
-                             #   box much better, re-solve both (track/reassign.py)
+                             #   box much better, re-solve both (merge/reassign.py)
   reassign_margin: 0.1       # ... at least this much more box IoU
   priors_first: true         # method fg: apply the floor and layout priors to per-track results
                              #   before clustering them, and again after

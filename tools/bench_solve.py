@@ -136,8 +136,8 @@ def crowded_child(n: int) -> None:
     :func:`crowded_frame`)."""
     import numpy as np
 
+    from vid2cad_fg.associate.tracker import track_detections
     from vid2cad_fg.core.types import Camera, Detection, DetectionSet, Frame
-    from vid2cad_fg.track.tracker import track_detections
 
     rng = np.random.default_rng(0)
     K = np.array([[1000.0, 0, 648], [0, 1000, 484], [0, 0, 1]])

@@ -27,7 +27,7 @@ from .core.types import Camera, Detection, DetectionSet
 from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
-from .track.cluster import ClusterThresholds, cluster_objects
+from .merge.cluster import ClusterThresholds, cluster_objects
 
 log = logging.getLogger(__name__)
 Observation = tuple[int, Camera, Detection]
@@ -167,7 +167,7 @@ def associate(detections: DetectionSet, cfg: dict,
     if mode == "given":
         return list(group_by_track(detections).values())
     if mode == "auto":
-        from .track.tracker import track_detections
+        from .associate.tracker import track_detections
 
         return track_detections(detections, cfg, dropped)
     raise ConfigError(f"unknown association.mode '{mode}' (auto or given)")
@@ -255,8 +255,8 @@ def verify_fragments(detections: DetectionSet, problems: list[ObjectProblem],
                      results: list[ObjectResult], cfg: dict,
                      solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Join the fragments that the 3D gates kept apart when one object explains the boxes
-    of both (:mod:`vid2cad_fg.track.verify`)."""
-    from .track.verify import VerifyGates, verified_merges
+    of both (:mod:`vid2cad_fg.merge.verify`)."""
+    from .merge.verify import VerifyGates, verified_merges
 
     m = cfg["merge"]
     gates = VerifyGates(radius=m["verify_radius"], max_drop=m["verify_max_drop"])
@@ -268,8 +268,8 @@ def reassign_detections(detections: DetectionSet, problems: list[ObjectProblem],
                         results: list[ObjectResult], cfg: dict,
                         solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Move detections to the solved object whose projection fits their box much better
-    (:mod:`vid2cad_fg.track.reassign`), and re-solve the objects that changed."""
-    from .track.reassign import reassigned
+    (:mod:`vid2cad_fg.merge.reassign`), and re-solve the objects that changed."""
+    from .merge.reassign import reassigned
 
     return reassigned(problems, results, lambda obs: problem_for(detections, cfg, obs),
                       lambda p: solver(p, cfg), cfg["merge"]["reassign_margin"],
@@ -284,7 +284,7 @@ def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge
     ``short_min_score``: short tracks are kept for merging, but a weak one that joined nothing
     is most likely a false positive. Each dropped object is recorded in ``dropped``
     (reason ``short-weak``)."""
-    from .track.tracker import drop_record
+    from .associate.tracker import drop_record
 
     need = min(int(merge_cfg["min_detections"]), n_frames)
     score = float(merge_cfg["short_min_score"])

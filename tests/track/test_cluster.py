@@ -1,4 +1,4 @@
-"""Greedy 3D clustering of object estimates (vid2cad_fg/track/cluster.py)."""
+"""Greedy 3D clustering of object estimates (vid2cad_fg/merge/cluster.py)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
-from vid2cad_fg.track.cluster import ClusterThresholds, cluster_objects, same_object
+from vid2cad_fg.merge.cluster import ClusterThresholds, cluster_objects, same_object
 
 
 def est(cls="chair", t=(0.0, 0.0, 0.0), yaw_deg=0.0, s=(1.0, 1.0, 1.0), score=0.9,

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import vid2cad_fg
+from vid2cad_fg.associate.tracker import track_detections
 from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
-from vid2cad_fg.track.tracker import track_detections
 
 from . import Obj, camera_at, config, make_video
 

@@ -1,4 +1,4 @@
-"""Reassignment (vid2cad_fg/track/reassign.py): a neighbour's detection linked into a track
+"""Reassignment (vid2cad_fg/merge/reassign.py): a neighbour's detection linked into a track
 moves back to the neighbour; a detection that fits its own object stays."""
 
 from __future__ import annotations
@@ -8,12 +8,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from vid2cad_fg.associate.boxes import row_iou
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.graph.solve import solve_object
+from vid2cad_fg.merge.reassign import proposed_moves, reassigned
+from vid2cad_fg.merge.verify import boxes_in
 from vid2cad_fg.pipeline import problem_for, reassign_detections
-from vid2cad_fg.track.boxes import row_iou
-from vid2cad_fg.track.reassign import proposed_moves, reassigned
-from vid2cad_fg.track.verify import boxes_in
 
 from . import Obj, camera_at, make_video
 
@@ -121,8 +121,8 @@ def test_an_object_whose_detections_all_move_is_dropped(two_tables):
 
 def _pairwise_moves(problems, results, margin, near):
     """The former O(objects^2) search, kept as the reference."""
-    from vid2cad_fg.track.reassign import Move
-    from vid2cad_fg.track.verify import projected_boxes
+    from vid2cad_fg.merge.reassign import Move
+    from vid2cad_fg.merge.verify import projected_boxes
 
     best = {}
     for i, p in enumerate(problems):

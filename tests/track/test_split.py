@@ -7,9 +7,9 @@ import numpy as np
 
 import vid2cad_fg
 from tests.track import Obj, config, errors, labels, make_video, sideways
-from vid2cad_fg.track import split, tracker
-from vid2cad_fg.track.motion import static_error
-from vid2cad_fg.track.tracker import track_detections
+from vid2cad_fg.associate import split, tracker
+from vid2cad_fg.associate.motion import static_error
+from vid2cad_fg.associate.tracker import track_detections
 
 N = 24            # frames; the left sofa is detected in the first half, the right in the second
 

@@ -5,14 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vid2cad_fg.associate import motion, tracker
+from vid2cad_fg.associate.boxes import iou_matrix, scale_about
+from vid2cad_fg.associate.motion import predict, single_view_point, track_centre
+from vid2cad_fg.associate.tracker import Track, TrackParams, track_detections
 from vid2cad_fg.core.config import default_config
 from vid2cad_fg.core.types import Detection, DetectionSet, Frame
-from vid2cad_fg.track import motion, tracker
-from vid2cad_fg.track.boxes import iou_matrix, scale_about
-from vid2cad_fg.track.cluster import ClusterThresholds
-from vid2cad_fg.track.motion import predict, single_view_point, track_centre
-from vid2cad_fg.track.tracker import Track, TrackParams, track_detections
-from vid2cad_fg.track.verify import VerifyGates
+from vid2cad_fg.merge.cluster import ClusterThresholds
+from vid2cad_fg.merge.verify import VerifyGates
 
 from . import Obj, camera_at, config, errors, labels, make_video, observe, project, sideways
 

@@ -1,4 +1,4 @@
-"""Merge-and-verify (vid2cad_fg/track/verify.py): one object seen in two fragments is joined
+"""Merge-and-verify (vid2cad_fg/merge/verify.py): one object seen in two fragments is joined
 although its fragment estimates are far apart; two objects are not."""
 
 from __future__ import annotations
@@ -11,9 +11,8 @@ import pytest
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.graph.solve import solve_object
-from vid2cad_fg.pipeline import problem_for, verify_fragments
-from vid2cad_fg.track.cluster import ClusterThresholds, same_object
-from vid2cad_fg.track.verify import (
+from vid2cad_fg.merge.cluster import ClusterThresholds, same_object
+from vid2cad_fg.merge.verify import (
     VerifyGates,
     candidate_pairs,
     half_diagonal,
@@ -22,6 +21,7 @@ from vid2cad_fg.track.verify import (
     projected_boxes,
     verified_merges,
 )
+from vid2cad_fg.pipeline import problem_for, verify_fragments
 
 from . import CORNERS, Obj, camera_at, make_video, project
 

@@ -32,7 +32,7 @@ from ..core.errors import ConfigError
 from ..core.geometry import matrix_to_quat
 from ..core.types import Camera, Detection, DetectionSet, Frame
 from ..graph.factors.box import box_mask
-from ..track.cluster import ClusterThresholds, cluster_objects
+from ..merge.cluster import ClusterThresholds, cluster_objects
 
 DEPTH_RANGE = (0.1, 20.0)   # metres searched by the box-reprojection depth
 GRID_POINTS = 32            # depths per level of the coarse-to-fine search

@@ -96,8 +96,8 @@ def hold(name: str) -> None:
             time.sleep(1.0)
 
 
-WARM_MODULES = ("vid2cad_fg.pipeline", "vid2cad_fg.track.tracker", "vid2cad_fg.track.verify",
-                "vid2cad_fg.track.reassign", "trimesh", "scipy.spatial")
+WARM_MODULES = ("vid2cad_fg.pipeline", "vid2cad_fg.associate.tracker", "vid2cad_fg.merge.verify",
+                "vid2cad_fg.merge.reassign", "trimesh", "scipy.spatial")
 """What a solve imports on first use (about a second): imported once by a driver that forks
 its workers, so that they share it."""
 

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..associate.boxes import row_iou
 from ..graph.factors.box import box_residual
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
-from .boxes import row_iou
 from .verify import projected_boxes
 
 Build = Callable[[list], ObjectProblem]

@@ -23,11 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..associate.boxes import row_iou
 from ..core.config import defaults
 from ..graph.factors.box import box_residual
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
-from .boxes import row_iou
 
 USABLE = ("converged", "max-iterations")
 """Statuses of a joint solution that may replace its parts."""

@@ -62,7 +62,7 @@ SPARSE_K = 32             # ... each track's candidates there: its nearest detec
                           #   by centre (more than any real detector's frame holds near one box)
 MAX_STATIC_ERROR = 0.3    # with use_3d, tracks whose centres stray further from one static
                           #   3D point (in box diagonals, 3/4 of them) are split into parts
-                          #   that do not (track/split.py); None: keep every track whole
+                          #   that do not (associate/split.py); None: keep every track whole
 
 
 @dataclass(frozen=True)

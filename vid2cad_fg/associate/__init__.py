@@ -1,0 +1,2 @@
+"""Association, before the solve: which detections of a video belong to one object
+(tracking by detection, :mod:`.tracker`, or the detections' own ``track_id``)."""
