@@ -9,7 +9,7 @@ import pytest
 from tests.track import Obj, make_video, sideways
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import rot_y
-from vid2cad_fg.graph.floor import bottom_height, estimate_up, weighted_median
+from vid2cad_fg.graph.priors.floor_plane import bottom_height, estimate_up, weighted_median
 from vid2cad_fg.pipeline import solve
 
 FLOOR_Y = 1.4                      # the test world is y-down: the floor is 1.4 m below the camera

@@ -9,7 +9,7 @@ import pytest
 from tests.track import Obj, make_video, sideways
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
-from vid2cad_fg.graph.manhattan import (
+from vid2cad_fg.graph.priors.walls import (
     estimate_layout,
     horizontal_basis,
     nearest_direction,

@@ -15,11 +15,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..core.config import merge
-from .floor import bottom_height, estimate_up, weighted_median
-from .manhattan import estimate_layout, horizontal_basis, nearest_direction, offset, yaws
-from .problem import ObjectProblem
-from .solve import ObjectResult, data_cost, solve_object
+from ...core.config import merge
+from ..problem import ObjectProblem
+from ..solve import ObjectResult, data_cost, solve_object
+from .floor_plane import bottom_height, estimate_up, weighted_median
+from .walls import estimate_layout, horizontal_basis, nearest_direction, offset, yaws
 
 log = logging.getLogger(__name__)
 
