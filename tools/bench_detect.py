@@ -240,7 +240,7 @@ def run_folder(detector: Detector, folder: Path) -> dict:
     open_video -> Detector -> detections.json -> solve (fg and single-frame) -> Scan2CAD
     accuracy, once with the folder's cad_models.json (CAD files with paths) and once with
     the model's own code table (``Detector.cad_models()``: no files, canonical boxes)."""
-    from vid2cad_fg.io.video import open_video
+    from vid2cad_fg.io.video_reader import open_video
 
     frames = open_video(folder)
     records = [{"index": f.index, "image": f.load(), "K": f.K,

@@ -184,7 +184,7 @@ def _add_view(sub) -> None:
 
 def cmd_view(args: argparse.Namespace) -> int:
     """Log the video, its detections and the aligned objects to rerun (or an .rrd file)."""
-    from .io.video import open_video, video_options
+    from .io.video_reader import open_video, video_options
     from .viz.overlay import video_frames
     from .viz.rerun_view import close, log_frames, log_objects, recording, require_rerun
 
@@ -239,7 +239,7 @@ def cmd_overlay(args: argparse.Namespace) -> int:
 
 def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path | None,
              out_dir: Path, boxes: bool, gt_path: Path | None) -> list[Path]:
-    from .io.video import open_video, video_options
+    from .io.video_reader import open_video, video_options
     from .viz.overlay import Style, video_frames, write_overlays, write_video
 
     scene, dets, library, gt = _viz_inputs(args, al_path, det_path, gt_path)
@@ -297,7 +297,7 @@ def _add_solver_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
-    from .detect.video import detect_video
+    from .detect.video_detector import detect_video
     from .io import write_json_atomic
 
     doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,

@@ -25,7 +25,7 @@ from vid2cad_fg.batch.records import (
 )
 from vid2cad_fg.core.config import default_config
 from vid2cad_fg.core.errors import InputError
-from vid2cad_fg.io.video import open_video, video_options
+from vid2cad_fg.io.video_reader import open_video, video_options
 
 
 def _video(tmp_path):

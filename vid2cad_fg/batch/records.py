@@ -74,7 +74,7 @@ def selected_frames(folder: Path, cfg: dict) -> list:
     Raises:
         InputError: as ``open_video`` (a non-finite pose with ``input.strict_poses``...).
     """
-    from ..io.video import logger, open_video, video_options
+    from ..io.video_reader import logger, open_video, video_options
 
     quiet = _DropWarnings()
     logger.addFilter(quiet)

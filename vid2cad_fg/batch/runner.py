@@ -126,7 +126,7 @@ def _plan_work(jobs: list[Job], settings: BatchSettings, cfg: dict, config_sha: 
 
 def _scene_model(settings: BatchSettings, cfg: dict) -> Path:
     """The ONNX model a scene folder is detected with (part of its input hash)."""
-    from ..detect.video import default_model_path
+    from ..detect.video_detector import default_model_path
 
     return Path(settings.model or cfg["detect"]["model"] or default_model_path()).resolve()
 

@@ -170,7 +170,7 @@ def recommended(solver_config: dict, file: Path) -> dict:
 def scene_detections(job: Job, settings: BatchSettings) -> dict:
     """The detections.json document of a scene folder, as ``vid2cad-fg run`` writes it into
     ``OUT/<name>/``: image and CAD paths relative to that folder (plain JSON types)."""
-    from ..detect.video import detect_video
+    from ..detect.video_detector import detect_video
 
     out = settings.out_dir / job.name
     doc = detect_video(job.path, settings.base_config(), model=settings.model,

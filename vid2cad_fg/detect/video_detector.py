@@ -8,7 +8,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ..core.errors import ConfigError
-from ..io.video import VideoFrame, open_video, video_options
+from ..io.video_reader import VideoFrame, open_video, video_options
 from .runner import Detector, detections_frames
 
 DEFAULT_MODEL = "default_detector.onnx"
@@ -33,7 +33,7 @@ def detect_video(source: str | Path, cfg: dict, model: str | Path | None = None,
 
     Args:
         source: a ScanNet scene folder, an image folder or a video file (see
-            :func:`vid2cad_fg.io.video.open_video`).
+            :func:`vid2cad_fg.io.video_reader.open_video`).
         model: an ONNX model following docs/onnx_contract.md (default: the shipped one).
         cad_models: ``cad_models`` entries to embed (default: the model's CAD code table).
 
