@@ -10,7 +10,7 @@ a random :class:`vid2cad_fg.kit.synth.render.Style`, photometrically augmented, 
 network's 160 x 120 input with the runner's own preprocessing. Targets are the noise-free
 ("clean" profile) detections: amodal box, projected 3D box centre, CAD -> camera rotation,
 scale, class and the true model's shape code. The network is
-:class:`vid2cad_fg.detect.net.DefaultDetector`; training stops after ``--minutes`` of wall
+``tools/detector_net.py:DefaultDetector``; training stops after ``--minutes`` of wall
 time (cosine schedule over that budget), then the model is exported with
 ``tools/export_onnx.py`` and checked against the contract.
 """
@@ -44,7 +44,7 @@ STD = (0.229, 0.224, 0.225)
 
 def scene_samples(seed: int, n_frames: int) -> list[tuple[np.ndarray, list[dict]]]:
     """Rendered, augmented, resized frames of one training scene with their targets."""
-    from vid2cad_fg.detect.net import INPUT_HW
+    from tools.detector_net import INPUT_HW
     from vid2cad_fg.detect.preprocess import letterbox
     from vid2cad_fg.kit.synth.render import augment, random_style, render
     from vid2cad_fg.kit.synth.simulate import generate
@@ -64,8 +64,8 @@ def scene_samples(seed: int, n_frames: int) -> list[tuple[np.ndarray, list[dict]
 
 
 def _target(det: dict, obj, tf) -> dict:
+    from tools.detector_net import CLASSES
     from vid2cad_fg.core.geometry import SYMMETRY_ORDER, quat_to_matrix
-    from vid2cad_fg.detect.net import CLASSES
 
     order = 0 if obj.symmetry == "inf" else SYMMETRY_ORDER[obj.symmetry]
     return {"cls": CLASSES.index(obj.cls), "box": tf.boxes_to_input(det["box"]),
@@ -109,7 +109,7 @@ def pack(samples: list[tuple[np.ndarray, list[dict]]]) -> dict[str, np.ndarray]:
 
 def batch_targets(b: dict, torch) -> dict:
     """Heatmaps and per-object regression targets of a batch (torch tensors)."""
-    from vid2cad_fg.detect.net import BINS, CLASSES, INPUT_HW, STRIDE, yaw_frame
+    from tools.detector_net import BINS, CLASSES, INPUT_HW, STRIDE, yaw_frame
 
     H, W = INPUT_HW
     h, w = H // STRIDE, W // STRIDE
@@ -181,7 +181,7 @@ def losses(model, images, t, torch) -> dict:
     nv = v.float().sum().clamp(min=1)
 
     def at(name):
-        from vid2cad_fg.detect.net import gather
+        from tools.detector_net import gather
         return gather(maps[name], t["cell"])              # (N, M, c)
 
     def l1(pred, target, mask=v):
@@ -241,7 +241,7 @@ def train(data: dict, minutes: float, batch: int, lr: float, log,
     returns the model."""
     import torch
 
-    from vid2cad_fg.detect.net import CLASSES, DefaultDetector
+    from tools.detector_net import CLASSES, DefaultDetector
 
     torch.manual_seed(0)
     model = DefaultDetector()
@@ -282,10 +282,10 @@ defaults, 48.6 % with this (models/README.md)."""
 
 def export(checkpoint: Path, output: Path, log) -> None:
     """Export with tools/export_onnx.py (contract metadata, parity checks)."""
-    from vid2cad_fg.detect.net import CLASSES, INPUT_HW
+    from tools.detector_net import CLASSES, INPUT_HW
 
     cmd = [sys.executable, str(ROOT / "tools" / "export_onnx.py"),
-           "--module", "vid2cad_fg.detect.net:DefaultDetector", "--checkpoint", str(checkpoint),
+           "--module", "tools.detector_net:DefaultDetector", "--checkpoint", str(checkpoint),
            "--classes", ",".join(CLASSES), "--input-size", f"{INPUT_HW[0]}x{INPUT_HW[1]}",
            "-o", str(output), "--boxes", "amodal", "--mean", ",".join(map(str, MEAN)),
            "--std", ",".join(map(str, STD)), "--resize", "letterbox", "--cad-codes",
