@@ -130,7 +130,7 @@ paper_gd:                    # the paper's own optimiser (method paper-gd), a re
 single_frame:                # single-frame baselines (methods single-frame, single-frame-avg)
   score_threshold: 0.2       # with automatic association: keep detections above this (b3/b5)
   average_depth: 2.5         # metres: the class-average depth of b2/b3
-  average_scale: {}          # class -> [sx, sy, sz] for b2/b3; others: the simulator's priors
+  average_scale: {}          # class -> [sx, sy, sz] for b2/b3; others: core.classes.CLASS_SIZES
 
 cad_vote:
   use_shape_code: true       # vote with the nearest cad_models[].code to each shape_code when

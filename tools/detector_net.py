@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vid2cad_fg.kit.synth.cads import CODE_DIM
+from vid2cad_fg.core.classes import CODE_DIM
 
 CLASSES = ("bathtub", "bookshelf", "cabinet", "chair", "display", "sofa", "table", "trashbin",
            "bed", "lamp", "plant", "nightstand")

@@ -92,11 +92,12 @@ def test_truth_uses_the_given_depth_and_scale_on_the_centre_ray(tmp_path):
 
 def test_class_scale_fallbacks(tmp_path, monkeypatch):
     model = load_cad(offset_cad(tmp_path).path)
-    monkeypatch.setattr(sf, "_class_sizes", dict)
+    assert np.allclose(sf.class_scale("sink", model, config()), 1.0)     # no typical size
+    monkeypatch.setattr(sf, "CLASS_SIZES", {})
     assert np.allclose(sf.class_scale("cabinet", model, config()), 1.0)
     assert np.allclose(sf.class_scale("cabinet", model, config(average_scale={"cabinet": 2})),
                        2.0)
-    monkeypatch.setattr(sf, "_class_sizes", lambda: {"cabinet": ((1.2, 2.0, 0.9), 0.1)})
+    monkeypatch.setattr(sf, "CLASS_SIZES", {"cabinet": ((1.2, 2.0, 0.9), 0.1)})
     assert np.allclose(sf.class_scale("cabinet", model, config()), [2.0, 2.0, 2.0])
     with pytest.raises(ConfigError, match="average_scale.cabinet"):
         sf.class_scale("cabinet", model, config(average_scale={"cabinet": [1, 2]}))
@@ -105,7 +106,7 @@ def test_class_scale_fallbacks(tmp_path, monkeypatch):
 
 
 def test_missing_predictions_use_identity_and_class_scale(tmp_path, monkeypatch):
-    monkeypatch.setattr(sf, "_class_sizes", dict)
+    monkeypatch.setattr(sf, "CLASS_SIZES", {})
     ds, _, _ = one_view(tmp_path)
     det = ds.frames[0].detections[0]
     det.rotation, det.scale = None, None

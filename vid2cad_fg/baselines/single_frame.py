@@ -11,8 +11,8 @@ Every kept detection of every frame becomes one 3D object on its own:
 * variant ``truth`` (b1, a benchmark oracle): the ground-truth scale and the ground-truth
   depth of the box centre (Mask2CAD as its paper evaluates it), from a ``truth`` table;
 * variant ``avg`` (b2/b3): the class-average depth ``single_frame.average_depth`` and the
-  class-average scale (``single_frame.average_scale[class]``, else the simulator's class size
-  priors ``vid2cad_fg.kit.synth.cads.CLASS_SIZES`` divided by the CAD's extent, else 1).
+  class-average scale (``single_frame.average_scale[class]``, else the vocabulary's class
+  sizes ``vid2cad_fg.core.classes.CLASS_SIZES`` divided by the CAD's extent, else 1).
 
 Depth is the paper's beta: the camera z of the box centre, ``centre = o + beta E_R^T K^-1 [c; 1]``.
 Association ``given`` keeps the detections that carry a ``track_id`` (the paper's ground-truth
@@ -28,6 +28,7 @@ import numpy as np
 
 from ..cad.mesh import CadModel, model_for
 from ..cad.vote import vote_cad
+from ..core.classes import CLASS_SIZES
 from ..core.errors import ConfigError
 from ..core.geometry import matrix_to_quat
 from ..core.types import Camera, Detection, DetectionSet, Frame
@@ -201,8 +202,8 @@ def box_costs(depths: np.ndarray, ray: np.ndarray, V: np.ndarray, K: np.ndarray,
 
 
 def class_scale(cls: str, model: CadModel, cfg: dict) -> np.ndarray:
-    """(3,) class-average scale: the config's table, else the simulator's size priors over the
-    CAD's extent, else ones."""
+    """(3,) class-average scale: the config's table, else the class's typical size
+    (:data:`~vid2cad_fg.core.classes.CLASS_SIZES`) over the CAD's extent, else ones."""
     table = cfg["single_frame"]["average_scale"] or {}
     if cls in table:
         try:
@@ -213,20 +214,10 @@ def class_scale(cls: str, model: CadModel, cfg: dict) -> np.ndarray:
             raise ConfigError(f"config key 'single_frame.average_scale.{cls}' must be a positive "
                               f"number or three, got {table[cls]!r}")
         return s
-    sizes = _class_sizes()
-    if cls in sizes:
-        extent = np.asarray(sizes[cls][0], dtype=float)
+    if cls in CLASS_SIZES:
+        extent = np.asarray(CLASS_SIZES[cls][0], dtype=float)
         return extent / np.maximum(model.box_max - model.box_min, 1e-9)
     return np.ones(3)
-
-
-def _class_sizes() -> dict:
-    """``vid2cad_fg.kit.synth.cads.CLASS_SIZES`` ({class: (extent xyz m, relative std)}) or {}."""
-    try:
-        from ..kit.synth.cads import CLASS_SIZES
-    except ImportError:
-        return {}
-    return CLASS_SIZES
 
 
 def _model(detections: DetectionSet, cad_id: str | None, cfg: dict,

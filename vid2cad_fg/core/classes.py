@@ -1,8 +1,9 @@
 """The class and CAD vocabulary shared by the formats, the exporters and the evaluators.
 
 Scan2CAD's nine benchmark classes and their ShapeNet synsets, the ``(catid, id_cad)`` key of a
-CAD, ROCA's taxonomy, and the score order in which predictions are read. It lives in ``io``
-(the first stage) so that readers and writers of files need nothing from ``eval``.
+CAD, ROCA's taxonomy, the score order in which predictions are read, the typical size of each
+class and the length of the shipped shape codes. It lives in ``core`` (the ground floor) so that
+io, eval, the baselines and the simulator all take it from below, none from another.
 """
 
 from __future__ import annotations
@@ -37,6 +38,32 @@ ROCA_TAXONOMY = {                      # roca/data/constants.py:34-44, names as 
     "04379243": "table",
 }
 _NAME_TO_ROCA_SYNSET = {c: s for s, c in ROCA_TAXONOMY.items()}
+
+CODE_DIM = 8
+"""Length of the shape codes of the procedural library and of the default detector
+(``cad_models[].code``, ``detections[].shape_code``; other networks may use any length)."""
+
+CLASS_SIZES: dict[str, tuple[tuple[float, float, float], float]] = {
+    "bathtub": ((1.60, 0.64, 0.88), 0.13),
+    "bookshelf": ((0.84, 1.65, 0.34), 0.28),
+    "cabinet": ((1.08, 1.16, 0.53), 0.28),
+    "chair": ((0.52, 0.86, 0.52), 0.21),
+    "display": ((0.68, 0.52, 0.28), 0.35),
+    "sofa": ((2.03, 0.85, 1.15), 0.20),
+    "table": ((1.20, 0.68, 0.81), 0.24),
+    "trashbin": ((0.33, 0.50, 0.31), 0.15),
+    "bed": ((1.42, 0.93, 2.10), 0.18),
+    "lamp": ((0.76, 1.57, 0.41), 0.27),
+    "plant": ((0.47, 1.10, 0.47), 0.25),
+    "nightstand": ((0.49, 0.58, 0.42), 0.12),
+}
+"""class -> (mean metric extents (x, y, z) in the CAD frame, relative std of an extent).
+
+The mean is that of the procedural library's variants (``vid2cad_fg.kit.synth.cads``) at
+their nominal size; the relative std combines the spread between variants with the
+per-object size jitter of ``kit.synth.cads.SIZE_JITTER``. Used for the class-average
+baselines (the paper's b2) and by the simulator for sizing models without a class variant.
+"""
 
 
 def benchmark_class(name: str | int) -> str:
@@ -85,5 +112,5 @@ def score_order(scene: Scene) -> list[int]:
     return sorted(range(len(scene.objects)), key=lambda j: -(scene.objects[j].score or 0.0))
 
 
-__all__ = ["BENCHMARK_CLASSES", "CLASS_TO_SYNSET", "ROCA_TAXONOMY", "SYNSET_TO_CLASS",
-           "benchmark_class", "cad_key", "roca_synset", "score_order"]
+__all__ = ["BENCHMARK_CLASSES", "CLASS_SIZES", "CLASS_TO_SYNSET", "CODE_DIM", "ROCA_TAXONOMY",
+           "SYNSET_TO_CLASS", "benchmark_class", "cad_key", "roca_synset", "score_order"]

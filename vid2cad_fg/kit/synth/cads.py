@@ -17,12 +17,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ...core.classes import CLASS_SIZES, CODE_DIM  # re-exported: vocabulary
 from . import shapes as S
 
 FRONT = np.array([0.0, 0.0, -1.0])
 """(3,) direction the front of every model faces, CAD frame (backs go against walls)."""
-CODE_DIM = 8
-"""Length of the shape codes of ``cad_models[].code`` and ``detections[].shape_code``."""
 
 # cad id -> (class, symmetry, builder in metres)
 VARIANTS: dict[str, tuple[str, str, Callable[[], trimesh.Trimesh]]] = {
@@ -76,26 +75,6 @@ MODELS: dict[str, tuple[str, str]] = {k: (c, s) for k, (c, s, _) in VARIANTS.ite
 CLASSES: tuple[str, ...] = tuple(dict.fromkeys(c for c, _ in MODELS.values()))
 """Every class of the library (the 8 Scan2CAD benchmark classes, bed and three "other")."""
 
-CLASS_SIZES: dict[str, tuple[tuple[float, float, float], float]] = {
-    "bathtub": ((1.60, 0.64, 0.88), 0.13),
-    "bookshelf": ((0.84, 1.65, 0.34), 0.28),
-    "cabinet": ((1.08, 1.16, 0.53), 0.28),
-    "chair": ((0.52, 0.86, 0.52), 0.21),
-    "display": ((0.68, 0.52, 0.28), 0.35),
-    "sofa": ((2.03, 0.85, 1.15), 0.20),
-    "table": ((1.20, 0.68, 0.81), 0.24),
-    "trashbin": ((0.33, 0.50, 0.31), 0.15),
-    "bed": ((1.42, 0.93, 2.10), 0.18),
-    "lamp": ((0.76, 1.57, 0.41), 0.27),
-    "plant": ((0.47, 1.10, 0.47), 0.25),
-    "nightstand": ((0.49, 0.58, 0.42), 0.12),
-}
-"""class -> (mean metric extents (x, y, z) in the CAD frame, relative std of an extent).
-
-The mean is that of the library's variants at their nominal size; the relative std combines
-the spread between variants with the per-object size jitter of :data:`SIZE_JITTER`. Used for
-class-average baselines (the paper's b2) and for sizing models without a class variant.
-"""
 SIZE_JITTER: dict[str, float] = {c: 0.10 for c in CLASS_SIZES} | {
     "cabinet": 0.15, "display": 0.2, "table": 0.12, "plant": 0.2, "bookshelf": 0.12}
 """class -> std of the log of a per-object common size factor (plus 4 % per axis)."""
