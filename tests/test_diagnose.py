@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import vid2cad_fg
+from vid2cad_fg.core.geometry import rigid_inverse
 from vid2cad_fg.diagnose import (
     DROP_REASONS,
     class_summary,
@@ -24,7 +25,6 @@ from vid2cad_fg.diagnose import (
     solve_warnings,
 )
 from vid2cad_fg.io import parse_detections
-from vid2cad_fg.io.detections import rigid_inverse
 from vid2cad_fg.kit.synth.simulate import synth_video
 
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vid2cad_fg.core.geometry import rigid_inverse
 from vid2cad_fg.diagnose import poses_look_inverted
-from vid2cad_fg.io.detections import rigid_inverse
 from vid2cad_fg.io.video_reader import open_video
 from vid2cad_fg.kit.synth.simulate import synth_video
 

@@ -23,14 +23,13 @@ from .cad.mesh import model_for
 from .cad.vote import vote_cad, vote_class
 from .core.config import check_recommendation, default_config, merge
 from .core.errors import CadError, ConfigError, InputError
-from .core.types import Camera, Detection, DetectionSet
+from .core.types import DetectionSet, Observation
 from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
 from .merge.cluster import ClusterThresholds, cluster_objects
 
 log = logging.getLogger(__name__)
-Observation = tuple[int, Camera, Detection]
 
 
 @dataclass

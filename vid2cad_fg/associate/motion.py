@@ -27,17 +27,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.geometry import project_points
-from ..core.types import Camera, Detection
-from ..graph.factors.centre import centre_rays
-from ..graph.init import geometry_status, triangulate
+from ..core.rays import centre_rays, geometry_status, single_view_depth, triangulate
+from ..core.types import Camera, Detection, Observation
 from .boxes import scale_about
-
-Observation = tuple[int, Camera, Detection]
 
 MAX_RAYS = 64             # a track's centre is triangulated from at most this many rays
 RAY_PREDICTION = True     # before triangulation, predict along the newest ray (else 2D)
 DEFAULT_DEPTH = 2.0       # metres: single-view depth of a detection without a scale
-BOX_DIAG_RATIO = 0.9      # projected box diagonal / (f * 3D diagonal / depth) of a box
+BOX_DIAG_RATIO = 0.9      # projected box diagonal / (f * 3D diagonal / depth) of a box (the
+                          #   solver's start uses 0.8: graph/init.py BOX_DEPTH_RATIO)
 MIN_PARALLAX_DEG = 5.0    # a track is triangulated once its rays spread this much (or the
                           #   solver's degenerate.min_parallax_deg if larger): depth error is
                           #   about centre noise / parallax, so 2 degrees is too few for ~1
@@ -128,15 +126,17 @@ def _rays(cams: list[Camera], centres: np.ndarray) -> tuple[np.ndarray, np.ndarr
 def single_view_point(camera: Camera, det: Detection) -> np.ndarray:
     """(3,) a world point on the centre ray of ``det`` at its single-view depth.
 
-    The depth (along the optical axis) is ``BOX_DIAG_RATIO * f * d3 / d2`` with ``d3`` the
-    object's 3D diagonal for a unit-diagonal CAD, ``|s| / sqrt(3)``, and ``d2`` the box
-    diagonal; :data:`DEFAULT_DEPTH` without a predicted scale.
+    The depth (along the optical axis) is ``BOX_DIAG_RATIO * f * d3 / d2``
+    (:func:`~vid2cad_fg.core.rays.single_view_depth`) with ``d3`` the object's 3D diagonal for
+    a unit-diagonal CAD, ``|s| / sqrt(3)``, and ``d2`` the box diagonal; :data:`DEFAULT_DEPTH`
+    without a predicted scale.
     """
     depth = DEFAULT_DEPTH
     d2 = float(np.linalg.norm(det.box[2:] - det.box[:2]))
     if det.scale is not None and d2 > 1.0:
         f = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
-        depth = BOX_DIAG_RATIO * f * float(np.linalg.norm(det.scale)) / np.sqrt(3.0) / d2
+        depth = single_view_depth(f, float(np.linalg.norm(det.scale)), d2, BOX_DIAG_RATIO,
+                                  np.sqrt(3.0))
     cam = np.linalg.solve(camera.K, np.array([det.center[0], det.center[1], 1.0]))
     R, t = camera.world_to_camera[:3, :3], camera.world_to_camera[:3, 3]
     return R.T @ (cam * depth - t)          # cam has z = 1, so cam * depth is at that depth

@@ -16,9 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..core.types import Camera, Detection
-
-Observation = tuple[int, Camera, Detection]
+from ..core.types import Observation
 
 MIN_PART = 4          # detections: the shortest part a track is split into
 MAX_CUTS = 24         # candidate cut positions tried per split (evenly spread), bounding the cost

@@ -40,13 +40,12 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..core.config import defaults
-from ..core.types import Camera, Detection, DetectionSet
+from ..core.types import Camera, Detection, DetectionSet, Observation
 from . import motion
 from .boxes import iou_matrix, row_iou
 from .motion import MIN_PARALLAX_DEG, Prediction, predict, static_error, track_centre
 from .split import split_track
 
-Observation = tuple[int, Camera, Detection]
 _TRACK = defaults("track")
 
 GATED = 1e6               # cost of a forbidden link inside the assignment problem

@@ -24,10 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.geometry import matrix_to_quat, quat_to_matrix
+from ..core.rays import centre_rays, geometry_status
 from ..graph.factors.box import box_mask, box_residual
-from ..graph.factors.centre import centre_rays
 from ..graph.factors.rotation import rotation_residual, rows_per_frame
-from ..graph.init import geometry_status
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
 

@@ -119,6 +119,15 @@ def is_rotation(R: np.ndarray, tol: float = 1e-4) -> bool:
     return bool(np.abs(R @ R.T - np.eye(3)).max() < tol and abs(np.linalg.det(R) - 1) < tol)
 
 
+def rigid_inverse(T: np.ndarray) -> np.ndarray:
+    """(4, 4) inverse of a rigid (4, 4) transform, in closed form ``[R^T | -R^T t]``."""
+    R, t = T[:3, :3], T[:3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ t
+    return out
+
+
 def project_points(K: np.ndarray, T_cw: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Project (N, 3) world points with (3, 3) K and (4, 4) world->camera; returns (N, 2).
 

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .geometry import rigid_inverse
+
 SYMMETRIES = ("none", "rot2", "rot4", "inf")
 BOX_KINDS = ("amodal", "modal")
 
@@ -34,17 +36,12 @@ class Camera:
     @property
     def camera_to_world(self) -> np.ndarray:
         """(4, 4) inverse of ``world_to_camera``."""
-        R, t = self.world_to_camera[:3, :3], self.world_to_camera[:3, 3]
-        out = np.eye(4)
-        out[:3, :3] = R.T
-        out[:3, 3] = -R.T @ t
-        return out
+        return rigid_inverse(self.world_to_camera)
 
     @property
     def center(self) -> np.ndarray:
         """(3,) camera centre in the world."""
-        R, t = self.world_to_camera[:3, :3], self.world_to_camera[:3, 3]
-        return -R.T @ t
+        return self.camera_to_world[:3, 3]
 
 
 @dataclass
@@ -83,6 +80,12 @@ class Frame:
     detections: list[Detection] = field(default_factory=list)
     time: float | None = None
     image: str | None = None
+
+
+Observation = tuple[int, Camera, Detection]
+"""One detection of an object as association hands it on: ``(frame index, the frame's camera,
+the detection)``. An object's observations are a list of these in frame order; the tracker,
+the splitter, the problem builder and the merge steps all pass them in this one form."""
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""Data-driven initialisation of one object, and detection of degenerate view geometry.
+"""Data-driven initialisation of one object (the degeneracy test and the triangulation it uses,
+:func:`geometry_status` and :func:`triangulate`, are :mod:`vid2cad_fg.core.rays`').
 
 Instead of the paper's constant start (t = 0, s = 1, R = I) the solver starts from
   * the robust (IRLS, L1-like) intersection of the centre rays,
@@ -11,53 +12,27 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.geometry import project_orthonormal, symmetry_rotations
+from ..core.rays import geometry_status, single_view_depth, triangulate
 from .factors.box import box_mask, box_residual
 from .problem import ObjectProblem
 
 ROT_TRUNCATION = np.deg2rad(30.0)   # frames further than this from the candidate are outliers
+BOX_DEPTH_RATIO = 0.8               # :func:`box_depth_centre`'s single-view depth ratio (the
+                                    #   tracker's prediction uses 0.9: associate/motion.py)
 
-
-def geometry_status(origins: np.ndarray, dirs: np.ndarray, min_baseline: float,
-                    min_parallax_deg: float) -> str | None:
-    """Name the degenerate case of N rays ((N, 3) origins and unit directions), or None.
-
-    ``single-frame``: one ray. ``static-camera``: camera centres within ``min_baseline``.
-    ``collinear-views``: every ray within ``min_parallax_deg`` of every other, so depth along
-    the common line is unobservable.
-    """
-    if len(origins) < 2:
-        return "single-frame"
-    if np.linalg.norm(origins - origins.mean(0), axis=1).max() < min_baseline:
-        return "static-camera"
-    cos = np.clip(dirs @ dirs.T, -1.0, 1.0)
-    if np.rad2deg(np.arccos(cos.min())) < min_parallax_deg:
-        return "collinear-views"
-    return None
-
-
-def triangulate(origins: np.ndarray, dirs: np.ndarray, iterations: int = 10,
-                delta: float = 0.02) -> np.ndarray:
-    """(3,) robust least-squares intersection of (N, 3) lines (IRLS with L1-like weights)."""
-    w = np.ones(len(origins))
-    P = np.eye(3)[None] - dirs[:, :, None] * dirs[:, None, :]   # (N, 3, 3) projectors
-    t = origins.mean(0)
-    for _ in range(iterations):
-        A = np.einsum("n,nij->ij", w, P)
-        b = np.einsum("n,nij,nj->i", w, P, origins)
-        t = np.linalg.lstsq(A, b, rcond=None)[0]
-        dist = np.linalg.norm(np.einsum("nij,nj->ni", P, t - origins), axis=1)
-        w = 1.0 / np.maximum(dist, delta)
-    return t
+__all__ = ["BOX_DEPTH_RATIO", "ROT_TRUNCATION", "box_depth_centre", "geometry_status",
+           "init_rotation", "init_scale", "symmetry_distance", "triangulate"]
 
 
 def box_depth_centre(problem: ObjectProblem, origins: np.ndarray, dirs: np.ndarray,
                      scale: np.ndarray) -> np.ndarray:
-    """(3,) centre from single-frame depths: object size over box size along each ray."""
+    """(3,) centre from single-frame depths (:func:`~vid2cad_fg.core.rays.single_view_depth`
+    at :data:`BOX_DEPTH_RATIO`): object size over box size along each ray, median point."""
     extent = problem.verts.max(0) - problem.verts.min(0)
     diag3d = np.linalg.norm(extent * scale)
     diag2d = np.linalg.norm(problem.boxes[:, 2:] - problem.boxes[:, :2], axis=1)
     f = 0.5 * (problem.K[:, 0, 0] + problem.K[:, 1, 1])
-    depth = 0.8 * f * diag3d / np.maximum(diag2d, 1.0)       # along the optical axis
+    depth = single_view_depth(f, diag3d, np.maximum(diag2d, 1.0), BOX_DEPTH_RATIO)
     z_dir = np.einsum("nj,nj->n", problem.T_cw[:, 2, :3], dirs)  # camera z of each ray
     lam = depth / np.maximum(z_dir, 1e-3)
     return np.median(origins + lam[:, None] * dirs, axis=0)

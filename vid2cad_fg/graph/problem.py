@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.types import Camera, Detection
+from ..core.types import Observation
 
 
 @dataclass
@@ -48,7 +48,7 @@ class ObjectProblem:
     box_kind: str = "amodal"
     cad_id: str | None = None
     track_ids: list = field(default_factory=list)
-    observations: list = field(default_factory=list, repr=False)  # (frame, Camera, Detection)
+    observations: list[Observation] = field(default_factory=list, repr=False)
     floor: tuple[np.ndarray, float] | None = None
     layout: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -63,7 +63,7 @@ class ObjectProblem:
         return np.all(np.isfinite(self.scales), axis=1)
 
 
-def build_problem(observations: list[tuple[int, Camera, Detection]], cls: str, symmetry: str,
+def build_problem(observations: list[Observation], cls: str, symmetry: str,
                   verts: np.ndarray, box_centre: np.ndarray, box_kind: str,
                   cad_id: str | None = None, track_ids: list | None = None) -> ObjectProblem:
     """Stack ``(frame index, camera, detection)`` triples of one object into arrays.

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.geometry import is_rotation, quat_to_matrix
+from ..core.geometry import is_rotation, quat_to_matrix, rigid_inverse
 from ..core.types import BOX_KINDS, CadModelRef, Camera, Detection, DetectionSet, Frame
 from .json_io import MISSING, Checker, key_path, read_json
 
@@ -324,15 +324,6 @@ def _rigid(ck: Checker, value: object, path: str) -> np.ndarray:
     if np.abs(T[:3, 3]).max() > MAX_COORD_M:
         ck.fail(path, f"a translation within +-{MAX_COORD_M:g} m", T[:3, 3].tolist())
     return T
-
-
-def rigid_inverse(T: np.ndarray) -> np.ndarray:
-    """(4, 4) inverse of a rigid (4, 4) transform, in closed form ``[R^T | -R^T t]``."""
-    R, t = T[:3, :3], T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out
 
 
 # --- detections ------------------------------------------------------------------------------

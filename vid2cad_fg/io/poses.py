@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.geometry import quat_to_matrix
-from .detections import _rigid, rigid_inverse
+from ..core.geometry import quat_to_matrix, rigid_inverse
+from .detections import _rigid
 from .json_io import QUAT_NORM_TOL, Checker
 
 __all__ = [

@@ -254,7 +254,7 @@ def _read_png(path: Path) -> np.ndarray:
 
 def video_frames(frames: Iterable) -> Iterable[OverlayFrame]:
     """:class:`OverlayFrame` s of :func:`vid2cad_fg.io.video_reader.open_video` frames, read lazily."""
-    from ..io.detections import rigid_inverse
+    from ..core.geometry import rigid_inverse
 
     for f in frames:
         camera = Camera(np.asarray(f.K, dtype=float), int(f.width), int(f.height),
