@@ -1,8 +1,10 @@
 """The library entry point: ``solve(detections, config) -> SolveResult``.
 
-Groups detections into objects (given association: by ``track_id``), picks each object's class
-and CAD by vote, solves every object's factor graph (in parallel across cores for large
-videos), and returns results in the alignments.json form of docs/formats.md.
+The stages in order: association groups detections into objects (:mod:`.associate`: the
+tracker, or by ``track_id``); each object's class and CAD are picked by vote and its factor
+graph solved (:mod:`.graph`, in parallel across cores for large videos); fragments are merged
+(:mod:`.merge`, automatic association only); the scene priors are applied
+(:mod:`.graph.priors`); results come back in the alignments.json form of docs/formats.md.
 """
 
 from __future__ import annotations
@@ -11,7 +13,6 @@ import logging
 import multiprocessing as mp
 import os
 import time
-from collections import defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from .associate import associate
 from .cad.mesh import model_for
 from .cad.vote import vote_cad, vote_class
 from .core.config import check_recommendation, default_config, merge
@@ -27,7 +29,7 @@ from .core.types import DetectionSet, Observation
 from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
-from .merge.cluster import ClusterThresholds, cluster_objects
+from .merge.fragments import merge_steps
 
 log = logging.getLogger(__name__)
 
@@ -99,13 +101,10 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
         held = results                    # clustered as the priors hold them, kept free:
         if method == "fg" and cfg["merge"]["priors_first"]:     # the last pass decides
             _, held = scene_prior_pass(problems, results, cfg)
-        problems, results = merge_fragments(detections, problems, results, cfg, solver, held)
-        if cfg["merge"]["verify"]:
-            problems, results = verify_fragments(detections, problems, results, cfg, solver)
-        if cfg["merge"]["reassign"]:
-            problems, results = reassign_detections(detections, problems, results, cfg, solver)
-        problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames),
-                                       dropped)
+        problems, results = merge_steps(problems, results,
+                                        lambda obs: problem_for(detections, cfg, obs),
+                                        lambda p: solver(p, cfg), cfg, len(detections.frames),
+                                        dropped, held)
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg)
     objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
@@ -158,43 +157,6 @@ def object_solver(method: str) -> Solver:
                       "single-frame-avg)")
 
 
-def associate(detections: DetectionSet, cfg: dict,
-              dropped: list[dict] | None = None) -> list[list[Observation]]:
-    """Observation lists of the objects: by ``track_id`` (given) or by the tracker (auto,
-    which records the tracks it drops in ``dropped``)."""
-    mode = cfg["association"]["mode"]
-    if mode == "given":
-        return list(group_by_track(detections).values())
-    if mode == "auto":
-        from .associate.tracker import track_detections
-
-        return track_detections(detections, cfg, dropped)
-    raise ConfigError(f"unknown association.mode '{mode}' (auto or given)")
-
-
-def group_by_track(detections: DetectionSet) -> dict[object, list[Observation]]:
-    """Observations of each ``track_id``, in frame order, sorted by track id.
-
-    Detections without a track id (an upstream association that left them out, like the
-    paper's ground-truth association drops unmatched boxes) are skipped with a warning; a
-    video where none has one is an error.
-    """
-    groups: dict[object, list[Observation]] = defaultdict(list)
-    skipped = 0
-    for frame in detections.frames:
-        for det in frame.detections:
-            if det.track_id is None:
-                skipped += 1
-                continue
-            groups[det.track_id].append((frame.index, frame.camera, det))
-    if not groups and skipped:
-        raise InputError(detections.source, "frames[*].detections[*].track_id",
-                         "track_ids on the detections with --association given")
-    if skipped:
-        log.warning("given association: %d detections without track_id skipped", skipped)
-    return dict(sorted(groups.items(), key=lambda kv: str(kv[0])))
-
-
 def build_problems(detections: DetectionSet, cfg: dict,
                    groups: list[list[Observation]]) -> list[ObjectProblem]:
     """One :class:`ObjectProblem` per observation group: class and CAD by vote."""
@@ -222,78 +184,6 @@ def _model(detections: DetectionSet, cad_id: str | None, vertex_count: int):
         i = detections.cad_models.index(ref)
         raise InputError(detections.source, f"cad_models[{i}].path", "a readable CAD model",
                          getattr(exc, "reason", str(exc))) from None
-
-
-def merge_fragments(detections: DetectionSet, problems: list[ObjectProblem],
-                    results: list[ObjectResult], cfg: dict, solver: Solver,
-                    held: list[ObjectResult] | None = None
-                    ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
-    """Cluster per-track results in 3D (40 cm / 40 deg / 40 %) and re-solve each cluster with
-    all the detections of its tracks (paper Sec. 3.4). ``held``: the results to cluster (the
-    per-track results under the scene priors), if not ``results``; a fragment that joins no
-    other keeps its ``results`` entry."""
-    m = cfg["merge"]
-    thr = ClusterThresholds(t=m["t"], r_deg=m["r_deg"], s=m["s"])
-    estimates = [object_json(i, p, r, cfg)
-                 for i, (p, r) in enumerate(zip(problems, held or results))]
-    out_p, out_r = [], []
-    for members in cluster_objects(estimates, thr):
-        if len(members) == 1:
-            out_p.append(problems[members[0]])
-            out_r.append(results[members[0]])
-            continue
-        obs = sorted((o for i in members for o in problems[i].observations),
-                     key=lambda o: o[0])
-        merged = problem_for(detections, cfg, obs)
-        out_p.append(merged)
-        out_r.append(solver(merged, cfg))
-    return out_p, out_r
-
-
-def verify_fragments(detections: DetectionSet, problems: list[ObjectProblem],
-                     results: list[ObjectResult], cfg: dict,
-                     solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
-    """Join the fragments that the 3D gates kept apart when one object explains the boxes
-    of both (:mod:`vid2cad_fg.merge.verify`)."""
-    from .merge.verify import VerifyGates, verified_merges
-
-    m = cfg["merge"]
-    gates = VerifyGates(radius=m["verify_radius"], max_drop=m["verify_max_drop"])
-    return verified_merges(problems, results, lambda obs: problem_for(detections, cfg, obs),
-                           lambda p: solver(p, cfg), gates, cfg["solver"]["near_clip"])
-
-
-def reassign_detections(detections: DetectionSet, problems: list[ObjectProblem],
-                        results: list[ObjectResult], cfg: dict,
-                        solver: Solver) -> tuple[list[ObjectProblem], list[ObjectResult]]:
-    """Move detections to the solved object whose projection fits their box much better
-    (:mod:`vid2cad_fg.merge.reassign`), and re-solve the objects that changed."""
-    from .merge.reassign import reassigned
-
-    return reassigned(problems, results, lambda obs: problem_for(detections, cfg, obs),
-                      lambda p: solver(p, cfg), cfg["merge"]["reassign_margin"],
-                      cfg["solver"]["near_clip"])
-
-
-def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,
-               n_frames: int, dropped: list[dict] | None = None,
-               ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
-    """Drop the merged objects with fewer than ``min_detections`` detections (or than the
-    video's frame count, if it is shorter) whose mean detection score is below
-    ``short_min_score``: short tracks are kept for merging, but a weak one that joined nothing
-    is most likely a false positive. Each dropped object is recorded in ``dropped``
-    (reason ``short-weak``)."""
-    from .associate.tracker import drop_record
-
-    need = min(int(merge_cfg["min_detections"]), n_frames)
-    score = float(merge_cfg["short_min_score"])
-    keep = [i for i, p in enumerate(problems)
-            if p.n >= need or float(np.mean(p.scores)) >= score]
-    if dropped is not None:
-        kept = set(keep)
-        dropped += [drop_record("merge", "short-weak", p.cls, p.observations)
-                    for i, p in enumerate(problems) if i not in kept]
-    return [problems[i] for i in keep], [results[i] for i in keep]
 
 
 POOL_WORTH_S = 1.0

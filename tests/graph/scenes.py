@@ -6,11 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
+from vid2cad_fg.associate import associate
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.kit.synth.cads import MODELS
 from vid2cad_fg.kit.synth.simulate import NoiseProfile, synth_video
-from vid2cad_fg.pipeline import associate, build_problems
+from vid2cad_fg.pipeline import build_problems
 
 CAD_FOR_SYMMETRY = {sym: cad_id for cad_id, (_, sym) in MODELS.items()}
 

@@ -2,19 +2,22 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
-from vid2cad_fg.merge.cluster import ClusterThresholds, cluster_objects, same_object
+from vid2cad_fg.merge.cluster import ClusterThresholds, Estimate, cluster_objects, same_object
 
 
 def est(cls="chair", t=(0.0, 0.0, 0.0), yaw_deg=0.0, s=(1.0, 1.0, 1.0), score=0.9,
-        symmetry="none", axis=None) -> dict:
-    """An object dict as pipeline.object_json writes it (only the keys clustering reads)."""
+        symmetry="none", axis=None) -> Estimate:
+    """An estimate from an object dict as alignments.json holds it (the keys clustering
+    reads; ``symmetry`` None reads as ``none``)."""
     R = rot_y(np.radians(yaw_deg)) if axis is None else axis
-    return {"class": cls, "t": list(t), "q": matrix_to_quat(R).tolist(), "s": list(s),
-            "score": score, "symmetry": symmetry}
+    return Estimate.from_json({"class": cls, "t": list(t), "q": matrix_to_quat(R).tolist(),
+                               "s": list(s), "score": score, "symmetry": symmetry})
 
 
 def rot_x(deg: float) -> np.ndarray:
@@ -89,7 +92,7 @@ def test_greedy_not_transitive():
     objs = [est(t=(0.0, 0, 0), score=0.9), est(t=(0.3, 0, 0), score=0.8),
             est(t=(0.6, 0, 0), score=0.7)]
     assert cluster_objects(objs) == [[0, 1], [2]]
-    objs[1]["score"] = 0.95            # the middle one seeds and takes both ends
+    objs[1] = replace(objs[1], score=0.95)      # the middle one seeds and takes both ends
     assert cluster_objects(objs) == [[1, 0, 2]]
 
 
@@ -110,7 +113,7 @@ def test_every_index_exactly_once():
     for c in clusters:
         assert all(same_object(objs[c[0]], objs[i], ClusterThresholds(0.3, 30, 0.3))
                    for i in c[1:])
-        assert all(objs[c[0]]["score"] >= objs[i]["score"] for i in c)
+        assert all(objs[c[0]].score >= objs[i].score for i in c)
 
 
 def test_custom_thresholds_and_empty_input():
@@ -121,7 +124,7 @@ def test_custom_thresholds_and_empty_input():
 
 
 def _brute_clusters(objects, thr):
-    order = sorted(range(len(objects)), key=lambda i: (-float(objects[i].get("score") or 0), i))
+    order = sorted(range(len(objects)), key=lambda i: (-objects[i].score, i))
     left, clusters = list(order), []
     while left:
         seed = left.pop(0)
@@ -134,10 +137,9 @@ def _brute_clusters(objects, thr):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_indexed_clusters_equal_the_all_pairs_clusters(seed):
     rng = np.random.default_rng(seed)
-    objects = [{"class": str(rng.choice(["chair", "sofa"])), "t": rng.uniform(0, 3, 3).tolist(),
-                "q": matrix_to_quat(rot_y(rng.uniform(0, 0.8))).tolist(),
-                "s": rng.uniform(0.8, 1.2, 3).tolist(), "score": float(rng.choice([0.5, 0.9])),
-                "symmetry": "none"} for _ in range(150)]
+    objects = [Estimate(str(rng.choice(["chair", "sofa"])), rng.uniform(0, 3, 3),
+                        matrix_to_quat(rot_y(rng.uniform(0, 0.8))), rng.uniform(0.8, 1.2, 3),
+                        "none", float(rng.choice([0.5, 0.9]))) for _ in range(150)]
     thr = ClusterThresholds()
     clusters = cluster_objects(objects, thr)
     assert clusters == _brute_clusters(objects, thr)

@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 import vid2cad_fg
+from vid2cad_fg.associate import associate
 from vid2cad_fg.associate.tracker import track_detections
 from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
+from vid2cad_fg.graph.solve import solve_object
+from vid2cad_fg.merge.cluster import ClusterThresholds, Estimate
+from vid2cad_fg.merge.fragments import merge_fragments
+from vid2cad_fg.pipeline import build_problems, object_json, problem_for
 
 from . import Obj, camera_at, config, make_video
 
@@ -56,3 +61,20 @@ def test_without_merging_the_fragments_stay_apart(video):
     assert len(out) == 3 and len(chairs) == 2
     assert sum(o["n_frames"] for o in chairs) == n_detections(truth, 0)
     assert not set(chairs[0]["frames"]) & set(chairs[1]["frames"])
+
+
+def test_merge_steps_compare_results_as_alignments_json_would(video):
+    """The clustering reads solved problems and results directly; its estimate of each is,
+    to the bit, the one it read from the object dicts of alignments.json before."""
+    ds, _, _ = video
+    cfg = config()
+    problems = build_problems(ds, cfg, associate(ds, cfg))
+    results = [solve_object(p, cfg) for p in problems]
+    for i, (p, r) in enumerate(zip(problems, results)):
+        a, b = Estimate.of(p, r), Estimate.from_json(object_json(i, p, r, cfg))
+        assert (a.cls, a.symmetry, a.score) == (b.cls, b.symmetry, b.score)
+        assert all(np.array_equal(getattr(a, k), getattr(b, k)) for k in "tqs")
+    build = lambda obs: problem_for(ds, cfg, obs)
+    merged, _ = merge_fragments(problems, results, build, lambda p: solve_object(p, cfg),
+                                ClusterThresholds.from_config(cfg))
+    assert len(problems) == 3 and sorted(p.cls for p in merged) == ["chair", "table"]

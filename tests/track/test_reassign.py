@@ -11,9 +11,10 @@ import pytest
 from vid2cad_fg.associate.boxes import row_iou
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.graph.solve import solve_object
+from vid2cad_fg.merge.fragments import reassign_detections
 from vid2cad_fg.merge.reassign import proposed_moves, reassigned
 from vid2cad_fg.merge.verify import boxes_in
-from vid2cad_fg.pipeline import problem_for, reassign_detections
+from vid2cad_fg.pipeline import problem_for
 
 from . import Obj, camera_at, make_video
 
@@ -95,10 +96,12 @@ def test_no_move_into_a_frame_the_other_object_already_has(two_tables):
 
 def test_pipeline_step_reads_the_config(two_tables):
     ds, _, problems, results, _ = two_tables
-    out, _ = reassign_detections(ds, problems, results, CFG, solve_object)
+    build = lambda obs: problem_for(ds, CFG, obs)
+    out, _ = reassign_detections(problems, results, build, lambda p: solve_object(p, CFG), CFG)
     assert [p.n for p in out] == [12, 12]
     strict = merge(CFG, {"merge": {"reassign_margin": 1.01}})     # IoU gains are at most 1
-    kept, _ = reassign_detections(ds, problems, results, strict, solve_object)
+    kept, _ = reassign_detections(problems, results, build, lambda p: solve_object(p, strict),
+                                  strict)
     assert [p.n for p in kept] == [16, 8]
 
 
@@ -147,9 +150,10 @@ def _pairwise_moves(problems, results, margin, near):
 
 @pytest.mark.parametrize("margin", [-0.5, 0.0, 0.1])
 def test_moves_equal_the_pairwise_search(two_tables, tmp_path, margin):
+    from vid2cad_fg.associate import associate
     from vid2cad_fg.io import parse_detections
     from vid2cad_fg.kit.synth.simulate import synth_video
-    from vid2cad_fg.pipeline import associate, build_problems
+    from vid2cad_fg.pipeline import build_problems
 
     _, _, problems, results, _ = two_tables
     moves = proposed_moves(problems, results, margin, NEAR)

@@ -11,7 +11,8 @@ import pytest
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.graph.solve import solve_object
-from vid2cad_fg.merge.cluster import ClusterThresholds, same_object
+from vid2cad_fg.merge.cluster import ClusterThresholds, Estimate, same_object
+from vid2cad_fg.merge.fragments import verify_fragments
 from vid2cad_fg.merge.verify import (
     VerifyGates,
     candidate_pairs,
@@ -21,7 +22,7 @@ from vid2cad_fg.merge.verify import (
     projected_boxes,
     verified_merges,
 )
-from vid2cad_fg.pipeline import problem_for, verify_fragments
+from vid2cad_fg.pipeline import problem_for
 
 from . import CORNERS, Obj, camera_at, make_video, project
 
@@ -74,7 +75,7 @@ def test_fragments_of_one_object_are_joined_when_the_gates_miss_them(one_chair):
     ray = results[1].centre - ds.frames[9].camera.world_to_camera[:3, :3].T @ (
         -ds.frames[9].camera.world_to_camera[:3, 3])
     results[1] = moved(results[1], 0.45 * ray / np.linalg.norm(ray))
-    a, b = ({"class": "chair", "t": r.t, "q": r.q, "s": r.s} for r in results)
+    a, b = (Estimate.of(p, r) for p, r in zip(problems, results))
     assert not same_object(a, b, ClusterThresholds())
     assert candidate_pairs(problems, results, GATES) == [(0, 1)]
     out_p, out_r = verified_merges(problems, results,
@@ -128,10 +129,12 @@ def test_pipeline_step_reads_the_config(one_chair):
     ds, _ = one_chair
     problems, results = fragments(ds, "chair", [range(6), range(6, 12)])
     results[1] = moved(results[1], np.array([0.0, 0.0, 0.45]))
-    joined, _ = verify_fragments(ds, problems, results, CFG, solve_object)
+    build = lambda obs: problem_for(ds, CFG, obs)
+    joined, _ = verify_fragments(problems, results, build, lambda p: solve_object(p, CFG), CFG)
     assert len(joined) == 1
     strict = merge(CFG, {"merge": {"verify_radius": 0.01}})
-    kept, _ = verify_fragments(ds, problems, results, strict, solve_object)
+    kept, _ = verify_fragments(problems, results, build, lambda p: solve_object(p, strict),
+                               strict)
     assert len(kept) == 2
 
 

@@ -33,7 +33,7 @@ from ..core.errors import ConfigError
 from ..core.geometry import matrix_to_quat
 from ..core.types import Camera, Detection, DetectionSet, Frame
 from ..graph.factors.box import box_mask
-from ..merge.cluster import ClusterThresholds, cluster_objects
+from ..merge.cluster import ClusterThresholds, Estimate, cluster_objects
 
 DEPTH_RANGE = (0.1, 20.0)   # metres searched by the box-reprojection depth
 GRID_POINTS = 32            # depths per level of the coarse-to-fine search
@@ -100,9 +100,9 @@ def kept_detections(detections: DetectionSet, cfg: dict) -> list[tuple[Frame, De
 
 def remove_duplicates(objects: list[dict], cfg: dict) -> list[dict]:
     """The top-scored object of each 3D cluster (paper Sec. 4.1, "Duplicate removal")."""
-    m = cfg["merge"]
-    thr = ClusterThresholds(t=float(m["t"]), r_deg=float(m["r_deg"]), s=float(m["s"]))
-    return [objects[members[0]] for members in cluster_objects(objects, thr)]
+    estimates = [Estimate.from_json(o) for o in objects]
+    clusters = cluster_objects(estimates, ClusterThresholds.from_config(cfg))
+    return [objects[members[0]] for members in clusters]
 
 
 def frame_view(detections: DetectionSet, cfg: dict, variant: str, frame: Frame,

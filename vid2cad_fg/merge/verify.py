@@ -47,6 +47,12 @@ class VerifyGates:
     radius: float = defaults("merge")["verify_radius"]
     max_drop: float = defaults("merge")["verify_max_drop"]
 
+    @classmethod
+    def from_config(cls, cfg: dict) -> VerifyGates:
+        """The ``merge`` section's ``verify_radius`` and ``verify_max_drop``."""
+        m = cfg["merge"]
+        return cls(radius=float(m["verify_radius"]), max_drop=float(m["verify_max_drop"]))
+
 
 def projected_boxes(problem: ObjectProblem, result: ObjectResult, near: float) -> np.ndarray:
     """(N, 4) pixel boxes ``x0, y0, x1, y1`` of ``result``'s CAD vertex set in the problem's N

@@ -1,0 +1,103 @@
+"""The merge steps of automatic association, over a video's problems and their results.
+
+After the per-track solve (paper Sec. 3.4): cluster the results in 3D and re-solve each
+cluster with all the detections of its tracks (:func:`merge_fragments`), join the fragments
+that one object explains in the image (:func:`verify_fragments`, :mod:`.verify`), move
+detections to the object that fits their box much better (:func:`reassign_detections`,
+:mod:`.reassign`), and drop the short, weak objects that joined nothing (:func:`drop_short`).
+:func:`merge_steps` runs them as the ``merge`` section of the configuration says.
+
+Every step works on parallel lists of ``ObjectProblem`` and ``ObjectResult``; it builds the
+problem of a new group of observations with ``build`` (class and CAD by vote: the pipeline's)
+and solves it with ``solve``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..associate.tracker import drop_record
+from ..core.types import Observation
+from ..graph.problem import ObjectProblem
+from ..graph.solve import ObjectResult
+from .cluster import ClusterThresholds, Estimate, cluster_objects
+from .reassign import reassigned
+from .verify import VerifyGates, verified_merges
+
+Build = Callable[[list[Observation]], ObjectProblem]
+Solve = Callable[[ObjectProblem], ObjectResult]
+Solved = tuple[list[ObjectProblem], list[ObjectResult]]
+
+
+def merge_steps(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
+                solve: Solve, cfg: dict, n_frames: int, dropped: list[dict] | None = None,
+                held: list[ObjectResult] | None = None) -> Solved:
+    """Cluster, then (``merge.verify``) verify, (``merge.reassign``) reassign, and drop the
+    short weak objects of a video of ``n_frames`` frames; ``held``: see
+    :func:`merge_fragments`; ``dropped`` collects the drop records."""
+    problems, results = merge_fragments(problems, results, build, solve,
+                                        ClusterThresholds.from_config(cfg), held)
+    if cfg["merge"]["verify"]:
+        problems, results = verify_fragments(problems, results, build, solve, cfg)
+    if cfg["merge"]["reassign"]:
+        problems, results = reassign_detections(problems, results, build, solve, cfg)
+    return drop_short(problems, results, cfg["merge"], n_frames, dropped)
+
+
+def merge_fragments(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
+                    solve: Solve, thr: ClusterThresholds,
+                    held: list[ObjectResult] | None = None) -> Solved:
+    """Cluster per-track results in 3D (``thr``: 40 cm / 40 deg / 40 %) and re-solve each
+    cluster with all the detections of its tracks (paper Sec. 3.4). ``held``: the results to
+    cluster (the per-track results under the scene priors), if not ``results``; a fragment
+    that joins no other keeps its ``results`` entry."""
+    estimates = [Estimate.of(p, r) for p, r in zip(problems, held or results)]
+    out_p, out_r = [], []
+    for members in cluster_objects(estimates, thr):
+        if len(members) == 1:
+            out_p.append(problems[members[0]])
+            out_r.append(results[members[0]])
+            continue
+        obs = sorted((o for i in members for o in problems[i].observations),
+                     key=lambda o: o[0])
+        merged = build(obs)
+        out_p.append(merged)
+        out_r.append(solve(merged))
+    return out_p, out_r
+
+
+def verify_fragments(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
+                     solve: Solve, cfg: dict) -> Solved:
+    """Join the fragments that the 3D gates kept apart when one object explains the boxes
+    of both (:mod:`.verify`; gates ``merge.verify_radius``, ``merge.verify_max_drop``)."""
+    return verified_merges(problems, results, build, solve, VerifyGates.from_config(cfg),
+                           cfg["solver"]["near_clip"])
+
+
+def reassign_detections(problems: list[ObjectProblem], results: list[ObjectResult],
+                        build: Build, solve: Solve, cfg: dict) -> Solved:
+    """Move detections to the solved object whose projection fits their box by
+    ``merge.reassign_margin`` more IoU (:mod:`.reassign`), and re-solve the objects that
+    changed."""
+    return reassigned(problems, results, build, solve, cfg["merge"]["reassign_margin"],
+                      cfg["solver"]["near_clip"])
+
+
+def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,
+               n_frames: int, dropped: list[dict] | None = None) -> Solved:
+    """Drop the merged objects with fewer than ``min_detections`` detections (or than the
+    video's frame count, if it is shorter) whose mean detection score is below
+    ``short_min_score``: short tracks are kept for merging, but a weak one that joined nothing
+    is most likely a false positive. Each dropped object is recorded in ``dropped``
+    (reason ``short-weak``)."""
+    need = min(int(merge_cfg["min_detections"]), n_frames)
+    score = float(merge_cfg["short_min_score"])
+    keep = [i for i, p in enumerate(problems)
+            if p.n >= need or float(np.mean(p.scores)) >= score]
+    if dropped is not None:
+        kept = set(keep)
+        dropped += [drop_record("merge", "short-weak", p.cls, p.observations)
+                    for i, p in enumerate(problems) if i not in kept]
+    return [problems[i] for i in keep], [results[i] for i in keep]
