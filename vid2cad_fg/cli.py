@@ -12,9 +12,13 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import __version__
 from .core.errors import Vid2CadError
+
+if TYPE_CHECKING:
+    from .core.types import DetectionSet
 
 EXIT_USAGE = 2
 MAX_FPS = 240
@@ -296,15 +300,16 @@ def _add_solver_flags(p: argparse.ArgumentParser) -> None:
                    help="add the marginal covariance of (R, t, s) to every object")
 
 
-def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
-    from .detect.video_detector import detect_video
-    from .io import write_json_atomic
+def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> tuple[DetectionSet, dict]:
+    """Detect, write ``output``; the validated detections and the document written."""
+    from .detect.video_detector import video_detections
 
-    doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,
-                       intrinsics=args.intrinsics, cad_models=_cad_models(args, output.parent),
-                       progress=not args.quiet and sys.stderr.isatty())
-    _relocate_images(doc, args.input, output.parent)
-    return write_json_atomic(output, doc)
+    cads = _cads_file(args)                # its models lie under its folder, named by the user
+    return video_detections(args.input, cfg, output,
+                            [*([cads.parent] if cads else []), *args.cad_roots],
+                            model=args.model, poses=args.poses, intrinsics=args.intrinsics,
+                            cad_models=_cad_models(args, output.parent),
+                            progress=not args.quiet and sys.stderr.isatty())
 
 
 def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
@@ -340,25 +345,22 @@ def _cads_file(args: argparse.Namespace) -> Path | None:
     return args.cads
 
 
-def _relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
-    """Image names are relative to the input folder; make them right from ``out_dir``."""
-    if not source.is_dir():
-        return
-    for frame in doc["frames"]:
-        if "image" in frame and not Path(frame["image"]).is_absolute():
-            frame["image"] = os.path.relpath(source / frame["image"], out_dir.resolve())
-
-
 def cmd_detect(args: argparse.Namespace) -> int:
     """Detect objects in every selected frame; write detections.json."""
+    from .detect.video_detector import detect_video, relocate_images
     from .diagnose import detection_summary
-    from .io import read_json
+    from .io import write_json_atomic
+    from .io.json_io import to_jsonable_tree
 
     cfg = _video_config(args)
     _check_writable(args.output, "-o")
-    path = _detect(args, cfg, args.output)
+    doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,
+                       intrinsics=args.intrinsics, cad_models=_cad_models(args, args.output.parent),
+                       progress=not args.quiet and sys.stderr.isatty())
+    relocate_images(doc, args.input, args.output.parent)
+    path = write_json_atomic(args.output, doc)
     if not args.quiet:
-        doc = read_json(path)
+        doc = to_jsonable_tree(doc)
         if not any(m.get("path") for m in doc.get("cad_models", [])):
             print("vid2cad-fg: warning: CAD library: the detector's built-in code table (ids "
                   "only, no meshes: objects will be solved as boxes; --cads cad_models.json "
@@ -372,21 +374,19 @@ def cmd_detect(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     """detect -> solve -> (eval): OUTDIR/detections.json, alignments.json, [eval.json]."""
     from .eval import evaluate
-    from .io import load_detections, load_scene, write_json_atomic
+    from .io import load_scene, write_json_atomic
     from .pipeline import solve
 
     cfg = _video_config(args)
     _check_writable(args.output, "-o", folder=True)
     gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
-    det_path = _detect(args, cfg, args.output / "detections.json")
+    det_path = args.output / "detections.json"
+    detections, doc = _detect(args, cfg, det_path)         # written, not read back
     if args.verbose:
         from .diagnose import detection_summary
-        from .io import read_json
 
-        for line in detection_summary(read_json(det_path)):
+        for line in detection_summary(doc):
             print(f"  {line}")
-    cads = _cads_file(args)                # its models lie under its folder, named by the user
-    detections = load_detections(det_path, [*([cads.parent] if cads else []), *args.cad_roots])
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = _video_config(args, base=_recommended(detections, det_path, args.quiet))
     result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())

@@ -1,13 +1,22 @@
-"""Run the ONNX detector over a posed video: the ``detect`` half of ``vid2cad-fg run``."""
+"""Run the ONNX detector over a posed video: the ``detect`` half of ``vid2cad-fg run``.
+
+:func:`detect_video` makes the detections.json document; :func:`video_detections` also writes
+it and hands on its validated :class:`~vid2cad_fg.core.types.DetectionSet`, built in memory.
+"""
 
 from __future__ import annotations
 
+import os
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 
 from tqdm import tqdm
 
 from ..core.errors import ConfigError
+from ..core.types import DetectionSet
+from ..io.detections import detections_at
+from ..io.json_io import to_jsonable_tree, write_json_atomic
 from ..io.video_reader import VideoFrame, open_video, video_options
 from .runner import Detector, detections_frames
 
@@ -60,6 +69,33 @@ def detect_video(source: str | Path, cfg: dict, model: str | Path | None = None,
     if detector.info.solver_config:
         doc["solver_config"] = detector.info.solver_config
     return doc
+
+
+def video_detections(source: str | Path, cfg: dict, path: str | Path,
+                     cad_roots: Sequence[str | Path] = (), **options) -> tuple[DetectionSet, dict]:
+    """Detect (:func:`detect_video`, ``options`` its keywords), write the document at ``path``
+    atomically (image names made relative to its folder) and return the video's
+    DetectionSet, validated in memory as :func:`~vid2cad_fg.io.load_detections` would read the
+    file (CAD paths under its folder or ``cad_roots``), with the document (plain JSON types).
+
+    Raises:
+        InputError: a bad input video or CAD entry. OutputError: ``path`` cannot be written.
+    """
+    path = Path(path)
+    doc = detect_video(source, cfg, **options)
+    relocate_images(doc, Path(source), path.parent)
+    write_json_atomic(path, doc)
+    doc = to_jsonable_tree(doc)
+    return detections_at(doc, path, cad_roots), doc
+
+
+def relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
+    """Image names are relative to the input folder; make them right from ``out_dir``."""
+    if not source.is_dir():
+        return
+    for frame in doc["frames"]:
+        if "image" in frame and not Path(frame["image"]).is_absolute():
+            frame["image"] = os.path.relpath(source / frame["image"], out_dir.resolve())
 
 
 def _record(frame: VideoFrame, root: Path) -> dict:

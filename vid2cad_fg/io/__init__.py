@@ -11,7 +11,7 @@ from ..core.types import (
     ObjectPose,
     Scene,
 )
-from .detections import load_detections, parse_detections
+from .detections import detections_at, load_detections, parse_detections
 from .json_io import read_json, write_json_atomic
 from .scene import load_scene, parse_scene, scene_to_json, write_scene
 
@@ -25,6 +25,7 @@ __all__ = [
     "Frame",
     "ObjectPose",
     "Scene",
+    "detections_at",
     "load_detections",
     "load_scene",
     "parse_detections",

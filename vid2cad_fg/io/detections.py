@@ -69,9 +69,20 @@ def load_detections(path: str | Path, cad_roots: Sequence[str | Path] = ()) -> D
     Raises:
         InputError: unreadable file, not JSON, or any rule of docs/formats.md broken.
     """
+    return detections_at(read_json(path), path, cad_roots)
+
+
+def detections_at(doc: dict, path: str | Path,
+                  cad_roots: Sequence[str | Path] = ()) -> DetectionSet:
+    """The DetectionSet of a detections.json document that is (or is about to be) the file at
+    ``path``: exactly what :func:`load_detections` reads from it, without reading it (``doc``
+    in plain JSON types; CAD paths resolve against the file's folder).
+
+    Raises:
+        InputError: any rule of docs/formats.md broken.
+    """
     path = Path(path)
-    ds = parse_detections(read_json(path), file=str(path), base_dir=path.parent,
-                          cad_roots=cad_roots)
+    ds = parse_detections(doc, file=str(path), base_dir=path.parent, cad_roots=cad_roots)
     ds.source = path.resolve()
     return ds
 
