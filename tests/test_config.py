@@ -65,3 +65,42 @@ def test_unreadable_file(tmp_path):
     (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="mapping at the top level"):
         load_config(tmp_path / "list.yaml")
+
+
+def test_code_defaults_are_the_packaged_yamls():
+    """One source of defaults: every keyword default and dataclass default that stands for a
+    configuration key is the packaged YAML's value, and from_config of the resolved defaults
+    gives the default-built object."""
+    import inspect
+
+    from vid2cad_fg.associate.tracker import TrackParams
+    from vid2cad_fg.cad.mesh import load_cad, model_for
+    from vid2cad_fg.detect.runner import Detector
+    from vid2cad_fg.io.video_reader import open_video, select_frames
+    from vid2cad_fg.merge.cluster import ClusterThresholds
+    from vid2cad_fg.merge.verify import VerifyGates
+
+    cfg = default_config()
+
+    def kw(fn) -> dict:
+        return {k: p.default for k, p in inspect.signature(fn).parameters.items()
+                if p.default is not inspect.Parameter.empty}
+
+    detect = kw(Detector.__init__)
+    assert {k: detect[k] for k in ("intra_op_threads", "batch_size", "score_threshold",
+                                   "nms_iou", "max_detections")} == \
+        {k: cfg["detect"][k] for k in ("intra_op_threads", "batch_size", "score_threshold",
+                                       "nms_iou", "max_detections")}
+    assert list(detect["providers"]) == cfg["detect"]["providers"]
+    video = kw(open_video)
+    assert {k: video[k] for k in ("frames", "every", "time_tol", "strict_poses", "match",
+                                  "time_offset")} == \
+        {k: cfg["input"][k] for k in ("frames", "every", "time_tol", "strict_poses", "match",
+                                      "time_offset")}
+    assert kw(select_frames) == {"frames": cfg["input"]["frames"], "every": cfg["input"]["every"]}
+    assert kw(load_cad)["vertex_count"] == kw(model_for)["vertex_count"] == \
+        cfg["cad"]["vertex_count"]
+    assert TrackParams() == TrackParams.from_config(cfg) == TrackParams.from_config({})
+    assert ClusterThresholds() == ClusterThresholds.from_config(cfg)
+    assert VerifyGates() == VerifyGates.from_config(cfg)
+    assert TrackParams.from_config({"track": {"max_gap": 3}}).max_gap == 3

@@ -90,20 +90,18 @@ class TrackParams:
 
     @classmethod
     def from_config(cls, cfg: dict) -> TrackParams:
-        """Read ``track``, ``degenerate`` and ``solver.min_depth`` (the packaged defaults
-        where missing)."""
-        t, d = cfg.get("track", {}), cfg.get("degenerate", {})
-        keys = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "min_length",
-                "min_mean_score", "use_3d", "class_switch", "class_switch_cost",
-                "class_switch_iou")
-        kw = {k: t[k] for k in keys if k in t}
-        if "min_baseline" in d:
-            kw["min_baseline"] = d["min_baseline"]
-        if "min_parallax_deg" in d:
-            kw["min_parallax_deg"] = max(d["min_parallax_deg"], MIN_PARALLAX_DEG)
-        if "min_depth" in cfg.get("solver", {}):
-            kw["min_depth"] = cfg["solver"]["min_depth"]
-        return cls(**kw)
+        """Read ``track``, ``degenerate`` and ``solver.min_depth`` of a configuration; a missing
+        section or key is configs/default.yaml's (as the class defaults are)."""
+        sec = {s: {**defaults(s), **cfg.get(s, {})} for s in ("track", "degenerate", "solver")}
+        t, d = sec["track"], sec["degenerate"]
+        return cls(**{k: t[k] for k in TRACK_KEYS}, min_baseline=d["min_baseline"],
+                   min_parallax_deg=max(d["min_parallax_deg"], MIN_PARALLAX_DEG),
+                   min_depth=sec["solver"]["min_depth"])
+
+
+TRACK_KEYS = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "min_length",
+              "min_mean_score", "use_3d", "class_switch", "class_switch_cost", "class_switch_iou")
+"""The keys of the ``track`` section that :class:`TrackParams` holds (all of them)."""
 
 
 @dataclass(eq=False)

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..core.config import defaults
 from ..core.errors import CadError
 
 if TYPE_CHECKING:
@@ -33,6 +34,8 @@ CACHE_ENV = "VID2CAD_FG_CACHE"
 """Environment variable naming the on-disk cache folder (``off``: no disk cache)."""
 CACHE_VERSION = 1
 """Bumped whenever the hull subset changes, so old cache entries are not reused."""
+VERTEX_COUNT = defaults("cad")["vertex_count"]
+"""Hull vertices kept by default: configs/default.yaml's ``cad.vertex_count``."""
 
 
 @dataclass(frozen=True)
@@ -147,7 +150,7 @@ def farthest_point_subset(points: np.ndarray, count: int) -> np.ndarray:
     return points[chosen]
 
 
-def load_cad(path: str | Path, vertex_count: int = 64) -> CadModel:
+def load_cad(path: str | Path, vertex_count: int = VERTEX_COUNT) -> CadModel:
     """Load a mesh (obj, ply, off, glb, ...) into a :class:`CadModel`.
 
     The box is that of all vertices; ``vertices`` holds at most ``vertex_count`` (>= 6) hull
@@ -240,7 +243,8 @@ def clear_cache() -> None:
     _CACHE.clear()
 
 
-def model_for(ref: CadModelRef | None, vertex_count: int = 64) -> tuple[CadModel, str]:
+def model_for(ref: CadModelRef | None,
+              vertex_count: int = VERTEX_COUNT) -> tuple[CadModel, str]:
     """Geometry and symmetry label of a ``cad_models`` entry: its mesh when it has a path,
     else the canonical unit-diagonal box; ``(canonical box, "none")`` without an entry."""
     if ref is None:

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.config import defaults
 from ..core.errors import ConfigError, InputError
 from .contract import ALL_OUTPUTS, INPUT_NAME, ModelError, ModelInfo, check_model, open_session
 from .preprocess import Transform, prepare
@@ -26,6 +27,7 @@ logger = logging.getLogger(__name__)
 SCORE_SLACK = 1e-4
 """A score may exceed 1 by this much (float rounding) before the model is in error."""
 _FIXED_LAST = {"boxes": 4, "centers": 2, "rotations": 4, "scales": 3}
+_DETECT = defaults("detect")   # Detector's defaults: configs/default.yaml's ``detect`` section
 
 
 class Detector:
@@ -48,9 +50,12 @@ class Detector:
     """
 
     def __init__(self, model_path: str | Path,
-                 providers: Sequence[str] = ("CPUExecutionProvider",),
-                 intra_op_threads: int = 0, batch_size: int = 4, score_threshold: float = 0.3,
-                 nms_iou: float = 0.5, max_detections: int = 50):
+                 providers: Sequence[str] = tuple(_DETECT["providers"]),
+                 intra_op_threads: int = _DETECT["intra_op_threads"],
+                 batch_size: int = _DETECT["batch_size"],
+                 score_threshold: float = _DETECT["score_threshold"],
+                 nms_iou: float = _DETECT["nms_iou"],
+                 max_detections: int = _DETECT["max_detections"]):
         _check_params(intra_op_threads, batch_size, score_threshold, nms_iou, max_detections)
         self.model_path = str(model_path)
         self.providers = _available(providers)
@@ -70,7 +75,7 @@ class Detector:
             raise ConfigError("detect.model: no ONNX model given")
         keys = ("providers", "intra_op_threads", "batch_size", "score_threshold", "nms_iou",
                 "max_detections")
-        return cls(path, **{k: config[k] for k in keys if k in config})
+        return cls(path, **{k: config[k] for k in keys if k in config})   # else the defaults
 
     @property
     def box_kind(self) -> str:

@@ -32,6 +32,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..core.config import defaults
 from ..core.errors import ConfigError, InputError
 from .poses import (
     INTRINSICS_FORMS,
@@ -53,7 +54,8 @@ __all__ = ["TIME_TOL", "VideoFrame", "frames_skeleton", "open_video", "read_rgb"
 
 logger = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
-TIME_TOL = 0.02
+_INPUT = defaults("input")       # the signatures' defaults: configs/default.yaml's
+TIME_TOL = _INPUT["time_tol"]
 """Seconds between a frame and the nearest TUM pose, at most (TUM ``associate.py``'s default)."""
 INPUT_KINDS = ("a ScanNet scene folder (color/, pose/, intrinsic/), a folder of .jpg/.png "
                "images or a video file")
@@ -136,7 +138,8 @@ def read_rgb(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def select_frames(count: int, frames: int = 40, every: int = 0) -> list[int]:
+def select_frames(count: int, frames: int = _INPUT["frames"],
+                  every: int = _INPUT["every"]) -> list[int]:
     """Positions ``0 .. count-1`` of the frames to use.
 
     ``every > 0``: ``0, every, 2 every, ...``; else ``frames`` positions spread uniformly with the
@@ -173,9 +176,10 @@ def _check_selection(frames: object, every: object) -> None:
 
 
 def open_video(path: str | Path, poses: str | Path | None = None,
-               intrinsics: str | Path | None = None, frames: int = 40, every: int = 0, *,
-               time_tol: float = TIME_TOL, strict_poses: bool = False, match: str = "auto",
-               time_offset: float = 0.0) -> list[VideoFrame]:
+               intrinsics: str | Path | None = None, frames: int = _INPUT["frames"],
+               every: int = _INPUT["every"], *, time_tol: float = TIME_TOL,
+               strict_poses: bool = _INPUT["strict_poses"], match: str = _INPUT["match"],
+               time_offset: float = _INPUT["time_offset"]) -> list[VideoFrame]:
     """Read a posed video and select its frames (see the module docstring for the inputs).
 
     Parameters
