@@ -5,6 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.box_world import (
+    Obj,
+    camera_at,
+    config,
+    errors,
+    labels,
+    make_video,
+    observe,
+    project,
+    sideways,
+)
 from vid2cad_fg.associate import motion, tracker
 from vid2cad_fg.associate.boxes import iou_matrix, scale_about
 from vid2cad_fg.associate.motion import predict, single_view_point, track_centre
@@ -13,8 +24,6 @@ from vid2cad_fg.core.config import default_config
 from vid2cad_fg.core.types import Detection, DetectionSet, Frame
 from vid2cad_fg.merge.cluster import ClusterThresholds
 from vid2cad_fg.merge.verify import VerifyGates
-
-from . import Obj, camera_at, config, errors, labels, make_video, observe, project, sideways
 
 ALL = {"min_length": 1, "min_mean_score": 0.0}      # keep every track, for counting fragments
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.synth.conftest import need_data
+from tests.kit.synth.conftest import need_data
 from vid2cad_fg.cad.mesh import load_cad
 from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.core.geometry import project_points, quat_to_matrix

@@ -1,4 +1,5 @@
-"""Tracker tests. Shared builders: a pinhole camera moving past static 3D boxes.
+"""A pinhole camera moving past static 3D boxes: the scene builders of the association, merge
+and scene-prior tests.
 
 World frame = the camera frame at yaw 0 (x right, y down, z forward). An object is the
 unit-diagonal canonical cube ``v`` placed by ``x = t + R diag(s) v``; its detection in a frame is

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.track import Obj, make_video, sideways
+from tests.box_world import Obj, make_video, sideways
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.graph.priors.floor_plane import bottom_height, estimate_up, weighted_median

@@ -1,4 +1,4 @@
-"""Tiny torch detectors for the export tests (imported as tests.detect.tiny_net:CLASS).
+"""Tiny torch detectors for the export tests (imported as tests.tools.tiny_net:CLASS).
 
 TinyNet follows the contract: K = 5 slots from a pooled conv feature, boxes as centre +/- a
 positive half-size in input pixels, sigmoid scores, argmax classes (int64), unit quaternions,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 import vid2cad_fg
-from tests.track import Obj, config, errors, labels, make_video, sideways
+from tests.box_world import Obj, config, errors, labels, make_video, sideways
 from vid2cad_fg.associate import split, tracker
 from vid2cad_fg.associate.motion import static_error
 from vid2cad_fg.associate.tracker import track_detections

@@ -27,7 +27,7 @@ def _run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
 
 
 def _export(tmp_path: Path, cls: str, *extra: str, out: str = "model.onnx"):
-    return _run(tmp_path, "--module", f"tests.detect.tiny_net:{cls}", "--classes", CLASSES,
+    return _run(tmp_path, "--module", f"tests.tools.tiny_net:{cls}", "--classes", CLASSES,
                 "--input-size", "64x96", "-o", str(tmp_path / out), *extra)
 
 
@@ -155,7 +155,7 @@ def test_checkpoint(tmp_path):
     (["--solver-config", '{"weights": {"zz": 1}}'], "--solver-config: unknown config key"),
 ])
 def test_bad_options(tmp_path, args, match):
-    base = {"--module": "tests.detect.tiny_net:TinyNet", "--classes": CLASSES,
+    base = {"--module": "tests.tools.tiny_net:TinyNet", "--classes": CLASSES,
             "--input-size": "64x96", "-o": str(tmp_path / "m.onnx")}
     argv = [x for k, v in base.items() if k not in args for x in (k, v)] + args
     _assert_error(_run(tmp_path, *argv), match)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import vid2cad_fg
+from tests.box_world import Obj, camera_at, config, make_video
 from vid2cad_fg.associate import associate
 from vid2cad_fg.associate.tracker import track_detections
 from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
@@ -13,8 +14,6 @@ from vid2cad_fg.graph.solve import solve_object
 from vid2cad_fg.merge.cluster import ClusterThresholds, Estimate
 from vid2cad_fg.merge.fragments import merge_fragments
 from vid2cad_fg.pipeline import build_problems, object_json, problem_for
-
-from . import Obj, camera_at, config, make_video
 
 AUTO = {"association": {"mode": "auto"}}
 

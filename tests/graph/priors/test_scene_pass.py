@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from tests.graph.test_manhattan import FLIP, ROOM, rotation_errors
-from tests.track import Obj, make_video, sideways
+from tests.box_world import Obj, make_video, sideways
+from tests.graph.priors.test_walls import FLIP, ROOM, rotation_errors
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.eval.scan2cad import evaluate

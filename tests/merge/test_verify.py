@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from tests.box_world import CORNERS, Obj, camera_at, make_video, project
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.graph.solve import solve_object
@@ -23,8 +24,6 @@ from vid2cad_fg.merge.verify import (
     verified_merges,
 )
 from vid2cad_fg.pipeline import problem_for
-
-from . import CORNERS, Obj, camera_at, make_video, project
 
 CFG = merge(default_config(), {"association": {"mode": "auto"}})
 NEAR = CFG["solver"]["near_clip"]

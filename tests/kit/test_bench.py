@@ -114,7 +114,7 @@ def test_cli_bad_layout_is_one_line_and_does_not_hang(tmp_path):
 
 def test_real_layouts_are_the_rooms_in_turn(tmp_path):
     """With --layouts, video k is the k mod n-th Scan2CAD room, with its real CAD models."""
-    from tests.synth.conftest import need_data
+    from tests.kit.synth.conftest import need_data
     from vid2cad_fg.io.scan2cad import load_scan2cad_entry
 
     index = need_data("cads", "cads.json")

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from tests.box_world import Obj, camera_at, make_video
 from vid2cad_fg.associate.boxes import row_iou
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.graph.solve import solve_object
@@ -15,8 +16,6 @@ from vid2cad_fg.merge.fragments import reassign_detections
 from vid2cad_fg.merge.reassign import proposed_moves, reassigned
 from vid2cad_fg.merge.verify import boxes_in
 from vid2cad_fg.pipeline import problem_for
-
-from . import Obj, camera_at, make_video
 
 CFG = merge(default_config(), {"association": {"mode": "auto"}})
 NEAR = CFG["solver"]["near_clip"]
