@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.tolerances import NUMERIC
 from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.io.gt_files import load_gt
 from vid2cad_fg.io.scene import scene_to_json
@@ -70,7 +71,7 @@ def test_scan2cad_protocol_counts_a_move_against_the_centre(entries, tmp_path):
               "--protocol", "scan2cad", "--json", "ev.json", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     obj = summary(tmp_path / "ev.json")["objects"][1]
-    assert obj["matched"] and obj["t_err"] == pytest.approx(0.15, abs=1e-9)
+    assert obj["matched"] and obj["t_err"] == pytest.approx(0.15, abs=NUMERIC)
 
 
 def test_list_of_entries_picks_by_prediction_scene_or_flag(entries, tmp_path):

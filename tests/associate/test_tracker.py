@@ -16,6 +16,7 @@ from tests.box_world import (
     project,
     sideways,
 )
+from tests.tolerances import NUMERIC
 from vid2cad_fg.associate import motion, tracker
 from vid2cad_fg.associate.boxes import iou_matrix, scale_about
 from vid2cad_fg.associate.motion import predict, single_view_point, track_centre
@@ -303,7 +304,7 @@ def test_triangulated_prediction_is_exact_on_noise_free_data():
     cams = sideways(4, 0.1, np.radians(3.0))
     obs = [(i, c, observe(c, obj)) for i, c in enumerate(cams[:3])]
     X = track_centre(obs, 0.02, 2.0, 0.1)
-    assert np.allclose(X, obj.t, atol=1e-9)
+    assert np.allclose(X, obj.t, atol=NUMERIC)
     pred = predict(obs[-1], X, cams[3], True, 0.1)
     truth = observe(cams[3], obj)
     assert pred.kind == "triangulated"
@@ -331,7 +332,7 @@ def test_single_view_depth_from_box_size():
     obj = Obj("chair", np.array([0.0, 0.0, 3.0]))
     cam = camera_at([0.0, 0.0, 0.0])
     X = single_view_point(cam, observe(cam, obj))
-    assert abs(X[2] - 3.0) < 0.3 and np.allclose(X[:2], 0.0, atol=1e-9)
+    assert abs(X[2] - 3.0) < 0.3 and np.allclose(X[:2], 0.0, atol=NUMERIC)
 
 
 def test_prediction_behind_the_camera_is_not_visible():
@@ -412,7 +413,7 @@ def test_sparse_assignment_reaches_the_dense_optimum():
         rows, cols = np.nonzero(ok)
         sparse = list(zip(*tracker.assign_sparse(T, D, rows, cols, cost[rows, cols])))
 
-        assert _total(cost, sparse) == pytest.approx(_total(cost, dense_links), abs=1e-9)
+        assert _total(cost, sparse) == pytest.approx(_total(cost, dense_links), abs=NUMERIC)
 
 
 def _crowd(n: int, seed: int = 0) -> DetectionSet:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from tests.tolerances import FLOAT32
 from vid2cad_fg.cad import CadModel, canonical_box, load_cad
 from vid2cad_fg.cad.mesh import clear_cache, farthest_point_subset
 from vid2cad_fg.core.errors import CadError
@@ -36,9 +37,9 @@ def test_formats_box(tmp_path, ext):
     _mesh().export(path)
     m = load_cad(path)
     assert isinstance(m, CadModel) and m.source == path
-    np.testing.assert_allclose(m.box_min, LO, atol=1e-6)
-    np.testing.assert_allclose(m.box_max, HI, atol=1e-6)
-    np.testing.assert_allclose(m.box_center, (LO + HI) / 2, atol=1e-6)
+    np.testing.assert_allclose(m.box_min, LO, atol=FLOAT32)
+    np.testing.assert_allclose(m.box_max, HI, atol=FLOAT32)
+    np.testing.assert_allclose(m.box_center, (LO + HI) / 2, atol=FLOAT32)
     assert m.vertices.dtype == np.float64 and m.vertices.shape[1] == 3
     assert 6 <= len(m.vertices) <= 64
     np.testing.assert_allclose(m.vertices.min(axis=0), m.box_min, atol=0)
@@ -52,8 +53,8 @@ def test_glb_scene_is_concatenated(tmp_path):
     path = tmp_path / "s.glb"
     trimesh.Scene([box, cyl]).export(path)
     m = load_cad(path)
-    np.testing.assert_allclose(m.box_min, [-0.5, -0.5, -1.0], atol=1e-6)
-    np.testing.assert_allclose(m.box_max, [3.5, 0.5, 1.0], atol=1e-6)
+    np.testing.assert_allclose(m.box_min, [-0.5, -0.5, -1.0], atol=FLOAT32)
+    np.testing.assert_allclose(m.box_max, [3.5, 0.5, 1.0], atol=FLOAT32)
 
 
 def test_vertices_are_hull_subset(tmp_path):
@@ -66,8 +67,8 @@ def test_vertices_are_hull_subset(tmp_path):
     dist = np.linalg.norm(m.vertices[:, None] - hull[None], axis=2).min(axis=1)
     assert dist.max() < 1e-6  # every chosen vertex is a hull vertex (obj keeps 8 digits)
     assert len(np.unique(m.vertices, axis=0)) == 20
-    np.testing.assert_allclose(m.vertices.min(axis=0), LO, atol=1e-6)
-    np.testing.assert_allclose(m.vertices.max(axis=0), HI, atol=1e-6)
+    np.testing.assert_allclose(m.vertices.min(axis=0), LO, atol=FLOAT32)
+    np.testing.assert_allclose(m.vertices.max(axis=0), HI, atol=FLOAT32)
 
 
 def test_few_vertices_keep_box():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.tolerances import NUMERIC
 from vid2cad_fg.core.geometry import rot_y
 from vid2cad_fg.core.rays import centre_rays, geometry_status, single_view_depth, triangulate
 from vid2cad_fg.graph.factors import centre as centre_factors
@@ -31,7 +32,7 @@ def test_rays_through_a_point_meet_there():
     origins, dirs = centre_rays(K, T, pixels(K, T, X))
     assert np.allclose(np.linalg.norm(dirs, axis=1), 1.0)
     assert np.allclose(origins, -np.einsum("nji,nj->ni", T[:, :3, :3], T[:, :3, 3]))
-    assert np.allclose(triangulate(origins, dirs), X, atol=1e-9)
+    assert np.allclose(triangulate(origins, dirs), X, atol=NUMERIC)
     assert geometry_status(origins, dirs, 0.02, 2.0) is None
 
 

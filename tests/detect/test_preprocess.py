@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.tolerances import FLOAT32, NUMERIC
 from vid2cad_fg.detect.preprocess import (
     letterbox,
     letterbox_transform,
@@ -28,9 +29,9 @@ def test_round_trip_is_identity(make, src, dst):
     xs, ys = (np.sort(rng.uniform(-200, 1500, size=(20, 2)), axis=1) for _ in range(2))
     boxes = np.stack([xs[:, 0], ys[:, 0], xs[:, 1], ys[:, 1]], axis=1)
     pts = rng.uniform(-200, 1500, size=(20, 2))
-    np.testing.assert_allclose(tf.boxes_to_image(tf.boxes_to_input(boxes)), boxes, atol=1e-6)
-    np.testing.assert_allclose(tf.points_to_image(tf.points_to_input(pts)), pts, atol=1e-6)
-    np.testing.assert_allclose(tf.boxes_to_input(tf.boxes_to_image(boxes)), boxes, atol=1e-6)
+    np.testing.assert_allclose(tf.boxes_to_image(tf.boxes_to_input(boxes)), boxes, atol=FLOAT32)
+    np.testing.assert_allclose(tf.points_to_image(tf.points_to_input(pts)), pts, atol=FLOAT32)
+    np.testing.assert_allclose(tf.boxes_to_input(tf.boxes_to_image(boxes)), boxes, atol=FLOAT32)
 
 
 @pytest.mark.parametrize("src", SIZES)
@@ -70,16 +71,16 @@ def test_letterbox_pad_value_and_stretch():
 def test_modal_clip_only_when_asked():
     tf = letterbox_transform((100, 200), (64, 64))
     boxes = tf.boxes_to_input(np.array([[-20.0, -5, 250, 60]]))
-    np.testing.assert_allclose(tf.boxes_to_image(boxes), [[-20, -5, 250, 60]], atol=1e-9)
+    np.testing.assert_allclose(tf.boxes_to_image(boxes), [[-20, -5, 250, 60]], atol=NUMERIC)
     np.testing.assert_allclose(tf.boxes_to_image(boxes, clip=True), [[0, 0, 200, 60]],
-                               atol=1e-9)
+                               atol=NUMERIC)
 
 
 def test_normalize_and_prepare():
     img = np.array([[[255, 0, 51]]], np.uint8)
     x = normalize(img, mean=(0.5, 0.5, 0.5), std=(0.5, 0.25, 1.0))
     assert x.shape == (3, 1, 1) and x.dtype == np.float32
-    np.testing.assert_allclose(x.ravel(), [1.0, -2.0, -0.3], atol=1e-6)
+    np.testing.assert_allclose(x.ravel(), [1.0, -2.0, -0.3], atol=FLOAT32)
     chw, _ = prepare(np.zeros((30, 40, 3), np.uint8), (64, 96), "stretch")
     assert chw.shape == (3, 64, 96) and chw.flags.c_contiguous
     with pytest.raises(ValueError, match="letterbox or stretch"):

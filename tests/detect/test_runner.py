@@ -9,6 +9,7 @@ import pytest
 
 pytest.importorskip("onnx")
 
+from tests.tolerances import FLOAT32, ROUNDING
 from vid2cad_fg.core.errors import ConfigError, InputError
 from vid2cad_fg.detect.contract import ModelError
 from vid2cad_fg.detect.preprocess import letterbox_transform, resize_transform
@@ -53,12 +54,12 @@ def test_maps_back_to_original_pixels(tmp_path, resize, hw):
     assert len(dets) == 3
     for d, box, ctr, cls, code in zip(dets, raw["boxes"], raw["centers"], raw["classes"],
                                       raw["shape_codes"]):
-        np.testing.assert_allclose(d["box"], tf.boxes_to_image(box), rtol=1e-6)
-        np.testing.assert_allclose(d["center"], tf.points_to_image(ctr), rtol=1e-6)
+        np.testing.assert_allclose(d["box"], tf.boxes_to_image(box), rtol=FLOAT32)
+        np.testing.assert_allclose(d["center"], tf.points_to_image(ctr), rtol=FLOAT32)
         assert d["class"] == CLASSES[cls]
-        np.testing.assert_allclose(d["shape_code"], code, rtol=1e-6)
-        assert np.isclose(np.linalg.norm(d["rotation"]), 1.0, atol=1e-12)
-        np.testing.assert_allclose(d["scale"], [0.5, 0.8, 0.6], rtol=1e-6)
+        np.testing.assert_allclose(d["shape_code"], code, rtol=FLOAT32)
+        assert np.isclose(np.linalg.norm(d["rotation"]), 1.0, atol=ROUNDING)
+        np.testing.assert_allclose(d["scale"], [0.5, 0.8, 0.6], rtol=FLOAT32)
     assert [d["score"] for d in dets] == sorted((d["score"] for d in dets), reverse=True)
 
 
@@ -122,7 +123,7 @@ def test_batching_matches_one_by_one(tmp_path):
     for a, b in zip(batched, one_by_one):
         assert [d["class"] for d in a] == [d["class"] for d in b]
         for da, db in zip(a, b):
-            np.testing.assert_allclose(da["box"], db["box"], rtol=1e-6)
+            np.testing.assert_allclose(da["box"], db["box"], rtol=FLOAT32)
             assert da["score"] == pytest.approx(db["score"], rel=1e-5)
     scores = [a[0]["score"] for a in batched]
     assert len(set(np.round(scores, 4))) > 1                  # images really differ

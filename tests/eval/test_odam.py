@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.tolerances import NUMERIC
 from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
 from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval.odam import aggregate_odam, box_iou, odam_metrics
@@ -37,7 +38,7 @@ def test_rotated_square_about_its_axis():
 def test_scaled_and_disjoint():
     assert box_iou(pose(), CUBE, pose(s=(2, 1, 1)), CUBE) == pytest.approx(0.5)
     assert box_iou(pose(), CUBE, pose(t=(3, 0, 0)), CUBE) == 0.0
-    assert box_iou(pose(), CUBE, pose(t=(1.0, 0, 0)), CUBE) == pytest.approx(0.0, abs=1e-9)
+    assert box_iou(pose(), CUBE, pose(t=(1.0, 0, 0)), CUBE) == pytest.approx(0.0, abs=NUMERIC)
 
 
 def test_metrics_one_to_one_by_score_and_class():

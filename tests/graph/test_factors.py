@@ -34,6 +34,7 @@ from tests.graph.helpers import (
     random_rotation,
     small_rotation,
 )
+from tests.tolerances import JACOBIAN_RTOL
 from vid2cad_fg.core.geometry import rot_y, symmetry_rotations
 from vid2cad_fg.graph.factors.base import (
     CENTRE,
@@ -58,7 +59,7 @@ from vid2cad_fg.graph.factors.rotation import rotation_factor, rotation_residual
 from vid2cad_fg.graph.factors.scale import scale_factor, scale_residual
 
 SEEDS = range(6)
-RTOL = 1e-6
+RTOL = JACOBIAN_RTOL
 
 # pure(values, want_jacobians=True) -> (r, [J_k]): the residual function behind a factor, called
 # the way custom_factor calls it.

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from tests.graph.scenes import config, errors, video_problem
+from tests.tolerances import NUMERIC, ROUNDING
 from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
 from vid2cad_fg.graph.factors.base import CENTRE, LOGSCALE, ROT
 from vid2cad_fg.graph.factors.centre import centre_rays
@@ -85,7 +86,7 @@ def test_covariance_is_psd_and_shrinks_with_more_frames(tmp_path):
         result = solve_object(problem, config(covariance=True))
         C = result.covariance
         assert C.shape == (9, 9)
-        assert np.allclose(C, C.T, atol=1e-12)
+        assert np.allclose(C, C.T, atol=ROUNDING)
         assert np.linalg.eigvalsh(C).min() > 0
         covs.append(np.trace(C[3:6, 3:6]))
     assert covs[1] < covs[0]
@@ -164,7 +165,7 @@ def test_a_failing_yaw_re_solve_keeps_the_first_solution(tmp_path, monkeypatch):
     result = solve_object(problem, config(yaw_hypothesis_support=0.05))
     assert len(calls) == 2                     # the first solve and the one backed re-solve
     assert result.status == "converged"
-    np.testing.assert_allclose(result.R, first.R, atol=1e-9)
+    np.testing.assert_allclose(result.R, first.R, atol=NUMERIC)
 
 
 # --- issue 20: a hostile object fails alone, finite, as numerical-failure ---------------------

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.tolerances import NUMERIC
 from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix, rot_y
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.io.camera_frame import (
@@ -89,11 +90,11 @@ def check_world_poses_back(doc: dict) -> None:
         for f in ds.frames:
             det = f.detections[k]
             R_wc = f.camera.camera_to_world[:3, :3]
-            assert np.allclose(R_wc @ det.rotation, R, atol=1e-9)
+            assert np.allclose(R_wc @ det.rotation, R, atol=NUMERIC)
             assert np.allclose(det.scale, s) and det.cad_id == TRUTH[k][1]
             d = R_wc @ np.linalg.solve(K, [*det.center, 1.0])
             rays.append((f.camera.center, d / np.linalg.norm(d)))
-        assert np.allclose(triangulate(rays), t, atol=1e-9)
+        assert np.allclose(triangulate(rays), t, atol=NUMERIC)
 
 
 def test_json_round_trip(tmp_path):

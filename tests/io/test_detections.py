@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from tests.io.helpers import raises_naming
+from tests.tolerances import ROUNDING
 from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.core.geometry import quat_to_matrix, rot_y
 from vid2cad_fg.io import DetectionSet, load_detections, parse_detections
@@ -186,7 +187,7 @@ def test_formats_md_example_is_accepted(tmp_path: Path) -> None:
     (tmp_path / "detections.json").write_text(FORMATS_EXAMPLE)
     ds = load_detections(tmp_path / "detections.json")
     R = ds.frames[0].detections[0].rotation
-    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=ROUNDING)
     np.testing.assert_allclose(R, quat_to_matrix([0.98, 0.0, 0.17, 0.0]), atol=1e-15)
 
 

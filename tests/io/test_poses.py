@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from tests.io.helpers import raises_naming
+from tests.tolerances import ROUNDING
 from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix
 from vid2cad_fg.io.poses import (
     check_rigid,
@@ -42,7 +43,7 @@ def test_tum_is_camera_to_world_with_xyzw_quaternions(tmp_path):
     np.testing.assert_array_equal(traj.lines, [4, 3])
     np.testing.assert_allclose(traj.camera_to_world[0], np.eye(4))
     T = traj.camera_to_world[1]                                   # 90 degrees about z
-    np.testing.assert_allclose(T[:3, :3] @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3] @ [1, 0, 0], [0, 1, 0], atol=ROUNDING)
     np.testing.assert_allclose(T[:3, 3], [1, 2, 3])
 
 
@@ -96,13 +97,13 @@ def test_colmap_world_to_camera_is_inverted(tmp_path):
         f"{image}\n1.0 2.0 -1 3.0 4.0 5\n8 1 0 0 0 0 0 0 3 b.png\n\n"))
     assert set(model.images) == {"sub/a.png", "b.png"}
     a = model.images["sub/a.png"]
-    np.testing.assert_allclose(a.camera_to_world, c2w, atol=1e-12)
+    np.testing.assert_allclose(a.camera_to_world, c2w, atol=ROUNDING)
     np.testing.assert_allclose(a.K, [[50, 0, 32], [0, 51, 24], [0, 0, 1]])
     assert (a.width, a.height, a.line) == (64, 48, 3)
     X = np.array([0.3, 0.1, 4.0])                                  # world point, projected
     x_colmap = quat_to_matrix(q) @ X + t
     x_ours = np.linalg.inv(a.camera_to_world) @ np.append(X, 1.0)
-    np.testing.assert_allclose(x_ours[:3], x_colmap, atol=1e-12)
+    np.testing.assert_allclose(x_ours[:3], x_colmap, atol=ROUNDING)
     assert model.find("a.png") is a and model.find("c.png") is None
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.tolerances import ROUNDING
 from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix, rot_y
 from vid2cad_fg.io.scan2cad import load_scan2cad_entry, scan2cad_entry_to_scene
@@ -50,7 +51,7 @@ def _check_exact(entry: dict) -> None:
         M = inv_scan @ _matrix(model["trs"])
         expected = v @ M[:3, :3].T + M[:3, 3]
         got = o.t + (quat_to_matrix(o.q) @ (o.s * v).T).T
-        np.testing.assert_allclose(got, expected, atol=1e-12)
+        np.testing.assert_allclose(got, expected, atol=ROUNDING)
 
 
 def test_entry_to_scene_fields():

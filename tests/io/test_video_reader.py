@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from tests.io.helpers import raises_naming
+from tests.tolerances import NUMERIC
 from vid2cad_fg.core.errors import ConfigError
 from vid2cad_fg.core.geometry import is_rotation, matrix_to_quat, quat_to_matrix
 from vid2cad_fg.io import parse_detections
@@ -352,7 +353,7 @@ def test_image_folder_with_colmap(tmp_path):
     assert [f.index for f in frames] == list(range(5))
     for k, f in enumerate(frames):
         np.testing.assert_allclose(f.K, K)
-        np.testing.assert_allclose(f.camera_to_world, pose(k), atol=1e-9)
+        np.testing.assert_allclose(f.camera_to_world, pose(k), atol=NUMERIC)
         assert (f.width, f.height, f.time) == (W, H, None)
         assert_pixels(f, k)
     K2 = open_video(folder, model, "60,61,15,11", frames=1)[0].K

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from tests.tolerances import FLOAT32
 from tests.viz.scenes import camera
 from vid2cad_fg.core.geometry import matrix_to_quat, rot_y
 from vid2cad_fg.core.types import CadModelRef, ObjectPose
@@ -45,7 +46,7 @@ def test_nodes_map_the_box_centre_to_the_objects_box_centre(tmp_path) -> None:
         T, geom = scene.graph[f"{obj.id}_chair"]
         mesh = scene.geometry[geom]
         box_c = mesh.bounds.mean(axis=0)                 # the CAD's box centre, CAD frame
-        np.testing.assert_allclose(box_c, c, atol=1e-6)
+        np.testing.assert_allclose(box_c, c, atol=FLOAT32)
         np.testing.assert_allclose(T[:3, :3] @ box_c + T[:3, 3], obj.extra["box_centre"],
                                    atol=1e-5)
     T, geom = scene.graph["gt_0_table"]

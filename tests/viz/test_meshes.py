@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from tests.tolerances import ROUNDING
 from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.core.types import CadModelRef, ObjectPose
 from vid2cad_fg.io.detections import load_cad_models
@@ -48,4 +49,4 @@ def test_canonical_box_and_transform() -> None:
     obj = ObjectPose("chair", np.array([1.0, 2, 3]), np.array([0.0, 0, 1, 0]),
                      np.array([2.0, 1, 1]))
     T = object_transform(obj)                  # 180 deg about y, then x scaled by 2
-    np.testing.assert_allclose(T[:3, :3] @ [1, 0, 0] + T[:3, 3], [-1, 2, 3], atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3] @ [1, 0, 0] + T[:3, 3], [-1, 2, 3], atol=ROUNDING)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from tests.box_world import Obj, make_video, sideways
+from tests.tolerances import NUMERIC, ROUNDING
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
 from vid2cad_fg.graph.priors.walls import (
@@ -26,14 +27,14 @@ BIAS = np.radians(12.0)            # object 0's per-frame yaw error, shared by a
 def test_basis_and_yaws_of_upright_objects():
     up = np.array([0.0, -1.0, 0.0])
     basis = horizontal_basis(up)
-    np.testing.assert_allclose(basis @ basis.T, np.eye(2), atol=1e-12)
-    np.testing.assert_allclose(basis @ up, 0.0, atol=1e-12)
+    np.testing.assert_allclose(basis @ basis.T, np.eye(2), atol=ROUNDING)
+    np.testing.assert_allclose(basis @ up, 0.0, atol=ROUNDING)
     Rs = np.stack([FLIP @ rot_y(a) for a in (0.1, 0.7, 2.0)])
     theta, horizontal = yaws(Rs, basis)
     np.testing.assert_allclose(horizontal, 1.0)
     # turning about up by a turns the yaw by a (one sign for all)
     d = np.diff(theta)
-    np.testing.assert_allclose(np.abs(d), [0.6, 1.3], atol=1e-12)
+    np.testing.assert_allclose(np.abs(d), [0.6, 1.3], atol=ROUNDING)
     assert np.sign(d[0]) == np.sign(d[1])
 
 
@@ -43,7 +44,7 @@ def test_room_yaw_from_noisy_objects_along_four_walls():
     room = estimate_layout(theta, np.ones(12), 0.5)
     assert abs(np.degrees(room - ROOM)) < 2.0
     assert abs(np.degrees(offset(ROOM + np.pi + 0.05, room))) == pytest.approx(
-        np.degrees(0.05) + np.degrees(ROOM - room), abs=1e-9)
+        np.degrees(0.05) + np.degrees(ROOM - room), abs=NUMERIC)
     basis = horizontal_basis(np.array([0.0, 0.0, 1.0]))
     d = nearest_direction(ROOM + np.pi / 2 + 0.1, room, basis)
     assert np.degrees(np.arccos(d @ (np.cos(ROOM + np.pi / 2) * basis[0]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.tolerances import NUMERIC
 from vid2cad_fg.core.errors import Vid2CadError
 from vid2cad_fg.core.geometry import rotation_angle
 from vid2cad_fg.kit.synth.camera import (
@@ -50,7 +51,7 @@ def test_eye_height_and_pitch(walks):
 def test_poses_are_rigid_and_opencv(walks):
     for _, _, traj in walks:
         R = traj.poses[:, :3, :3]
-        assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-9)
+        assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=NUMERIC)
         assert np.allclose(np.linalg.det(R), 1.0)
         assert np.all(R[:, 2, 1] < -0.8)          # image +y (down) points down in the world
         assert np.all(np.abs(R[:, 2, 0]) < 0.2)   # image +x stays near horizontal (roll)

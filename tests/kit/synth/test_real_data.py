@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from tests.kit.synth.conftest import need_data
+from tests.tolerances import NUMERIC
 from vid2cad_fg.cad.mesh import load_cad
 from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.core.geometry import project_points, quat_to_matrix
@@ -69,10 +70,10 @@ def test_scan2cad_layout_without_cads_uses_fitted_standins(tmp_path):
         assert obj.cad_id.startswith("synth/") and obj.cls == a.cls
         R = quat_to_matrix(a.q)
         centre = a.t + R @ (a.s * np.asarray(a.extra["center"]))
-        assert np.allclose(obj.centre_world(), centre, atol=1e-9)
+        assert np.allclose(obj.centre_world(), centre, atol=NUMERIC)
         size = 2 * np.asarray(a.extra["bbox"]) * a.s
         fitted = obj.s * obj.model.extent
-        assert np.allclose(fitted, size, rtol=1e-9)
+        assert np.allclose(fitted, size, rtol=NUMERIC)
         if a.symmetry == "rot4":
             assert obj.symmetry == "rot4"
     paths = [m["path"] for m in video.detections["cad_models"]]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.tolerances import NUMERIC
 from vid2cad_fg.kit.synth.cads import CLASSES
 from vid2cad_fg.kit.synth.room import (
     ALIGNED,
@@ -36,7 +37,7 @@ def test_objects_rest_on_the_floor_or_their_support(rooms):
         for o in objects:
             z = o.world_vertices()[:, 2].min()
             base = room.floor if o.support is None else objects[o.support].top()
-            assert z == pytest.approx(base, abs=1e-9)
+            assert z == pytest.approx(base, abs=NUMERIC)
             assert np.allclose(o.R[:, 1], [0, 0, 1])       # upright: CAD +y is world +z
 
 
@@ -134,7 +135,7 @@ def test_unaligned_variant_breaks_the_priors_and_stays_physical(library):
                        for j in range(i))
         for o in objects:
             base = room.floor if o.support is None else objects[o.support].top()
-            assert o.world_vertices()[:, 2].min() == pytest.approx(base, abs=1e-9)
+            assert o.world_vertices()[:, 2].min() == pytest.approx(base, abs=NUMERIC)
             if o.support is not None:
                 assert objects[o.support].footprint().contains(o.footprint().corners(),
                                                                1e-6).all()

@@ -9,6 +9,7 @@ import logging
 import numpy as np
 import pytest
 
+from tests.tolerances import NUMERIC
 from vid2cad_fg.cad.mesh import load_cad
 from vid2cad_fg.core.errors import Vid2CadError
 from vid2cad_fg.core.geometry import matrix_to_quat, project_points, quat_to_matrix, rot_y
@@ -67,7 +68,7 @@ def test_clean_boxes_are_the_projection_of_the_written_cads(clean):
         centre = project_points(K, T_cw, (t + R @ (s * cad.box_center))[None])[0]
         assert np.abs(np.r_[uv.min(0), uv.max(0)] - det["box"]).max() < 1e-6
         assert np.abs(centre - det["center"]).max() < 1e-6
-        assert np.allclose(quat_to_matrix(det["rotation"]), T_cw[:3, :3] @ R, atol=1e-9)
+        assert np.allclose(quat_to_matrix(det["rotation"]), T_cw[:3, :3] @ R, atol=NUMERIC)
         assert np.allclose(det["scale"], s) and det["cad_id"] == gt["cad_id"]
         assert det["class"] == gt["class"]
         n += 1
@@ -215,7 +216,7 @@ def test_flips_are_about_the_cad_up_axis(tmp_path):
         gt = video.scene["objects"][det["track_id"]]
         T_cw = np.linalg.inv(np.asarray(frame["camera_to_world"]))
         R = (T_cw[:3, :3] @ quat_to_matrix(gt["q"])).T @ quat_to_matrix(det["rotation"])
-        assert np.allclose(R, np.eye(3), atol=1e-9) or np.allclose(R, rot_y(np.pi), atol=1e-9)
+        assert np.allclose(R, np.eye(3), atol=NUMERIC) or np.allclose(R, rot_y(np.pi), atol=NUMERIC)
 
 
 def test_false_positives_have_no_track_and_valid_fields(high):

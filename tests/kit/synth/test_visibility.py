@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from tests.tolerances import NUMERIC
 from vid2cad_fg.kit.synth.camera import INTRINSICS, look_at
 from vid2cad_fg.kit.synth.visibility import Canvas, frame_visibility, rasterize
 
@@ -31,7 +32,7 @@ def test_rasterize_interpolates_inverse_depth():
     cells, depth, _ = rasterize(xy, z, 64, 64)
     x = cells % 64 + 0.5
     expected = 1.0 / ((1 - x / 64) * 1.0 + (x / 64) / 3.0)   # 1/z is affine in the image
-    assert np.allclose(depth, expected, rtol=1e-9)
+    assert np.allclose(depth, expected, rtol=NUMERIC)
 
 
 def _box_mesh(centre, size):
