@@ -11,22 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vid2cad_fg.kit.synth.simulate import synth_video
-
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
                           capture_output=True, text=True, timeout=120)
 
 
-@pytest.fixture(scope="module")
-def video(tmp_path_factory) -> tuple[Path, dict]:
-    """A noisy synthetic video with real CAD files; returns (folder, detections doc)."""
-    folder = tmp_path_factory.mktemp("video")
-    det, scene = synth_video(folder, seed=5, n_objects=4, n_frames=30, profile="noisy")
-    (folder / "detections.json").write_text(json.dumps(det))
-    (folder / "scene.json").write_text(json.dumps(scene))
-    return folder, det
+@pytest.fixture
+def video(noisy_video) -> tuple[Path, dict]:
+    """The session's noisy simulated video (tests/conftest.py): (folder, detections doc)."""
+    return noisy_video.folder, noisy_video.det
 
 
 def test_help_lists_commands(tmp_path):
@@ -113,7 +107,8 @@ def test_eval_dirs_sums_counts(video, tmp_path):
     assert out.returncode == 0, out.stderr
     agg = json.loads((tmp_path / "agg.json").read_text())
     n_gt = sum(c["n_gt"] for c in agg["per_class"].values())
-    assert n_gt == 8                      # two scenes of 4 objects, b has no prediction
+    n_objects = len(json.loads((folder / "scene.json").read_text())["objects"])
+    assert n_objects > 1 and n_gt == 2 * n_objects      # two scenes, b has no prediction
     assert agg["global_average"] <= 0.5
 
 

@@ -8,14 +8,13 @@ import pytest
 import vid2cad_fg
 from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.io import parse_detections, parse_scene
-from vid2cad_fg.kit.synth.simulate import synth_video
 
 
-@pytest.fixture(scope="module")
-def video(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("pipe")
-    det, scene = synth_video(folder, seed=4, n_objects=6, n_frames=30, profile="noisy")
-    return parse_detections(det, file="d.json", base_dir=folder), scene, det, folder
+@pytest.fixture
+def video(noisy_video):
+    """The session's noisy simulated video (tests/conftest.py)."""
+    det, folder = noisy_video.det, noisy_video.folder
+    return parse_detections(det, file="d.json", base_dir=folder), noisy_video.scene, det, folder
 
 
 def test_parallel_equals_serial(video):
