@@ -85,6 +85,16 @@ def test_every_module_has_a_stage():
     assert {name: stage(name) for name in MODULES}
 
 
+def test_every_package_is_installed():
+    """pyproject.toml lists every package folder (a wheel would leave out any other)."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"])
+    folders = {module_name(p) for p in PACKAGE.rglob("__init__.py")}
+    assert listed - {"vid2cad_fg.configs", "vid2cad_fg.models"} == folders
+
+
 def test_no_import_from_a_later_stage():
     bad = [f"{name} (stage {STAGES[stage(name)][0]}) imports {dep} "
            f"(stage {STAGES[stage(dep)][0]})"

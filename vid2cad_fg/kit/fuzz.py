@@ -5,7 +5,7 @@ The property (issue 20): reading and solving any file ends in a clean
 alignments.json is strict JSON with finite poses -- never another exception, never NaN or
 infinity, never a hang. :func:`check_case` runs one file and classifies the outcome;
 :func:`mutate` applies one mutation (set, delete, duplicate, nest) at a JSON path of the
-document. ``tests/eval/test_fuzz.py`` draws the mutations with hypothesis, ``tools/fuzz.py``
+document. ``tests/kit/test_fuzz.py`` draws the mutations with hypothesis, ``tools/fuzz.py``
 draws many more with a seeded numpy generator.
 """
 

@@ -73,7 +73,7 @@ def centre_errors(result, objs) -> np.ndarray:
 
 
 FORCED = {"max_cost_increase": 1e9}   # the prior always kept (tests of its mechanics;
-                                               # tests/graph/test_priors.py: its acceptance)
+                                               # tests/graph/priors/test_scene_pass.py: its acceptance)
 
 
 def given(**floor) -> dict:

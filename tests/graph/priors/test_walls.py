@@ -81,7 +81,7 @@ def rotation_errors(result, objs) -> tuple[np.ndarray, list[bool]]:
 
 
 FORCED = {"max_cost_increase": 1e9}   # the prior always kept (tests of its mechanics;
-                                               # tests/graph/test_priors.py: its acceptance)
+                                               # tests/graph/priors/test_scene_pass.py: its acceptance)
 
 
 def given(**manhattan) -> dict:
