@@ -34,12 +34,12 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from vid2cad_fg.detect.runner import Detector, detections_frames
-from vid2cad_fg.geometry import (
+from vid2cad_fg.core.geometry import (
     project_points,
     quat_to_matrix,
     symmetric_rotation_error,
 )
+from vid2cad_fg.detect.runner import Detector, detections_frames
 
 IOU = 0.5
 MIN_DEPTH = 0.3
@@ -47,8 +47,8 @@ MIN_DEPTH = 0.3
 
 def held_out_video(folder: Path, seed: int, n_frames: int, n_objects: int):
     """A held-out synthetic video (VGA camera, clean ground truth) and its rendered frames."""
-    from vid2cad_fg.synth.render import render_frames
-    from vid2cad_fg.synth.video import generate
+    from vid2cad_fg.kit.synth.render import render_frames
+    from vid2cad_fg.kit.synth.simulate import generate
 
     video = generate(folder, seed=seed, n_objects=n_objects, n_frames=n_frames,
                      profile="clean", intrinsics="vga")
@@ -240,7 +240,7 @@ def run_folder(detector: Detector, folder: Path) -> dict:
     open_video -> Detector -> detections.json -> solve (fg and single-frame) -> Scan2CAD
     accuracy, once with the folder's cad_models.json (CAD files with paths) and once with
     the model's own code table (``Detector.cad_models()``: no files, canonical boxes)."""
-    from vid2cad_fg.io.video import open_video
+    from vid2cad_fg.io.video_reader import open_video
 
     frames = open_video(folder)
     records = [{"index": f.index, "image": f.load(), "K": f.K,
@@ -317,7 +317,7 @@ def run(model: Path, n_scenes: int, n_frames: int, n_objects: int, seed: int,
             "pipeline": {k: summary(v) for k, v in per_pipe.items()},
             "settings": {"model": _relative(model), "scenes": n_scenes, "frames": n_frames,
                          "objects": n_objects, "seeds": [seed, seed + n_scenes - 1],
-                         "image": "640x480 (VGA preset), rendered by vid2cad_fg.synth.render"}}
+                         "image": "640x480 (VGA preset), rendered by vid2cad_fg.kit.synth.render"}}
 
 
 def machine() -> dict:

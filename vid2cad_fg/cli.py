@@ -1,6 +1,6 @@
 """``vid2cad-fg``: a thin command line over the library.
 
-Known errors (:class:`~vid2cad_fg.errors.Vid2CadError`) become one line on stderr and exit
+Known errors (:class:`~vid2cad_fg.core.errors.Vid2CadError`) become one line on stderr and exit
 status 2; outputs are written atomically, so a failed run leaves no partial file.
 """
 
@@ -12,9 +12,13 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import __version__
-from .errors import Vid2CadError
+from .core.errors import Vid2CadError
+
+if TYPE_CHECKING:
+    from .core.types import DetectionSet
 
 EXIT_USAGE = 2
 MAX_FPS = 240
@@ -184,7 +188,7 @@ def _add_view(sub) -> None:
 
 def cmd_view(args: argparse.Namespace) -> int:
     """Log the video, its detections and the aligned objects to rerun (or an .rrd file)."""
-    from .io.video import open_video, video_options
+    from .io.video_reader import open_video, video_options
     from .viz.overlay import video_frames
     from .viz.rerun_view import close, log_frames, log_objects, recording, require_rerun
 
@@ -253,7 +257,7 @@ def cmd_overlay(args: argparse.Namespace) -> int:
 
 def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path | None,
              out_dir: Path, boxes: bool, gt_path: Path | None) -> list[Path]:
-    from .io.video import open_video, video_options
+    from .io.video_reader import open_video, video_options
     from .viz.overlay import Style, video_frames, write_overlays, write_video
 
     scene, dets, library, gt, _ = _viz_inputs(args, al_path, det_path, gt_path)
@@ -269,7 +273,7 @@ def _overlay(args: argparse.Namespace, cfg: dict, al_path: Path, det_path: Path 
 
 
 def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
-    from .config import load_config
+    from .core.config import load_config
 
     overrides = list(args.overrides) + _flag_overrides(args)
     for key, value in (("frames", args.frames), ("every", args.every)):
@@ -310,21 +314,22 @@ def _add_solver_flags(p: argparse.ArgumentParser) -> None:
                    help="add the marginal covariance of (R, t, s) to every object")
 
 
-def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
-    from .detect.video import detect_video
-    from .io import write_json_atomic
+def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> tuple[DetectionSet, dict]:
+    """Detect, write ``output``; the validated detections and the document written."""
+    from .detect.video_detector import video_detections
 
-    doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,
-                       intrinsics=args.intrinsics, cad_models=_cad_models(args, output.parent),
-                       progress=not args.quiet and sys.stderr.isatty())
-    _relocate_images(doc, args.input, output.parent)
-    return write_json_atomic(output, doc)
+    cads = _cads_file(args)                # its models lie under its folder, named by the user
+    return video_detections(args.input, cfg, output,
+                            [*([cads.parent] if cads else []), *args.cad_roots],
+                            model=args.model, poses=args.poses, intrinsics=args.intrinsics,
+                            cad_models=_cad_models(args, output.parent),
+                            progress=not args.quiet and sys.stderr.isatty())
 
 
 def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
     """``cad_models`` entries from --cads (or INPUT/cad_models.json), paths made right from
     ``out_dir``; None when there is no such file (the model's own table is used)."""
-    from .errors import InputError
+    from .core.errors import InputError
     from .io import read_json
 
     path = _cads_file(args)
@@ -354,25 +359,22 @@ def _cads_file(args: argparse.Namespace) -> Path | None:
     return args.cads
 
 
-def _relocate_images(doc: dict, source: Path, out_dir: Path) -> None:
-    """Image names are relative to the input folder; make them right from ``out_dir``."""
-    if not source.is_dir():
-        return
-    for frame in doc["frames"]:
-        if "image" in frame and not Path(frame["image"]).is_absolute():
-            frame["image"] = os.path.relpath(source / frame["image"], out_dir.resolve())
-
-
 def cmd_detect(args: argparse.Namespace) -> int:
     """Detect objects in every selected frame; write detections.json."""
+    from .detect.video_detector import detect_video, relocate_images
     from .diagnose import detection_summary
-    from .io import read_json
+    from .io import write_json_atomic
+    from .io.json_io import to_jsonable_tree
 
     cfg = _video_config(args)
     _check_writable(args.output, "-o")
-    path = _detect(args, cfg, args.output)
+    doc = detect_video(args.input, cfg, model=args.model, poses=args.poses,
+                       intrinsics=args.intrinsics, cad_models=_cad_models(args, args.output.parent),
+                       progress=not args.quiet and sys.stderr.isatty())
+    relocate_images(doc, args.input, args.output.parent)
+    path = write_json_atomic(args.output, doc)
     if not args.quiet:
-        doc = read_json(path)
+        doc = to_jsonable_tree(doc)
         if not any(m.get("path") for m in doc.get("cad_models", [])):
             print("vid2cad-fg: warning: CAD library: the detector's built-in code table (ids "
                   "only, no meshes: objects will be solved as boxes; --cads cad_models.json "
@@ -386,21 +388,19 @@ def cmd_detect(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     """detect -> solve -> (eval): OUTDIR/detections.json, alignments.json, [eval.json]."""
     from .eval import evaluate
-    from .io import load_detections, load_scene, write_json_atomic
+    from .io import load_scene, write_json_atomic
     from .pipeline import solve
 
     cfg = _video_config(args)
     _check_writable(args.output, "-o", folder=True)
     gt = load_gt(args.gt) if args.gt else None          # fail early on a bad ground truth
-    det_path = _detect(args, cfg, args.output / "detections.json")
+    det_path = args.output / "detections.json"
+    detections, doc = _detect(args, cfg, det_path)         # written, not read back
     if args.verbose:
         from .diagnose import detection_summary
-        from .io import read_json
 
-        for line in detection_summary(read_json(det_path)):
+        for line in detection_summary(doc):
             print(f"  {line}")
-    cads = _cads_file(args)                # its models lie under its folder, named by the user
-    detections = load_detections(det_path, [*([cads.parent] if cads else []), *args.cad_roots])
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = _video_config(args, base=_recommended(detections, det_path, args.quiet))
     result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
@@ -450,7 +450,7 @@ def _add_batch(sub) -> None:
 def cmd_batch(args: argparse.Namespace) -> int:
     """Every video of INPUT into OUT/<name>/; exit 0 all good, 1 some failed, 2 bad arguments."""
     from .batch import BatchSettings, discover, run_batch
-    from .config import config_path
+    from .core.config import config_path
 
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     if not 1 <= workers <= 1024:
@@ -672,7 +672,7 @@ def _check_writable(path: Path, option: str, folder: bool = False) -> None:
     """
     import tempfile
 
-    from .errors import OutputError
+    from .core.errors import OutputError
 
     if path.exists() and path.is_dir() != folder:
         raise OutputError(f"{option} {path}: exists and is "
@@ -733,7 +733,7 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def _add_synth(sub) -> None:
-    from .synth import cli as synth_cli
+    from .kit.synth import cli as synth_cli
 
     p = sub.add_parser("synth", help="write a simulated video: detections.json + scene.json")
     synth_cli.add_arguments(p)
@@ -773,9 +773,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     import platform
     import time
 
-    from .eval.bench import ROWS, format_report, run_bench, write_outputs
-    from .synth.variants import VARIANTS
-    from .synth.video import PROFILES
+    from .kit.bench import ROWS, format_report, run_bench, write_outputs
+    from .kit.synth.simulate import PROFILES
+    from .kit.synth.variants import VARIANTS
 
     profiles = [p for p in args.profiles.split(",") if p]
     unknown = [p for p in profiles if p not in PROFILES]
@@ -825,7 +825,7 @@ def _have_matplotlib(quiet: bool) -> bool:
 def _bench_overrides(items: list[str]) -> dict:
     """The ``--set`` items of bench as one partial configuration, checked against the keys of
     configs/default.yaml."""
-    from .config import check_overrides, parse_override
+    from .core.config import check_overrides, parse_override
 
     out: dict = {}
     for item in items:
@@ -860,8 +860,8 @@ def _bench_rows(spec: str | None, rows: tuple) -> tuple:
 def _recommended(detections, file: Path, quiet: bool) -> dict:
     """The detections' ``solver_config``, checked against the configuration's schema and the
     allow-list of recommendable keys."""
-    from .config import check_recommendation
-    from .errors import ConfigError, InputError
+    from .core.config import check_recommendation
+    from .core.errors import ConfigError, InputError
 
     try:
         check_recommendation(detections.solver_config)
@@ -876,7 +876,7 @@ def _recommended(detections, file: Path, quiet: bool) -> dict:
 
 def cmd_solve(args: argparse.Namespace) -> int:
     """Load, solve, write alignments.json atomically, print a summary."""
-    from .config import load_config
+    from .core.config import load_config
     from .io import load_detections
 
     overrides = list(args.overrides) + _flag_overrides(args)   # flags win over --config/--set

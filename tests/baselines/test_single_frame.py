@@ -10,10 +10,10 @@ import vid2cad_fg
 from tests.baselines import cameras, detection, truth
 from vid2cad_fg.baselines import single_frame as sf
 from vid2cad_fg.cad import load_cad
-from vid2cad_fg.config import default_config, merge
-from vid2cad_fg.errors import ConfigError
-from vid2cad_fg.geometry import quat_to_matrix
-from vid2cad_fg.io.types import CadModelRef, DetectionSet, Frame
+from vid2cad_fg.core.config import default_config, merge
+from vid2cad_fg.core.errors import ConfigError
+from vid2cad_fg.core.geometry import quat_to_matrix
+from vid2cad_fg.core.types import CadModelRef, DetectionSet, Frame
 
 
 def config(mode: str = "given", **single_frame) -> dict:
@@ -92,11 +92,12 @@ def test_truth_uses_the_given_depth_and_scale_on_the_centre_ray(tmp_path):
 
 def test_class_scale_fallbacks(tmp_path, monkeypatch):
     model = load_cad(offset_cad(tmp_path).path)
-    monkeypatch.setattr(sf, "_class_sizes", dict)
+    assert np.allclose(sf.class_scale("sink", model, config()), 1.0)     # no typical size
+    monkeypatch.setattr(sf, "CLASS_SIZES", {})
     assert np.allclose(sf.class_scale("cabinet", model, config()), 1.0)
     assert np.allclose(sf.class_scale("cabinet", model, config(average_scale={"cabinet": 2})),
                        2.0)
-    monkeypatch.setattr(sf, "_class_sizes", lambda: {"cabinet": ((1.2, 2.0, 0.9), 0.1)})
+    monkeypatch.setattr(sf, "CLASS_SIZES", {"cabinet": ((1.2, 2.0, 0.9), 0.1)})
     assert np.allclose(sf.class_scale("cabinet", model, config()), [2.0, 2.0, 2.0])
     with pytest.raises(ConfigError, match="average_scale.cabinet"):
         sf.class_scale("cabinet", model, config(average_scale={"cabinet": [1, 2]}))
@@ -105,7 +106,7 @@ def test_class_scale_fallbacks(tmp_path, monkeypatch):
 
 
 def test_missing_predictions_use_identity_and_class_scale(tmp_path, monkeypatch):
-    monkeypatch.setattr(sf, "_class_sizes", dict)
+    monkeypatch.setattr(sf, "CLASS_SIZES", {})
     ds, _, _ = one_view(tmp_path)
     det = ds.frames[0].detections[0]
     det.rotation, det.scale = None, None

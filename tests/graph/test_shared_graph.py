@@ -18,7 +18,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from vid2cad_fg.config import default_config, merge
+from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.graph import (
     ObjectKeys,
     ObjectProblem,
@@ -182,5 +182,5 @@ def test_graph_package_imports_light():
     loaded = run.stdout.split()
     assert "vid2cad_fg.graph.solve" in loaded
     heavy = [m for m in loaded if m.split(".")[0] in ("trimesh", "torch", "cv2", "onnxruntime")
-             or m.startswith(("vid2cad_fg.synth", "vid2cad_fg.eval.bench", "vid2cad_fg.bench"))]
+             or m.startswith(("vid2cad_fg.kit", "vid2cad_fg.synth", "vid2cad_fg.eval.bench"))]
     assert heavy == []

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from tests.graph.scenes import config, errors, video_problem
-from vid2cad_fg.geometry import quat_to_matrix, rot_y, rotation_angle
+from tests.tolerances import NUMERIC, ROUNDING
+from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
 from vid2cad_fg.graph.factors.base import CENTRE, LOGSCALE, ROT
 from vid2cad_fg.graph.factors.centre import centre_rays
 from vid2cad_fg.graph.solve import (
@@ -18,7 +19,7 @@ from vid2cad_fg.graph.solve import (
     solve_object,
     yaw_hypotheses,
 )
-from vid2cad_fg.synth.video import NoiseProfile
+from vid2cad_fg.kit.synth.simulate import NoiseProfile
 
 SYMMETRIES = ["none", "rot2", "rot4", "inf"]
 OUTLIERS_20 = NoiseProfile(box_px=1.0, centre_px=1.0, rot_deg=1.0, scale_rel=0.01,
@@ -85,14 +86,14 @@ def test_covariance_is_psd_and_shrinks_with_more_frames(tmp_path):
         result = solve_object(problem, config(covariance=True))
         C = result.covariance
         assert C.shape == (9, 9)
-        assert np.allclose(C, C.T, atol=1e-12)
+        assert np.allclose(C, C.T, atol=ROUNDING)
         assert np.linalg.eigvalsh(C).min() > 0
         covs.append(np.trace(C[3:6, 3:6]))
     assert covs[1] < covs[0]
 
 
 def _quat(q):
-    from vid2cad_fg.geometry import quat_to_matrix
+    from vid2cad_fg.core.geometry import quat_to_matrix
 
     return quat_to_matrix(np.asarray(q))
 
@@ -164,7 +165,7 @@ def test_a_failing_yaw_re_solve_keeps_the_first_solution(tmp_path, monkeypatch):
     result = solve_object(problem, config(yaw_hypothesis_support=0.05))
     assert len(calls) == 2                     # the first solve and the one backed re-solve
     assert result.status == "converged"
-    np.testing.assert_allclose(result.R, first.R, atol=1e-9)
+    np.testing.assert_allclose(result.R, first.R, atol=NUMERIC)
 
 
 # --- issue 20: a hostile object fails alone, finite, as numerical-failure ---------------------
@@ -204,7 +205,7 @@ def test_a_raising_initialisation_is_isolated_to_its_object(tmp_path, monkeypatc
 
 @pytest.mark.parametrize("term", ["R", "sb", "t", "s"])
 def test_a_zero_weight_turns_a_term_off_without_dividing_by_zero(tmp_path, term):
-    from vid2cad_fg.config import default_config, merge
+    from vid2cad_fg.core.config import default_config, merge
 
     problem, _, _ = video_problem(tmp_path, "none", n_frames=8)
     cfg = merge(default_config(), {"weights": {term: 0.0}})

@@ -18,7 +18,7 @@ import re
 from pathlib import Path
 
 from .. import __version__
-from ..errors import InputError
+from ..core.errors import InputError
 from ..io import read_json, write_json_atomic
 from .jobs import DETECTIONS, Job, detection_cad_files, scene_cad_files
 
@@ -74,7 +74,7 @@ def selected_frames(folder: Path, cfg: dict) -> list:
     Raises:
         InputError: as ``open_video`` (a non-finite pose with ``input.strict_poses``...).
     """
-    from ..io.video import logger, open_video, video_options
+    from ..io.video_reader import logger, open_video, video_options
 
     quiet = _DropWarnings()
     logger.addFilter(quiet)

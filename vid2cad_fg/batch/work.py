@@ -16,8 +16,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..config import check_overrides, load_config
-from ..errors import ConfigError, InputError
+from ..core.config import check_overrides, load_config
+from ..core.errors import ConfigError, InputError
 from ..io.json_io import dumps
 from .jobs import CAD_LIST_FILE, DETECTIONS, Job
 
@@ -96,8 +96,8 @@ def hold(name: str) -> None:
             time.sleep(1.0)
 
 
-WARM_MODULES = ("vid2cad_fg.pipeline", "vid2cad_fg.track.tracker", "vid2cad_fg.track.verify",
-                "vid2cad_fg.track.reassign", "trimesh", "scipy.spatial")
+WARM_MODULES = ("vid2cad_fg.pipeline", "vid2cad_fg.associate.tracker", "vid2cad_fg.merge.verify",
+                "vid2cad_fg.merge.reassign", "trimesh", "scipy.spatial")
 """What a solve imports on first use (about a second): imported once by a driver that forks
 its workers, so that they share it."""
 
@@ -112,7 +112,7 @@ def warm_up() -> None:
 
 def error_line(exc: BaseException) -> str:
     """One line for ``failures.json``: the message of a known error, else its type too."""
-    from ..errors import Vid2CadError
+    from ..core.errors import Vid2CadError
 
     text = (str(exc).strip().splitlines() or [""])[0]
     if isinstance(exc, Vid2CadError):
@@ -170,7 +170,7 @@ def recommended(solver_config: dict, file: Path) -> dict:
 def scene_detections(job: Job, settings: BatchSettings) -> dict:
     """The detections.json document of a scene folder, as ``vid2cad-fg run`` writes it into
     ``OUT/<name>/``: image and CAD paths relative to that folder (plain JSON types)."""
-    from ..detect.video import detect_video
+    from ..detect.video_detector import detect_video
 
     out = settings.out_dir / job.name
     doc = detect_video(job.path, settings.base_config(), model=settings.model,

@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
-from ..errors import SolverError
-from ..geometry import matrix_to_quat, rot_y, skew
+from ..core.errors import SolverError
+from ..core.geometry import matrix_to_quat, rot_y, skew
 from .factors.base import (
     CENTRE,
     DEFAULT_KEYS,

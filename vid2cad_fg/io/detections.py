@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import is_rotation, quat_to_matrix
+from ..core.geometry import is_rotation, quat_to_matrix, rigid_inverse
+from ..core.types import BOX_KINDS, CadModelRef, Camera, Detection, DetectionSet, Frame
 from .json_io import MISSING, Checker, key_path, read_json
-from .types import BOX_KINDS, CadModelRef, Camera, Detection, DetectionSet, Frame
 
 __all__ = ["load_detections", "parse_detections"]
 
@@ -69,9 +69,20 @@ def load_detections(path: str | Path, cad_roots: Sequence[str | Path] = ()) -> D
     Raises:
         InputError: unreadable file, not JSON, or any rule of docs/formats.md broken.
     """
+    return detections_at(read_json(path), path, cad_roots)
+
+
+def detections_at(doc: dict, path: str | Path,
+                  cad_roots: Sequence[str | Path] = ()) -> DetectionSet:
+    """The DetectionSet of a detections.json document that is (or is about to be) the file at
+    ``path``: exactly what :func:`load_detections` reads from it, without reading it (``doc``
+    in plain JSON types; CAD paths resolve against the file's folder).
+
+    Raises:
+        InputError: any rule of docs/formats.md broken.
+    """
     path = Path(path)
-    ds = parse_detections(read_json(path), file=str(path), base_dir=path.parent,
-                          cad_roots=cad_roots)
+    ds = parse_detections(doc, file=str(path), base_dir=path.parent, cad_roots=cad_roots)
     ds.source = path.resolve()
     return ds
 
@@ -117,9 +128,9 @@ def _parse(ck: Checker, doc: dict, base_dir: Path | None,
 
 def _solver_config(ck: Checker, value: object) -> dict:
     """``solver_config``: optional (null = absent) recommended configuration overrides, which
-    may only touch the keys of :data:`vid2cad_fg.config_schema.RECOMMENDABLE`, in range."""
-    from ..config import check_recommendation
-    from ..errors import ConfigError
+    may only touch the keys of :data:`vid2cad_fg.core.config_schema.RECOMMENDABLE`, in range."""
+    from ..core.config import check_recommendation
+    from ..core.errors import ConfigError
 
     if value is None:
         return {}
@@ -324,15 +335,6 @@ def _rigid(ck: Checker, value: object, path: str) -> np.ndarray:
     if np.abs(T[:3, 3]).max() > MAX_COORD_M:
         ck.fail(path, f"a translation within +-{MAX_COORD_M:g} m", T[:3, 3].tolist())
     return T
-
-
-def rigid_inverse(T: np.ndarray) -> np.ndarray:
-    """(4, 4) inverse of a rigid (4, 4) transform, in closed form ``[R^T | -R^T t]``."""
-    R, t = T[:3, :3], T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out
 
 
 # --- detections ------------------------------------------------------------------------------

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import quat_to_matrix
-from .detections import _rigid, rigid_inverse
+from ..core.errors import InputError
+from ..core.geometry import quat_to_matrix, rigid_inverse
+from .detections import _rigid
 from .json_io import QUAT_NORM_TOL, Checker
 
 __all__ = [

@@ -16,9 +16,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import InputError, OutputError
+from ..core.errors import InputError, OutputError
+from ..core.types import Camera, Detection, ObjectPose
 from ..io.json_io import atomic_output, write_bytes_atomic
-from ..io.types import Camera, Detection, ObjectPose
 from .meshes import Mesh, MeshLibrary, colour, placed_vertices
 
 log = logging.getLogger(__name__)
@@ -253,8 +253,8 @@ def _read_png(path: Path) -> np.ndarray:
 
 
 def video_frames(frames: Iterable) -> Iterable[OverlayFrame]:
-    """:class:`OverlayFrame` s of :func:`vid2cad_fg.io.video.open_video` frames, read lazily."""
-    from ..io.detections import rigid_inverse
+    """:class:`OverlayFrame` s of :func:`vid2cad_fg.io.video_reader.open_video` frames, read lazily."""
+    from ..core.geometry import rigid_inverse
 
     for f in frames:
         camera = Camera(np.asarray(f.K, dtype=float), int(f.width), int(f.height),

@@ -3,7 +3,7 @@
 A factor in this package is a pure residual function ``(numpy inputs) -> (r, [J_k])`` plus
 the adapter below. GTSAM 4.3 crashes the process on a Jacobian of the wrong shape and returns
 the initial values silently on a NaN residual, so :func:`custom_factor` checks both in one place
-and raises :class:`~vid2cad_fg.errors.SolverError` instead.
+and raises :class:`~vid2cad_fg.core.errors.SolverError` instead.
 
 Keys and cameras (the conventions of every constructor in :mod:`vid2cad_fg.graph.factors`):
 
@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from ...errors import SolverError
-from ...geometry import skew
+from ...core.errors import SolverError
+from ...core.geometry import skew
 
 ROT = gtsam.symbol("r", 0)      # Rot3: CAD -> world rotation R
 CENTRE = gtsam.symbol("t", 0)   # Point3: world position of the object's box centre

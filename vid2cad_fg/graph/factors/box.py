@@ -16,7 +16,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ...geometry import skew
+from ...core.geometry import skew
 from .base import (
     DEFAULT_KEYS,
     Cameras,

@@ -31,7 +31,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ...geometry import skew
+from ...core.geometry import skew
+from ...core.rays import centre_rays
 from .base import (
     DEFAULT_KEYS,
     Cameras,
@@ -42,23 +43,6 @@ from .base import (
     per_camera_blocks,
     robust_noise,
 )
-
-
-def centre_rays(K: np.ndarray, T_cw: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World rays through the predicted centres.
-
-    Args:
-        K: (N, 3, 3) intrinsics. T_cw: (N, 4, 4) world -> camera. c: (N, 2) pixels.
-
-    Returns:
-        origins (N, 3) camera centres; directions (N, 3) unit vectors.
-    """
-    E_R, e_t = T_cw[:, :3, :3], T_cw[:, :3, 3]
-    origins = -np.einsum("nji,nj->ni", E_R, e_t)
-    pix = np.concatenate([c, np.ones((len(c), 1))], axis=1)
-    cam = np.linalg.solve(K, pix[..., None])[..., 0]
-    d = np.einsum("nji,nj->ni", E_R, cam)
-    return origins, d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
 def ray_residual(t: np.ndarray, origins: np.ndarray, dirs: np.ndarray,

@@ -3,7 +3,7 @@ lowest CAD vertex at the floor height (not a term of the paper).
 
 ``X_k = t + R diag(s) v_k`` are the world positions of the CAD's hull vertices (``v_k`` about
 its box centre), ``up`` the world up direction and ``h`` the floor height along it, both
-estimated from the scene (:mod:`vid2cad_fg.graph.floor`). For a camera looking down at the
+estimated from the scene (:mod:`vid2cad_fg.graph.priors.floor_plane`). For a camera looking down at the
 object, the height of its base changes with its depth along the viewing ray, so this prior
 resolves much of the depth/scale ambiguity that short camera baselines leave.
 """
@@ -13,7 +13,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ...geometry import skew
+from ...core.geometry import skew
 from .base import DEFAULT_KEYS, ObjectKeys, custom_factor, robust_noise
 
 

@@ -3,7 +3,7 @@ object's CAD x axis lies along one of the room's four horizontal directions (not
 the paper).
 
 ``d`` is the room direction nearest to the object's solved x axis and ``n = up x d`` its
-horizontal normal, both from the scene (:mod:`vid2cad_fg.graph.manhattan`). For an upright
+horizontal normal, both from the scene (:mod:`vid2cad_fg.graph.priors.walls`). For an upright
 object turned by ``phi`` from ``d`` about ``up``, ``R e_x = cos(phi) d + sin(phi) n``, so the
 residual is ``sin(phi)``. Per-frame networks are least sure of exactly this yaw, and an
 object seen in a few frames keeps most of their error.
@@ -14,7 +14,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ...geometry import skew
+from ...core.geometry import skew
 from .base import DEFAULT_KEYS, ObjectKeys, custom_factor, robust_noise
 
 E_X = np.array([1.0, 0.0, 0.0])

@@ -13,7 +13,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ...geometry import skew, symmetry_rotations
+from ...core.geometry import skew, symmetry_rotations
 from .base import (
     DEFAULT_KEYS,
     Cameras,
