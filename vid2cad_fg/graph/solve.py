@@ -117,7 +117,7 @@ def _solve_object(problem: ObjectProblem, cfg: dict,
                             else "converged")
     if status == "converged" and _behind_every_camera(problem, values.atPoint3(CENTRE), sol):
         status = "behind-cameras"
-    cov = _covariance(graph, values, problem) if sol["covariance"] else None
+    cov = _covariance(graph, values, problem, cfg) if sol["covariance"] else None
     return _result(problem, values, status, graph.error(values), initial_cost, iterations, cov)
 
 
@@ -356,13 +356,21 @@ def _result(problem: ObjectProblem, values: gtsam.Values, status: str, cost: flo
 
 
 def _covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                problem: ObjectProblem) -> np.ndarray | None:
-    """(9, 9) marginal covariance of (rotation, CAD-origin t, s), first-order propagated."""
+                problem: ObjectProblem, cfg: dict) -> np.ndarray | None:
+    """(9, 9) marginal covariance of (rotation, CAD-origin t, s), first-order propagated;
+    calibrated (:mod:`.uncertainty`) for the centre terms that split per frame."""
+    from .frame_terms import SPLIT_CENTRE_TERMS, object_terms
+    from .uncertainty import calibrated_covariance
+
     try:
-        marginals = gtsam.Marginals(graph, values)
-        keys = gtsam.KeyVector([ROT, CENTRE, LOGSCALE])
-        C = marginals.jointMarginalCovariance(keys).fullMatrix()
-    except RuntimeError as exc:
+        if cfg["solver"]["centre_term"] in SPLIT_CENTRE_TERMS:
+            C = calibrated_covariance(object_terms(problem, cfg, robust=False), values,
+                                      [ROT, CENTRE, LOGSCALE])
+        else:
+            marginals = gtsam.Marginals(graph, values)
+            keys = gtsam.KeyVector([ROT, CENTRE, LOGSCALE])
+            C = marginals.jointMarginalCovariance(keys).fullMatrix()
+    except (RuntimeError, SolverError) as exc:
         log.warning("covariance unavailable: %s", exc)
         return None
     R, s = values.atRot3(ROT).matrix(), np.exp(values.atVector(LOGSCALE))
