@@ -160,21 +160,57 @@ def track_detections(detections: DetectionSet, cfg: dict,
     """
     p = TrackParams.from_config(cfg)
     below_threshold(detections, p.score_threshold, dropped)
-    tracks: list[Track] = []
-    for pos, frame in enumerate(detections.frames):
-        dets = [d for d in frame.detections if d.score >= p.score_threshold]
-        live = [t for t in tracks if pos - t.last - 1 <= p.max_gap]
-        links = link(live, dets, frame.camera, p)
+    tracker = Tracker(p)
+    for frame in detections.frames:
+        tracker.step(frame.index, frame.camera, frame.detections)
+    return tracker.finished(dropped)
+
+
+class Tracker:
+    """The per-frame step of :func:`track_detections`, for frames that arrive one at a time
+    (the online mapper). Not thread-safe.
+
+    Attributes:
+        params: the tracking parameters. tracks: every track so far, in creation order.
+        frames: frames stepped so far (a frame's position in the video is its step number).
+    """
+
+    def __init__(self, params: TrackParams):
+        self.params = params
+        self.tracks: list[Track] = []
+        self.frames = 0
+
+    def live(self, pos: int | None = None) -> list[Track]:
+        """Tracks that frame position ``pos`` (default: the next frame) may still continue:
+        unmatched for at most ``max_gap`` frames."""
+        pos = self.frames if pos is None else pos
+        return [t for t in self.tracks if pos - t.last - 1 <= self.params.max_gap]
+
+    def step(self, index: int, camera: Camera, detections: list[Detection]) -> list[Track]:
+        """Link one frame's detections (those scoring at least ``score_threshold``) to the
+        live tracks or start new ones; returns the tracks that got a detection, in detection
+        order."""
+        p, pos = self.params, self.frames
+        dets = [d for d in detections if d.score >= p.score_threshold]
+        links = link(self.live(pos), dets, camera, p)
+        touched = []
         for j, det in enumerate(dets):
-            obs = (frame.index, frame.camera, det)
-            if j in links:
-                links[j].add(obs, pos, p)
-            else:
-                tracks.append(Track([], pos))
-                tracks[-1].add(obs, pos, p)
-    p = replace(p, min_length=min(p.min_length, len(detections.frames)))
-    return [part for t in tracks for part in static_parts(t, p, dropped)
-            if keep(part, p, t.cls, dropped)]
+            obs = (index, camera, det)
+            track = links.get(j)
+            if track is None:
+                track = Track([], pos)
+                self.tracks.append(track)
+            track.add(obs, pos, p)
+            touched.append(track)
+        self.frames += 1
+        return touched
+
+    def finished(self, dropped: list[dict] | None = None) -> list[list[Observation]]:
+        """The tracks of the frames so far as :func:`track_detections` returns them: split
+        into static parts and filtered by length and score (drops recorded in ``dropped``)."""
+        p = replace(self.params, min_length=min(self.params.min_length, self.frames))
+        return [part for t in self.tracks for part in static_parts(t, p, dropped)
+                if keep(part, p, t.cls, dropped)]
 
 
 def below_threshold(detections: DetectionSet, threshold: float,
