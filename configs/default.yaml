@@ -95,6 +95,13 @@ merge:                       # fragment merging: cluster per-track results in 3D
   priors_first: true         # method fg: apply the floor and layout priors to per-track results
                              #   before clustering them, and again after
 
+online:                      # the online mapper (vid2cad_fg/online, docs/online.md; solve --online)
+  min_detections: 2          # a track enters the estimator with at least this many detections,
+                             #   once constrained: parallax (degenerate.*) or a predicted scale
+  relinearize_threshold: 0.1 # iSAM2: relinearise a variable whose step exceeds this (rad, m, log)
+  relinearize_skip: 10       # iSAM2: look for variables to relinearise every this many updates
+  merge: true                # merge a new or ended object into a matching one (merge.t, r_deg, s)
+
 floor:                       # support prior (method fg; not in the paper): a floor object's
                              # lowest CAD point at the floor height
   enabled: true

@@ -503,6 +503,9 @@ def _add_solve(sub) -> None:
     p.add_argument("-o", "--output", type=Path, default=Path("alignments.json"),
                    help="alignments.json to write (default: ./alignments.json)")
     _add_solver_flags(p)
+    p.add_argument("--online", action="store_true",
+                   help="replay the frames one by one through the online mapper (iSAM2; "
+                        "docs/online.md), write its finished result and the per-frame latency")
     p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key, e.g. solver.centre_term=paper (repeatable)")
@@ -886,14 +889,34 @@ def cmd_solve(args: argparse.Namespace) -> int:
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = load_config(args.config, overrides,
                           base=_recommended(detections, args.detections, args.quiet))
-    from .pipeline import solve  # gtsam is imported only once the input is known to be good
+    if args.online:
+        result = _solve_online(args, cfg)
+    else:
+        from .pipeline import solve  # gtsam is imported only once the input is known good
 
-    result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
+        result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
     result.save(args.output)
     if not args.quiet:
         _print_summary(result.objects, args.output, result.seconds)
         _print_diagnostics(result, args.verbose)
     return 0
+
+
+def _solve_online(args: argparse.Namespace, cfg: dict):
+    """Replay the detections through the online mapper; its finish() as a SolveResult. Says
+    the per-frame latency (median, p95) unless quiet."""
+    from .io import read_json
+    from .online.replay import replay
+
+    doc = read_json(args.detections)
+    mapper, final = replay(doc, cfg, args.detections.parent, args.cad_roots,
+                           str(args.detections))
+    if not args.quiet:
+        st = mapper.stats()
+        print(f"online: {st['frames']} frames, per-frame latency median "
+              f"{1e3 * st['latency_median_s']:.2f} ms, p95 {1e3 * st['latency_p95_s']:.2f} ms "
+              f"(max {1e3 * st['latency_max_s']:.2f} ms)")
+    return final
 
 
 def _print_diagnostics(result, verbose: bool) -> None:

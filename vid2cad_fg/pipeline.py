@@ -96,6 +96,26 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
     dropped: list[dict] = []
     problems = build_problems(detections, cfg, associate(detections, cfg, dropped))
     results = _solve_all(problems, cfg, progress, solver)
+    problems, results = final_passes(detections, problems, results, cfg, solver, dropped)
+    objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
+    _log_diagnostics(detections, objects, dropped)
+    return SolveResult(objects=objects, config=cfg, scene=detections.scene,
+                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped)
+
+
+def final_passes(detections: DetectionSet, problems: list[ObjectProblem],
+                 results: list[ObjectResult], cfg: dict, solver: Solver,
+                 dropped: list[dict] | None = None, n_frames: int | None = None
+                 ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """The passes after the per-object solves: with automatic association, fragment merging,
+    verification, reassignment and the short-weak drop; with method fg, the scene priors.
+
+    ``detections`` supplies the CAD models (its frames are not read); ``n_frames`` is the
+    video's frame count (default ``len(detections.frames)``). The online mapper's ``finish``
+    runs the same passes on its tracks.
+    """
+    method = cfg["solver"]["method"]
+    n_frames = len(detections.frames) if n_frames is None else n_frames
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
         held = results                    # clustered as the priors hold them, kept free:
         if method == "fg" and cfg["merge"]["priors_first"]:     # the last pass decides
@@ -105,14 +125,10 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
             problems, results = verify_fragments(detections, problems, results, cfg, solver)
         if cfg["merge"]["reassign"]:
             problems, results = reassign_detections(detections, problems, results, cfg, solver)
-        problems, results = drop_short(problems, results, cfg["merge"], len(detections.frames),
-                                       dropped)
+        problems, results = drop_short(problems, results, cfg["merge"], n_frames, dropped)
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg)
-    objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
-    _log_diagnostics(detections, objects, dropped)
-    return SolveResult(objects=objects, config=cfg, scene=detections.scene,
-                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped)
+    return problems, results
 
 
 def _log_diagnostics(detections: DetectionSet, objects: list[dict], dropped: list[dict]) -> None:

@@ -92,17 +92,18 @@ numpy; each becomes status ``numerical-failure`` of that object alone (np.linalg
 is a ValueError)."""
 
 
-def solve_object(problem: ObjectProblem, cfg: dict,
-                 start: ObjectResult | None = None) -> ObjectResult:
+def solve_object(problem: ObjectProblem, cfg: dict, start: ObjectResult | None = None,
+                 retry_yaw: bool = False) -> ObjectResult:
     """Initialise from the data (or from ``start``, an earlier solution of the same object),
-    build the graph, run Levenberg-Marquardt.
+    build the graph, run Levenberg-Marquardt. A cold solve (and, with ``retry_yaw``, a warm
+    one) is repeated from its solution turned by +-90 degrees where the data back the turn.
 
     Never raises for one bad object: any numerical failure, and any non-finite cost or
     estimate, gives status ``numerical-failure`` with a finite pose (the start, else a
     fallback) so that the rest of the video is solved and written.
     """
     try:
-        result = _solve_object(problem, cfg, start)
+        result = _solve_object(problem, cfg, start, retry_yaw)
     except FAILURES as exc:
         log.warning("object %s (%d detections): %s", problem.cls, problem.n, exc)
         return failed_result(problem, start)
@@ -113,8 +114,8 @@ def solve_object(problem: ObjectProblem, cfg: dict,
     return result
 
 
-def _solve_object(problem: ObjectProblem, cfg: dict,
-                  start: ObjectResult | None) -> ObjectResult:
+def _solve_object(problem: ObjectProblem, cfg: dict, start: ObjectResult | None,
+                  retry_yaw: bool = False) -> ObjectResult:
     sol = cfg["solver"]
     symmetry = problem.symmetry if sol["use_symmetry"] else "none"
     origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
@@ -126,7 +127,7 @@ def _solve_object(problem: ObjectProblem, cfg: dict,
     initial_cost = graph.error(values)
     try:
         values, iterations = _optimize(graph, values, sol)
-        if start is None:
+        if start is None or retry_yaw:
             values, iterations = _try_yaw_hypotheses(problem, graph, values, iterations, sol,
                                                      symmetry)
     except FAILURES as exc:
@@ -451,6 +452,35 @@ def _result(problem: ObjectProblem, values: gtsam.Values, status: str, cost: flo
     return ObjectResult(R=R, centre=centre, s=s, t=t, q=matrix_to_quat(R), status=status,
                         cost=float(cost), initial_cost=float(initial_cost),
                         iterations=iterations, covariance=cov)
+
+
+def object_covariance(problem: ObjectProblem, cfg: dict, R: np.ndarray, centre: np.ndarray,
+                      s: np.ndarray) -> np.ndarray | None:
+    """(9, 9) covariance of (rotation, CAD-origin t, s) of the object at the estimate (3, 3)
+    ``R``, (3,) box ``centre`` and (3,) scale ``s``, as the batch solve reports it (calibrated
+    for the split centre terms), or None where it is unavailable."""
+    graph, values = _graph_at(problem, cfg, R, centre, s)
+    return _covariance(graph, values, problem, cfg)
+
+
+def object_cost(problem: ObjectProblem, cfg: dict, R: np.ndarray, centre: np.ndarray,
+                s: np.ndarray) -> float:
+    """The cost of the object's batch graph (every enabled term and the weak priors) at the
+    estimate (3, 3) ``R``, (3,) box ``centre``, (3,) scale ``s``."""
+    graph, values = _graph_at(problem, cfg, R, centre, s)
+    return float(graph.error(values))
+
+
+def _graph_at(problem: ObjectProblem, cfg: dict, R: np.ndarray, centre: np.ndarray,
+              s: np.ndarray) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """The object's batch graph and Values at an estimate (auxiliaries from the centre)."""
+    symmetry = problem.symmetry if cfg["solver"]["use_symmetry"] else "none"
+    origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
+    values = gtsam.Values()
+    insert_object_values(values, R, centre, s)
+    if cfg["solver"]["centre_term"] == "paper":
+        insert_auxiliaries(values, problem, centre, cfg["solver"]["min_depth"])
+    return build_graph(problem, cfg, origins, dirs, symmetry), values
 
 
 def _covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,

@@ -1,6 +1,6 @@
 """Reading and writing the interchange files of docs/formats.md (detections, scene, alignments)."""
 
-from .detections import load_detections, parse_detections
+from .detections import load_detections, parse_detections, parse_frame, parse_header
 from .json_io import read_json, write_json_atomic
 from .scene import load_scene, parse_scene, scene_to_json, write_scene
 from .types import (
@@ -28,6 +28,8 @@ __all__ = [
     "load_detections",
     "load_scene",
     "parse_detections",
+    "parse_frame",
+    "parse_header",
     "parse_scene",
     "read_json",
     "scene_to_json",

@@ -19,7 +19,7 @@ from ..geometry import is_rotation, quat_to_matrix
 from .json_io import MISSING, Checker, key_path, read_json
 from .types import BOX_KINDS, CadModelRef, Camera, Detection, DetectionSet, Frame
 
-__all__ = ["load_detections", "parse_detections"]
+__all__ = ["load_detections", "parse_detections", "parse_frame", "parse_header"]
 
 logger = logging.getLogger(__name__)
 
@@ -93,8 +93,37 @@ def parse_detections(doc: dict, file: str = "<input>", base_dir: Path | None = N
         return _parse(Checker(file, logger), doc, base_dir, cad_roots)
 
 
+def parse_header(doc: dict, file: str = "<input>", base_dir: Path | None = None,
+                 cad_roots: Sequence[str | Path] = ()) -> DetectionSet:
+    """Validate a detections document without ``frames`` (format, version, scene, boxes,
+    cad_models, solver_config) by the rules of the file; a DetectionSet with no frames.
+
+    Raises:
+        InputError: a rule broken, or a ``frames`` key present (frames come one at a time).
+    """
+    ck = Checker(file, logger)
+    with np.errstate(over="ignore", invalid="ignore"):
+        doc = ck.obj(doc, "$", "a JSON object (a vid2cad-detections header)")
+        if "frames" in doc:
+            ck.fail("frames", "a header without 'frames' (they come one at a time)", "frames")
+        return _parse(ck, doc, base_dir, cad_roots, with_frames=False)
+
+
+def parse_frame(value: object, position: int, boxes: str = "amodal",
+                file: str = "<input>") -> Frame:
+    """Validate one element of ``frames`` as the file parser does, at JSON path
+    ``frames[position]`` (its ``index`` defaults to ``position``); ``boxes`` is the header's.
+
+    Raises:
+        InputError: a rule of docs/formats.md broken, naming ``frames[position]...``.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _frame(Checker(file, logger), value, key_path("frames", position), position,
+                      boxes)
+
+
 def _parse(ck: Checker, doc: dict, base_dir: Path | None,
-           cad_roots: Sequence[str | Path]) -> DetectionSet:
+           cad_roots: Sequence[str | Path], with_frames: bool = True) -> DetectionSet:
     doc = ck.obj(doc, "$", "a JSON object (a vid2cad-detections document)")
     _check_header(ck, doc)
     ck.warn_unknown(doc, TOP_KEYS, "")
@@ -109,7 +138,7 @@ def _parse(ck: Checker, doc: dict, base_dir: Path | None,
     base = Path(base_dir) if base_dir is not None else Path.cwd()
     roots = CadRoots(base, tuple(Path(r).resolve() for r in (base, *cad_roots)))
     cads = _cad_models(ck, doc.get("cad_models"), roots)
-    frames = _frames(ck, doc.get("frames", MISSING), boxes)
+    frames = _frames(ck, doc.get("frames", MISSING), boxes) if with_frames else []
     solver_config = _solver_config(ck, doc.get("solver_config"))
     return DetectionSet(frames=frames, boxes=boxes, scene=scene, cad_models=cads,
                         solver_config=solver_config)

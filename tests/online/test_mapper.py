@@ -1,0 +1,220 @@
+"""The online mapper (vid2cad_fg/online): equal to the batch solve on a clean video, objects
+appear once observable, fragments merge online, bad frames change nothing."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from vid2cad_fg.errors import ConfigError, InputError
+from vid2cad_fg.graph.factors.centre import centre_rays
+from vid2cad_fg.graph.init import geometry_status
+from vid2cad_fg.io import parse_detections
+from vid2cad_fg.online import OnlineMapper
+from vid2cad_fg.pipeline import solve
+
+from .helpers import assert_close_objects, comparable, header, video
+
+ONE = {"solver": {"workers": 1}}
+GIVEN = {"solver": {"workers": 1}, "association": {"mode": "given"}}
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("clean")
+    return folder, video(folder, seed=1, n_objects=4, n_frames=20)
+
+
+def _fed(folder, doc, config=ONE, frames=None):
+    mapper = OnlineMapper(header(doc), config, base_dir=folder)
+    updates = [mapper.add_frame(f) for f in (doc["frames"] if frames is None else frames)]
+    return mapper, updates
+
+
+def test_finish_equals_the_batch_solve_on_a_clean_video(clean):
+    folder, doc = clean
+    mapper, _ = _fed(folder, doc)
+    online = mapper.finish()
+    batch = solve(parse_detections(doc, base_dir=folder), ONE).to_json()
+    assert len(online["objects"]) == len(batch["objects"]) >= 3
+    assert_close_objects(online["objects"], batch["objects"], 1e-4, 1e-4)
+    assert online["dropped"] == batch["dropped"]
+    assert online["config"] == batch["config"]
+
+
+def test_result_holds_the_online_estimates_with_their_ids(clean):
+    folder, doc = clean
+    mapper, updates = _fed(folder, doc)
+    created = [i for u in updates for i in u.created]
+    gone = {i for u in updates for i in u.dropped}
+    result = mapper.result()
+    assert sorted(o["id"] for o in result["objects"]) == sorted(set(created) - gone)
+    assert {o["status"] for o in result["objects"]} <= {"online", "frozen"}
+    batch = solve(parse_detections(doc, base_dir=folder), ONE).to_json()
+    # a clean video: the online estimates are the truth too, to the millimetre
+    by_frames = {tuple(o["frames"]): o for o in batch["objects"]}
+    for o in result["objects"]:
+        twin = by_frames[tuple(o["frames"])]
+        assert np.abs(np.subtract(o["t"], twin["t"])).max() < 5e-3
+
+
+def test_result_halfway_holds_the_objects_seen_so_far(clean):
+    folder, doc = clean
+    half = len(doc["frames"]) // 2
+    mapper, _ = _fed(folder, doc, frames=doc["frames"][:half])
+    doc_half = mapper.result()
+    last = doc["frames"][half - 1]["index"]
+    assert doc_half["objects"]
+    assert all(max(o["frames"]) <= last for o in doc_half["objects"])
+    assert doc_half["solver"]["online"]["frames"] == half
+
+
+def _without_scales(doc: dict) -> dict:
+    doc = copy.deepcopy(doc)
+    for f in doc["frames"]:
+        for d in f["detections"]:
+            d.pop("scale", None)
+    return doc
+
+
+def _first_observable(doc: dict, track_id, folder, cfg_deg=(0.02, 2.0)):
+    """The frame index at which the track's centre rays first have enough parallax."""
+    ds = parse_detections(doc, base_dir=folder)
+    K, T, c, frames = [], [], [], []
+    for f in ds.frames:
+        for d in f.detections:
+            if d.track_id == track_id:
+                K.append(f.camera.K)
+                T.append(f.camera.world_to_camera)
+                c.append(d.center)
+                frames.append(f.index)
+                o, r = centre_rays(np.stack(K), np.stack(T), np.stack(c))
+                if len(frames) >= 2 and geometry_status(o, r, *cfg_deg) is None:
+                    return f.index
+    return None
+
+
+def test_objects_appear_once_observable_not_before(clean):
+    folder, doc = clean
+    doc = _without_scales(doc)        # no scale prior: parallax alone makes them observable
+    mapper, updates = _fed(folder, doc, GIVEN)
+    created_at = {}
+    for u in updates:
+        for oid in u.created:
+            created_at[oid] = u.frame
+    objects = {o["id"]: o for o in mapper.result()["objects"]}
+    assert len(created_at) >= 3
+    for oid, frame in created_at.items():
+        (track,) = objects[oid]["track_ids"]
+        assert frame == _first_observable(doc, track, folder)
+
+
+def test_a_predicted_scale_makes_an_object_enter_at_its_second_detection(clean):
+    folder, doc = clean
+    mapper, updates = _fed(folder, doc, GIVEN)
+    objects = {o["id"]: o for o in mapper.result()["objects"]}
+    for u in updates:
+        for oid in u.created:
+            assert u.frame == objects[oid]["frames"][1]
+
+
+def test_two_fragments_of_one_object_merge_online(clean):
+    folder, doc = clean
+    doc = copy.deepcopy(doc)
+    counts = {}
+    for f in doc["frames"]:
+        for d in f["detections"]:
+            counts[d["track_id"]] = counts.get(d["track_id"], 0) + 1
+    track = max(counts, key=counts.get)         # the longest track, cut in two
+    seen = 0
+    for f in doc["frames"]:
+        for d in f["detections"]:
+            if d["track_id"] == track:
+                seen += 1
+                if seen > counts[track] // 2:
+                    d["track_id"] = "fragment"
+    mapper, updates = _fed(folder, doc, GIVEN)
+    merges = [m for u in updates for m in u.merged]
+    assert len(merges) == 1
+    (merge,) = merges
+    objects = {o["id"]: o for o in mapper.result()["objects"]}
+    assert merge["from"][0] not in objects
+    assert sorted(map(str, objects[merge["into"]]["track_ids"])) == sorted(
+        [str(track), "fragment"])
+    assert objects[merge["into"]]["n_frames"] == counts[track]
+    no_merge, _ = _fed(folder, doc, {**GIVEN, "online": {"merge": False}})
+    assert len(no_merge.result()["objects"]) == len(objects) + 1
+
+
+def _bad(frame: dict, kind: str) -> tuple[dict, str]:
+    frame = copy.deepcopy(frame)
+    if kind == "pose":
+        frame["camera_to_world"][0][0] = 3.0
+        return frame, "camera_to_world"
+    if kind == "intrinsics":
+        frame["K"][0][0] = -5.0
+        return frame, "K"
+    box = frame["detections"][0]["box"]
+    box[0], box[2] = box[2], box[0]
+    return frame, "detections[0].box"
+
+
+@pytest.mark.parametrize("kind", ["pose", "intrinsics", "detection"])
+def test_a_bad_frame_raises_and_changes_nothing(clean, kind):
+    folder, doc = clean
+    frames = doc["frames"]
+    mapper, _ = _fed(folder, doc, frames=frames[:6])
+    before = comparable(mapper.result())
+    bad, field = _bad(frames[6], kind)
+    with pytest.raises(InputError) as err:
+        mapper.add_frame(bad)
+    assert err.value.path.startswith(f"frames[6].{field}")
+    assert comparable(mapper.result()) == before
+    for f in frames[6:]:
+        mapper.add_frame(f)                     # the next good frame is accepted
+    clean_run, _ = _fed(folder, doc)
+    assert comparable(mapper.result()) == comparable(clean_run.result())
+
+
+@pytest.mark.parametrize("index", ["repeat", "earlier"])
+def test_frames_out_of_order_or_repeated_are_an_error(clean, index):
+    folder, doc = clean
+    frames = doc["frames"]
+    mapper, _ = _fed(folder, doc, frames=frames[:5])
+    before = comparable(mapper.result())
+    frame = copy.deepcopy(frames[5])
+    frame["index"] = frames[4]["index"] if index == "repeat" else frames[2]["index"]
+    with pytest.raises(InputError) as err:
+        mapper.add_frame(frame)
+    assert err.value.path == "frames[5].index"
+    assert "in order" in str(err.value)
+    assert comparable(mapper.result()) == before
+    mapper.add_frame(frames[5])
+
+
+def test_a_bad_header_or_method_is_refused(clean):
+    folder, doc = clean
+    with pytest.raises(InputError, match="frames"):
+        OnlineMapper(doc, base_dir=folder)
+    with pytest.raises(InputError, match="version"):
+        OnlineMapper({**header(doc), "version": 7}, base_dir=folder)
+    with pytest.raises(ConfigError, match="fg"):
+        OnlineMapper(header(doc), {"solver": {"method": "paper-gd"}}, base_dir=folder)
+
+
+def test_ended_objects_are_frozen_and_leave_the_estimator(clean):
+    folder, doc = clean
+    mapper, updates = _fed(folder, doc, {**ONE, "track": {"max_gap": 1}})
+    last = {}                       # object id -> its last event: frozen or back (merged)
+    for u in updates:
+        last.update({i: "frozen" for i in u.frozen})
+        last.update({i: "online" for i in u.updated + u.created})
+    assert "frozen" in last.values()
+    statuses = {o["id"]: o["status"] for o in mapper.result()["objects"]}
+    assert all(statuses[i] == state for i, state in last.items() if i in statuses)
+    live = sum(s == "online" for s in statuses.values())
+    assert mapper.stats()["live"] == live
+    assert mapper._isam.getFactorsUnsafe().nrFactors() == sum(
+        len(o.factors) for o in mapper._objects.values())

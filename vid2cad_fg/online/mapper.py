@@ -1,0 +1,564 @@
+"""The online mapper: frames in one at a time, objects out as they become observable.
+
+Per frame (:meth:`OnlineMapper.add_frame`): the frame is validated like a frame of a
+detections.json file (nothing changes on a bad one), its detections are associated by the
+tracker's per-frame step, and one ``gtsam.ISAM2`` receives only the new factors: one frame's
+terms of each object seen in it (:func:`~vid2cad_fg.graph.add_object_factors` of a one-frame
+problem, on the object's own :class:`~vid2cad_fg.graph.ObjectKeys`). A track enters the
+estimator once it has ``online.min_detections`` detections and is constrained (centre rays
+with enough baseline and parallax, ``degenerate.*``, or a predicted scale with the box term),
+initialised by the batch per-object solve of its detections so far. An object whose tracks
+all ended (unseen for more than ``track.max_gap`` frames) is frozen: its estimate is kept and
+its factors leave the iSAM2 (``removeFactorIndices``), so the cost of a frame does not grow
+with the video's length. A new or ended object that matches another of its class (the merge
+gates ``merge.t``, ``r_deg``, ``s``) and never shares a frame with it is merged into it (both
+objects' factors removed, one object re-created from all their detections).
+
+:meth:`OnlineMapper.result` is the alignments.json document of the objects so far (online
+estimates, no scene priors); :meth:`OnlineMapper.finish` runs the batch solve's final
+passes on the finished tracks, starting from the online estimates.
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import gtsam
+import numpy as np
+
+from ..cad.vote import vote_cad, vote_class
+from ..config import check_recommendation, default_config, merge
+from ..errors import ConfigError, InputError
+from ..geometry import matrix_to_quat
+from ..graph import (
+    ObjectKeys,
+    ObjectProblem,
+    ObjectResult,
+    add_object_factors,
+    add_weak_priors,
+    insert_auxiliaries,
+    insert_object_values,
+    object_estimate,
+)
+from ..graph.factors.centre import centre_rays
+from ..graph.init import geometry_status
+from ..graph.problem import build_problem
+from ..graph.solve import object_cost, object_covariance, solve_object
+from ..io.detections import parse_frame, parse_header
+from ..io.types import DetectionSet, Frame
+from ..pipeline import SolveResult, build_problems, final_passes, object_json
+from ..track.cluster import ClusterThresholds, same_object
+from ..track.tracker import Observation, TrackParams, drop_record
+from .association import AutoAssociation, GivenAssociation
+
+log = logging.getLogger(__name__)
+
+REVOTE_EVERY = 8
+"""A live object's CAD is re-voted on every this many detections (and whenever its class
+vote changes); a changed vote re-creates the object with the new CAD."""
+
+
+@dataclass
+class OnlineUpdate:
+    """What one :meth:`OnlineMapper.add_frame` changed, by object id (the ``id`` of the
+    objects of :meth:`OnlineMapper.result`).
+
+    Attributes:
+        frame: the frame's ``index``.
+        created: objects that entered the estimator.
+        updated: objects that got this frame's detections (or were re-created).
+        merged: ``{"into": id, "from": [ids]}`` per online merge (``from`` ids are gone).
+        dropped: objects no longer in the result (merged into another).
+        frozen: objects whose tracks ended: their estimate stays as it is until finish().
+        seconds: wall time of the call.
+    """
+
+    frame: int
+    created: list[int] = field(default_factory=list)
+    updated: list[int] = field(default_factory=list)
+    merged: list[dict] = field(default_factory=list)
+    dropped: list[int] = field(default_factory=list)
+    frozen: list[int] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def to_json(self) -> dict:
+        """The update as a JSON-ready dict."""
+        return asdict(self)
+
+
+@dataclass
+class _Object:
+    """One object of the map: its tracks, CAD and estimate (iSAM2 keys while live)."""
+
+    id: int
+    tracks: list[int]
+    cls: str
+    cad_id: str | None
+    first_frame: int
+    result: ObjectResult                # the latest estimate (R, centre, s, t, q, ...)
+    keys: ObjectKeys | None = None      # None: frozen (not in the iSAM2)
+    factors: list[int] = field(default_factory=list)
+    aux: int = 0                        # auxiliary ids used so far (paper centre form)
+    updates: int = 0
+
+
+@dataclass
+class _Batch:
+    """The new factors and values of one iSAM2 update, who owns them, and the removals."""
+
+    graph: gtsam.NonlinearFactorGraph = field(default_factory=gtsam.NonlinearFactorGraph)
+    values: gtsam.Values = field(default_factory=gtsam.Values)
+    owners: list[tuple[int, int]] = field(default_factory=list)   # (object id, n factors)
+    remove: list[int] = field(default_factory=list)
+
+    def empty(self) -> bool:
+        return self.graph.size() == 0 and not self.remove
+
+
+class OnlineMapper:
+    """Incremental object mapping for a SLAM system that delivers posed frames in order.
+
+    Not thread-safe: use one mapper per thread (or guard it with a lock). It never prints;
+    it logs to ``vid2cad_fg.online.mapper``.
+
+    Args:
+        header: a detections.json document without ``frames`` (format, version, scene,
+            boxes, cad_models, solver_config), validated as in the file.
+        config: a partial configuration merged over the defaults and the header's
+            ``solver_config`` (``solver.method`` must be ``fg``).
+        base_dir: the folder ``cad_models[].path`` are relative to (and must stay under).
+        cad_roots: further folders CAD files may lie under.
+        source: the name error messages give the input.
+
+    Raises:
+        InputError: a bad header (or CAD file: every model is read here, so that no frame
+            fails on one later). ConfigError: a bad configuration.
+    """
+
+    def __init__(self, header: dict, config: dict | None = None,
+                 base_dir: str | Path = ".", cad_roots: tuple = (), source: str = "<online>"):
+        self.source = source
+        self.header: DetectionSet = parse_header(header, file=source, base_dir=Path(base_dir),
+                                                 cad_roots=cad_roots)
+        check_recommendation(self.header.solver_config)
+        self.config = merge(merge(default_config(), self.header.solver_config), config or {})
+        if self.config["solver"]["method"] != "fg":
+            raise ConfigError("the online mapper solves with solver.method fg, not "
+                              f"'{self.config['solver']['method']}'")
+        self._quick = merge(self.config, {"solver": {"covariance": False}})
+        self._models = _load_models(self.header, self.config["cad"]["vertex_count"])
+        self._assoc = _association(self.config, source)
+        self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
+        self._objects: dict[int, _Object] = {}
+        self._of_track: dict[int, int] = {}
+        self._below: dict[str, list[Observation]] = {}
+        self._next_id = self._next_slot = 0
+        self._last: Frame | None = None
+        self._time: float | None = None      # the latest frame time so far
+        self.frames = 0
+        self.latencies: list[float] = []
+
+    # --- frames -------------------------------------------------------------------------
+
+    def add_frame(self, frame: dict) -> OnlineUpdate:
+        """Add one element of detections.json ``frames`` (index, K, width, height,
+        camera_to_world or world_to_camera, detections); returns what changed.
+
+        Raises:
+            InputError: the frame breaks a rule of docs/formats.md, or its ``index`` is not
+                above the previous frame's (or its ``time`` below); the JSON path is
+                ``frames[N]...`` with N the number of frames accepted so far (the frame's
+                position in a file). The mapper is then exactly as before the call.
+        """
+        start = time.perf_counter()
+        parsed = self._validated(frame)
+        update = OnlineUpdate(parsed.index)
+        self._note_below(parsed)
+        touched = self._assoc.step(parsed.index, parsed.camera, parsed.detections)
+        self._last, self.frames = parsed, self.frames + 1
+        self._time = parsed.time if parsed.time is not None else self._time
+        batch = _Batch()
+        self._freeze_ended(batch, update)
+        new: dict[int, list[Observation]] = {}
+        for key, obs in touched:
+            oid = self._of_track.get(key)
+            if oid is None:
+                self._try_create(key, parsed.index, batch, update)
+            else:
+                new.setdefault(oid, []).append(obs)
+        for oid, obs in new.items():
+            self._extend(self._objects[oid], obs, batch, update)
+        self._commit(batch)
+        if self.config["online"]["merge"]:
+            self._merge_new(update)
+        update.updated = [i for i in dict.fromkeys(update.updated) if i not in update.created
+                          and i in self._objects]
+        update.seconds = time.perf_counter() - start
+        self.latencies.append(update.seconds)
+        return update
+
+    def _validated(self, frame: dict) -> Frame:
+        """The parsed frame, or InputError (nothing is changed before this returns)."""
+        parsed = parse_frame(frame, self.frames, self.header.boxes, self.source)
+        where = f"frames[{self.frames}]"
+        if self._last is not None and parsed.index <= self._last.index:
+            raise InputError(self.source, f"{where}.index", "a frame index above "
+                             f"{self._last.index} (frames in order, each index once)",
+                             parsed.index)
+        if parsed.time is not None and self._time is not None and parsed.time < self._time:
+            raise InputError(self.source, f"{where}.time", f"a time >= {self._time} (frames "
+                             "in temporal order)", parsed.time)
+        return parsed
+
+    def _note_below(self, frame: Frame) -> None:
+        """Keep the detections below the tracker's score threshold (dropped records)."""
+        if not isinstance(self._assoc, AutoAssociation):
+            return
+        threshold = self._assoc.params.score_threshold
+        for det in frame.detections:
+            if det.score < threshold:
+                self._below.setdefault(det.cls, []).append((frame.index, frame.camera, det))
+
+    # --- objects entering, growing, ending ----------------------------------------------
+
+    def _try_create(self, key: int, frame: int, batch: _Batch, update: OnlineUpdate) -> None:
+        """Let track ``key`` enter the estimator if it has enough detections and is
+        constrained; its start is the batch per-object solve of its detections so far."""
+        obs = self._assoc.observations(key)
+        if len(obs) < int(self.config["online"]["min_detections"]):
+            return
+        cls, cad_id = self._vote(obs)
+        problem = self._problem(obs, cls, cad_id)
+        if not self._constrained(problem):
+            return
+        result = solve_object(problem, self._quick)
+        if result.status == "numerical-failure":
+            log.debug("track %d stays pending: its solve failed", key)
+            return
+        obj = _Object(self._next_id, [key], cls, cad_id, frame, result)
+        self._next_id += 1
+        self._objects[obj.id] = obj
+        self._of_track[key] = obj.id
+        self._insert(obj, problem, batch)
+        update.created.append(obj.id)
+        log.debug("object %d (%s) created at frame %d from %d detections", obj.id, cls, frame,
+                  len(obs))
+
+    def _constrained(self, problem: ObjectProblem) -> bool:
+        """Enough baseline and parallax between the centre rays, or a predicted scale that
+        the box term turns into a depth."""
+        sol, deg = self.config["solver"], self.config["degenerate"]
+        origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
+        if geometry_status(origins, dirs, deg["min_baseline"], deg["min_parallax_deg"]) is None:
+            return True
+        return bool(sol["use_scale_prior"] and sol["use_box_term"] and problem.has_scale.any())
+
+    def _extend(self, obj: _Object, obs: list[Observation], batch: _Batch,
+                update: OnlineUpdate) -> None:
+        """Add a known object's new detections (of one frame): their factors, or the whole
+        object re-created when the class / CAD vote changed or it was frozen."""
+        all_obs = self._observations(obj)
+        cls = vote_class([d for _, _, d in all_obs])
+        cad_id = obj.cad_id
+        if cls != obj.cls or len(all_obs) % REVOTE_EVERY < len(obs):
+            cls, cad_id = self._vote(all_obs)
+        if obj.keys is None or (cls, cad_id) != (obj.cls, obj.cad_id):
+            obj.cls, obj.cad_id = cls, cad_id
+            self._recreate(obj, all_obs, batch)
+        else:
+            one = self._problem(obs, cls, cad_id)
+            self._add_factors(obj, one, batch)
+        update.updated.append(obj.id)
+
+    def _freeze_ended(self, batch: _Batch, update: OnlineUpdate) -> None:
+        """Freeze the live objects none of whose tracks the next frame can continue."""
+        live_tracks = self._assoc.live()
+        for obj in self._objects.values():
+            if obj.keys is not None and not live_tracks.intersection(obj.tracks):
+                obj.result = self._estimate(obj)
+                batch.remove += obj.factors
+                obj.keys, obj.factors = None, []
+                update.frozen.append(obj.id)
+
+    # --- the iSAM2 ------------------------------------------------------------------------
+
+    def _insert(self, obj: _Object, problem: ObjectProblem, batch: _Batch) -> None:
+        """Put a live object into the next update on fresh keys, at ``obj.result``."""
+        obj.keys = ObjectKeys.for_object(self._next_slot)
+        self._next_slot += 1
+        obj.aux, obj.factors = 0, []
+        r = obj.result
+        insert_object_values(batch.values, r.R, r.centre, r.s, obj.keys)
+        before = batch.graph.size()
+        add_weak_priors(batch.graph, obj.keys)
+        batch.owners.append((obj.id, batch.graph.size() - before))
+        self._add_factors(obj, problem, batch)
+
+    def _add_factors(self, obj: _Object, problem: ObjectProblem, batch: _Batch) -> None:
+        """The terms of ``problem``'s detections on the object's keys (and the paper
+        form's new auxiliaries at the latest centre)."""
+        aux = np.arange(obj.aux, obj.aux + problem.n)
+        obj.aux += problem.n
+        before = batch.graph.size()
+        add_object_factors(batch.graph, problem, self.config, keys=obj.keys, aux_ids=aux)
+        batch.owners.append((obj.id, batch.graph.size() - before))
+        if self.config["solver"]["centre_term"] == "paper":
+            insert_auxiliaries(batch.values, problem, obj.result.centre,
+                               self.config["solver"]["min_depth"], obj.keys, aux)
+
+    def _recreate(self, obj: _Object, obs: list[Observation], batch: _Batch) -> None:
+        """Remove the object's factors and solve it again from all ``obs`` (warm, from its
+        estimate); back into the estimator when one of its tracks is live."""
+        if obj.keys is not None:
+            start = self._estimate(obj)
+            batch.remove += obj.factors
+        else:
+            start = obj.result
+        obj.keys, obj.factors = None, []
+        problem = self._problem(obs, obj.cls, obj.cad_id)
+        result = solve_object(problem, self._quick, start=start, retry_yaw=True)
+        obj.result = start if result.status == "numerical-failure" else result
+        if self._assoc.live().intersection(obj.tracks):
+            self._insert(obj, problem, batch)
+
+    def _commit(self, batch: _Batch) -> None:
+        """One iSAM2 update with the batch; records each object's new factor indices."""
+        if batch.empty():
+            return
+        try:
+            out = self._isam.update(batch.graph, batch.values, batch.remove)
+        except RuntimeError as exc:      # never with the weak priors; rebuild to be safe
+            log.warning("iSAM2 update failed (%s): rebuilding the estimator", exc)
+            self._rebuild()
+            return
+        indices = iter(out.getNewFactorsIndices())
+        for oid, n in batch.owners:
+            self._objects[oid].factors += [next(indices) for _ in range(n)]
+        for oid, _ in batch.owners:
+            self._objects[oid].updates += 1
+
+    def _rebuild(self) -> None:
+        """A fresh iSAM2 with every live object re-inserted at its last estimate."""
+        self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
+        batch = _Batch()
+        for obj in self._objects.values():
+            if obj.keys is not None:
+                problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
+                self._insert(obj, problem, batch)
+        out = self._isam.update(batch.graph, batch.values)
+        indices = iter(out.getNewFactorsIndices())
+        for oid, n in batch.owners:
+            self._objects[oid].factors += [next(indices) for _ in range(n)]
+
+    def _estimate(self, obj: _Object, values: gtsam.Values | None = None) -> ObjectResult:
+        """The object's current estimate (from the iSAM2 while live)."""
+        if obj.keys is None:
+            return obj.result
+        if values is None:
+            keys = obj.keys
+            R = self._isam.calculateEstimateRot3(keys.rot).matrix()
+            centre = self._isam.calculateEstimatePoint3(keys.centre)
+            s = np.exp(self._isam.calculateEstimateVector(keys.logscale))
+        else:
+            R, centre, s = object_estimate(values, obj.keys)
+        box_centre = self._model(obj.cad_id)[0].box_center
+        t = centre - R @ (s * box_centre)
+        return ObjectResult(R=R, centre=centre, s=s, t=t, q=matrix_to_quat(R),
+                            status=obj.result.status, cost=obj.result.cost,
+                            initial_cost=obj.result.initial_cost,
+                            iterations=obj.result.iterations)
+
+    # --- online merging ---------------------------------------------------------------------
+
+    def _merge_new(self, update: OnlineUpdate) -> None:
+        """Merge each object created or frozen by this frame into a matching older one."""
+        todo = [i for i in update.created + update.frozen if i in self._objects]
+        if not todo:
+            return
+        m = self.config["merge"]
+        thr = ClusterThresholds(t=m["t"], r_deg=m["r_deg"], s=m["s"])
+        for oid in todo:
+            if oid not in self._objects:
+                continue
+            other = self._match(self._objects[oid], self._isam.calculateEstimate(), thr)
+            if other is None:
+                continue
+            into, gone = sorted((oid, other))
+            batch = _Batch()
+            self._merge(self._objects[into], self._objects.pop(gone), batch)
+            self._commit(batch)
+            update.merged.append({"into": into, "from": [gone]})
+            update.dropped.append(gone)
+            update.updated.append(into)
+            log.debug("object %d merged into %d", gone, into)
+
+    def _match(self, obj: _Object, values: gtsam.Values, thr: ClusterThresholds) -> int | None:
+        """The id of another object of the same class within the merge gates that never
+        shares a frame with ``obj``, else None."""
+        mine = self._as_json(obj, values)
+        frames = {f for f, _, _ in self._observations(obj)}
+        for other in self._objects.values():
+            if other.id == obj.id or other.cls != obj.cls:
+                continue
+            theirs = self._as_json(other, values)
+            if same_object(theirs, mine, thr) and not frames.intersection(
+                    f for f, _, _ in self._observations(other)):
+                return other.id
+        return None
+
+    def _as_json(self, obj: _Object, values: gtsam.Values) -> dict:
+        live = obj.keys is not None and values.exists(obj.keys.rot)
+        r = self._estimate(obj, values) if live else obj.result
+        return {"class": obj.cls, "t": r.t, "q": r.q, "s": r.s,
+                "symmetry": self._model(obj.cad_id)[1]}
+
+    def _merge(self, into: _Object, gone: _Object, batch: _Batch) -> None:
+        """Re-create ``into`` from the detections of both (``gone``'s factors removed)."""
+        if gone.keys is not None:
+            batch.remove += gone.factors
+        into.tracks += gone.tracks
+        for key in gone.tracks:
+            self._of_track[key] = into.id
+        obs = self._observations(into)
+        into.cls, into.cad_id = self._vote(obs)
+        self._recreate(into, obs, batch)
+
+    # --- documents ----------------------------------------------------------------------------
+
+    def result(self) -> dict:
+        """The alignments.json document (docs/formats.md) of the objects so far: online
+        estimates (status ``online`` while their tracks live, ``frozen`` after), ids as in the
+        updates, no scene priors; objects whose tracks fail the tracker's final length and
+        score filters so far are left out."""
+        values = self._isam.calculateEstimate()
+        objects = []
+        for obj in self._objects.values():
+            if not any(self._assoc.kept(k) for k in obj.tracks):
+                continue
+            problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
+            objects.append(object_json(obj.id, problem, self._reported(obj, problem, values),
+                                       self.config))
+        dropped = self._below_records()
+        doc = SolveResult(objects=objects, config=self.config, scene=self.header.scene,
+                          seconds=sum(self.latencies), dropped=dropped).to_json()
+        doc["solver"]["online"] = self.stats()
+        return doc
+
+    def _reported(self, obj: _Object, problem: ObjectProblem,
+                  values: gtsam.Values) -> ObjectResult:
+        """The object's estimate with its status, cost and (when configured) covariance."""
+        live = obj.keys is not None
+        r = self._estimate(obj, values if live else None)
+        cost = object_cost(problem, self.config, r.R, r.centre, r.s)
+        cov = None
+        if self.config["solver"]["covariance"]:
+            cov = object_covariance(problem, self.config, r.R, r.centre, r.s)
+        return ObjectResult(R=r.R, centre=r.centre, s=r.s, t=r.t, q=r.q,
+                            status="online" if live else "frozen", cost=cost,
+                            initial_cost=obj.result.initial_cost, iterations=obj.updates,
+                            covariance=cov)
+
+    def finish(self) -> dict:
+        """The alignments.json document of the whole video so far, of the batch solve's
+        quality: the finished tracks (split and filtered as the batch tracker does), each
+        solved from its online estimate and from the data (the lower cost kept), then the batch's final passes (fragment merging,
+        verification, reassignment, short-weak drop, floor and layout priors). The mapper is
+        not changed (frames may still be added)."""
+        start = time.perf_counter()
+        dropped = self._below_records()
+        groups = self._assoc.finished(dropped)
+        problems = build_problems(self.header, self.config, groups)
+        starts = self._starts()
+        results = [self._final_solve(p, starts.get(id(p.observations[0]))) for p in problems]
+        problems, results = final_passes(self.header, problems, results, self.config,
+                                         solve_object, dropped, self.frames)
+        objects = [object_json(i, p, r, self.config)
+                   for i, (p, r) in enumerate(zip(problems, results))]
+        doc = SolveResult(objects=objects, config=self.config, scene=self.header.scene,
+                          seconds=time.perf_counter() - start, dropped=dropped).to_json()
+        doc["solver"]["online"] = self.stats()
+        return doc
+
+    def _final_solve(self, problem: ObjectProblem, start: ObjectResult | None) -> ObjectResult:
+        """The track's solve from its online estimate (with the +-90 degree yaw retries) and
+        from the data, as the batch solve starts it; the lower cost wins (ties: the data's,
+        so that a clean video gives the batch result)."""
+        cold = solve_object(problem, self.config)
+        if start is None:
+            return cold
+        warm = solve_object(problem, self.config, start=start, retry_yaw=True)
+        return warm if warm.cost < cold.cost - 1e-9 * max(1.0, abs(cold.cost)) else cold
+
+    def _starts(self) -> dict[int, ObjectResult]:
+        """``id(observation)`` -> the online estimate of the object holding it."""
+        values = self._isam.calculateEstimate()
+        out = {}
+        for obj in self._objects.values():
+            r = self._estimate(obj, values if obj.keys is not None else None)
+            out.update((id(o), r) for o in self._observations(obj))
+        return out
+
+    def stats(self) -> dict:
+        """Frames so far, objects (live / frozen) and the per-frame latency in seconds
+        (median, p95, max)."""
+        live = sum(o.keys is not None for o in self._objects.values())
+        lat = sorted(self.latencies)
+        out = {"frames": self.frames, "live": live, "frozen": len(self._objects) - live}
+        if lat:
+            out.update(latency_median_s=statistics.median(lat),
+                       latency_p95_s=float(np.percentile(lat, 95)), latency_max_s=lat[-1])
+        return out
+
+    # --- helpers --------------------------------------------------------------------------------
+
+    def _observations(self, obj: _Object) -> list[Observation]:
+        obs = [o for k in obj.tracks for o in self._assoc.observations(k)]
+        return obs if len(obj.tracks) == 1 else sorted(obs, key=lambda o: o[0])
+
+    def _vote(self, obs: list[Observation]) -> tuple[str, str | None]:
+        dets = [d for _, _, d in obs]
+        cls = vote_class(dets)
+        return cls, vote_cad(dets, self.header.cad_models, cls,
+                             self.config["cad_vote"]["use_shape_code"])
+
+    def _model(self, cad_id: str | None):
+        return self._models.get(cad_id) or self._models[None]
+
+    def _problem(self, obs: list[Observation], cls: str, cad_id: str | None) -> ObjectProblem:
+        """The object's problem (``track_ids``: the detections' own, as the batch's)."""
+        model, symmetry = self._model(cad_id)
+        tracks = sorted({d.track_id for _, _, d in obs if d.track_id is not None}, key=str)
+        return build_problem(obs, cls, symmetry, model.vertices, model.box_center,
+                             self.header.boxes, cad_id, tracks)
+
+    def _below_records(self) -> list[dict]:
+        return [drop_record("track", "below-score-threshold", cls, self._below[cls])
+                for cls in sorted(self._below)]
+
+
+def _load_models(header: DetectionSet, vertex_count: int) -> dict:
+    """cad_id (None: no CAD) -> (CadModel, symmetry) of every model the header names."""
+    from ..pipeline import _model
+
+    return {cid: _model(header, cid, vertex_count)
+            for cid in [None] + [m.id for m in header.cad_models]}
+
+
+def _association(cfg: dict, source: str):
+    mode = cfg["association"]["mode"]
+    if mode == "auto":
+        return AutoAssociation(TrackParams.from_config(cfg))
+    if mode == "given":
+        return GivenAssociation(cfg["track"]["max_gap"], source)
+    raise ConfigError(f"unknown association.mode '{mode}' (auto or given)")
+
+
+def _isam_params(online: dict) -> gtsam.ISAM2Params:
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(float(online["relinearize_threshold"]))
+    params.relinearizeSkip = int(online["relinearize_skip"])
+    return params
