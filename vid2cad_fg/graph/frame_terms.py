@@ -8,8 +8,9 @@ per-frame factors here. They are the same residuals (the pure functions of
 stacked graph's (rows are reweighted one by one: splitting a stacked factor changes
 nothing). Only the ``angular`` and ``ray`` centre terms (the defaults) are split.
 
-Keys (:class:`Keys`): ``Rot3`` R (CAD -> world, right perturbation), ``Point3`` box centre
-t (world, metres), ``Vector3`` log s. Cameras are the problem's constant ``T_cw`` (world ->
+Keys: :class:`~.factors.base.ObjectKeys` (``Rot3`` R, CAD -> world, right perturbation;
+``Point3`` box centre t, world, metres; ``Vector3`` log s), as every factor constructor of
+:mod:`vid2cad_fg.graph` takes them. Cameras are the problem's constant ``T_cw`` (world ->
 camera).
 """
 
@@ -21,7 +22,7 @@ import gtsam
 import numpy as np
 
 from ..errors import SolverError
-from .factors.base import CENTRE, LOGSCALE, MIN_WEIGHT, ROT, custom_factor, robust_noise
+from .factors.base import DEFAULT_KEYS, MIN_WEIGHT, ObjectKeys, custom_factor, robust_noise
 from .factors.box import box_mask, box_residual
 from .factors.centre import angular_ray_residual, centre_rays, ray_residual
 from .factors.floor import floor_factor
@@ -32,28 +33,9 @@ from .problem import ObjectProblem
 
 SPLIT_CENTRE_TERMS = ("angular", "ray")
 """``solver.centre_term`` values whose centre factor splits per frame."""
-WEAK_SIGMAS = {"rot": 1e3, "centre": 1e4, "logscale": 1e2}
-"""The batch solve's weak priors (graph/solve.py), which keep unobserved directions from
-making the linear system singular."""
-
-
-@dataclass(frozen=True)
-class Keys:
-    """The gtsam keys of one object's rotation, box centre and log-scale."""
-
-    rot: int = ROT
-    centre: int = CENTRE
-    logscale: int = LOGSCALE
-
-    @classmethod
-    def for_object(cls, index: int) -> Keys:
-        """Keys r_index, t_index, s_index (distinct per object; 0 gives the batch keys)."""
-        return cls(gtsam.symbol("r", index), gtsam.symbol("t", index),
-                   gtsam.symbol("s", index))
-
-    def all(self) -> list[int]:
-        """``[rot, centre, logscale]``."""
-        return [self.rot, self.centre, self.logscale]
+Keys = ObjectKeys
+"""One object's keys: the factor constructors' :class:`~.factors.base.ObjectKeys` (the
+default, ``Keys()``, is the batch solve's r0, t0, s0)."""
 
 
 @dataclass
@@ -69,7 +51,7 @@ class Term:
     kink: float | None = None
 
 
-def frame_terms(problem: ObjectProblem, cfg: dict, i: int, keys: Keys = Keys(),
+def frame_terms(problem: ObjectProblem, cfg: dict, i: int, keys: Keys = DEFAULT_KEYS,
                 robust: bool = True) -> list[Term]:
     """The factors of detection ``i`` (a position in ``problem``'s arrays): centre ray,
     rotation (when predicted), box (when enabled), scale prior (when predicted and enabled).
@@ -91,12 +73,12 @@ def frame_terms(problem: ObjectProblem, cfg: dict, i: int, keys: Keys = Keys(),
     return terms
 
 
-def object_terms(problem: ObjectProblem, cfg: dict, keys: Keys = Keys(),
+def object_terms(problem: ObjectProblem, cfg: dict, keys: Keys = DEFAULT_KEYS,
                  robust: bool = True) -> list[Term]:
     """Every detection's :func:`frame_terms` plus the weak priors and, on the batch keys, the
     problem's floor and layout priors (:func:`scene_prior_terms`)."""
     terms = [t for i in range(problem.n) for t in frame_terms(problem, cfg, i, keys, robust)]
-    return terms + weak_priors(keys) + (scene_prior_terms(problem, cfg) if keys == Keys()
+    return terms + weak_priors(keys) + (scene_prior_terms(problem, cfg) if keys == DEFAULT_KEYS
                                         else [])
 
 
@@ -131,6 +113,8 @@ def gaussian_noise(weight: float, threshold: float,
 
 def weak_priors(keys: Keys) -> list[Term]:
     """The batch solve's weak priors on the object's three variables."""
+    from .solve import WEAK_SIGMAS
+
     iso = gtsam.noiseModel.Isotropic.Sigma
     return [Term("prior", gtsam.PriorFactorRot3(keys.rot, gtsam.Rot3(),
                                                 iso(3, WEAK_SIGMAS["rot"]))),
@@ -211,7 +195,8 @@ def _box_term(problem: ObjectProblem, cfg: dict, i: int, keys: Keys,
 
     noise = noise_model(cfg["weights"]["sb"], cfg["robust"]["sb"],
                         np.tile(units_of(problem, cfg)[i], 2))
-    factor = custom_factor(noise, keys.all(), [3, 3, 3], residual, f"box factor {i}")
+    factor = custom_factor(noise, [keys.rot, keys.centre, keys.logscale], [3, 3, 3], residual,
+                           f"box factor {i}")
     return Term("sb", factor, i, int(mask.sum()), kink(cfg["weights"]["sb"],
                                                        cfg["robust"]["sb"]))
 
