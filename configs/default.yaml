@@ -123,6 +123,17 @@ manhattan:                   # layout prior (method fg; not in the paper): an ob
   max_cost_increase: 0.05    # as floor.max_cost_increase, for the layout prior (an object offered
                              #   both: the smaller, then each prior alone)
 
+cameras:                     # camera poses as variables (solve --refine-cameras; docs/refine.md):
+                             # after the batch solve, every frame's pose and all objects in one
+                             # graph; sigmas per axis, rotation in degrees, translation in metres
+  refine: false              # solve the cameras with the objects (method fg only)
+  prior_rotation_deg: 0.5    # prior at the given pose of the first frame (its pose noise) ...
+  prior_translation_m: 0.01
+  drift_rotation_deg: 0.6    # ... growing by this per frame (frame k: sqrt(prior^2 + k drift^2)):
+  drift_translation_m: 0.02  #   the given trajectory drifts like a random walk from its start
+  odometry_rotation_deg: 0.5 # between-factor of consecutive frames at their given relative motion
+  odometry_translation_m: 0.015
+
 paper_gd:                    # the paper's own optimiser (method paper-gd), a reference only
   iterations: 3000           # gradient steps per object
   learning_rate: 0.01        # step size (Adam)

@@ -287,8 +287,8 @@ def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
 
 
 def _flag_overrides(args: argparse.Namespace) -> list[str]:
-    """``--association``, ``--method``, ``--covariance`` as config overrides (they win over
-    --config and --set)."""
+    """``--association``, ``--method``, ``--covariance``, ``--refine-cameras`` as config
+    overrides (they win over --config and --set)."""
     out = []
     if getattr(args, "association", None):
         out.append(f"association.mode={args.association}")
@@ -296,6 +296,8 @@ def _flag_overrides(args: argparse.Namespace) -> list[str]:
         out.append(f"solver.method={args.method}")
     if getattr(args, "covariance", False):
         out.append("solver.covariance=true")
+    if getattr(args, "refine_cameras", False):
+        out.append("cameras.refine=true")
     return out
 
 
@@ -308,6 +310,10 @@ def _add_solver_flags(p: argparse.ArgumentParser) -> None:
                         "baselines, for comparison")
     p.add_argument("--covariance", action="store_true",
                    help="add the marginal covariance of (R, t, s) to every object")
+    p.add_argument("--refine-cameras", action="store_true",
+                   help="solve the frames' camera poses with the objects (priors at the "
+                        "given poses, odometry between frames: config section cameras, "
+                        "docs/refine.md); alignments.json gets the refined 'cameras'")
 
 
 def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> Path:
@@ -892,6 +898,8 @@ def cmd_solve(args: argparse.Namespace) -> int:
     result.save(args.output)
     if not args.quiet:
         _print_summary(result.objects, args.output, result.seconds)
+        if result.cameras is not None:
+            print(f"refined {len(result.cameras)} camera poses ('cameras' in {args.output})")
         _print_diagnostics(result, args.verbose)
     return 0
 

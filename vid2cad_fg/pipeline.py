@@ -43,6 +43,8 @@ class SolveResult:
         seconds: wall time of the solve.
         dropped: one record per group of detections that became no object (docs/formats.md,
             alignments.json ``dropped``: stage, reason code, class, detections, frames).
+        cameras: with ``cameras.refine``, the refined pose of every frame (alignments.json
+            ``cameras``: frame index, camera_to_world), else None.
     """
 
     objects: list[dict]
@@ -51,12 +53,17 @@ class SolveResult:
     seconds: float = 0.0
     problems: list[ObjectProblem] = field(default_factory=list, repr=False)
     dropped: list[dict] = field(default_factory=list)
+    cameras: list[dict] | None = None
 
     def to_json(self) -> dict:
-        """The alignments.json document (docs/formats.md), with the resolved config embedded."""
-        return {"format": "vid2cad-alignments", "version": 1, "scene": self.scene,
-                "objects": self.objects, "config": self.config,
-                "solver": {"seconds": round(self.seconds, 6)}, "dropped": self.dropped}
+        """The alignments.json document (docs/formats.md), with the resolved config embedded;
+        ``cameras`` (the refined poses) only when the cameras were refined."""
+        doc = {"format": "vid2cad-alignments", "version": 1, "scene": self.scene,
+               "objects": self.objects, "config": self.config,
+               "solver": {"seconds": round(self.seconds, 6)}, "dropped": self.dropped}
+        if self.cameras is not None:
+            doc["cameras"] = self.cameras
+        return doc
 
     def save(self, path: str | Path) -> Path:
         """Write the alignments.json document atomically to ``path``; returns the path.
@@ -85,6 +92,8 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
     cfg = merge(merge(default_config(), detections.solver_config), config or {})
     start = time.perf_counter()
     method = cfg["solver"]["method"]
+    if cfg["cameras"]["refine"] and method != "fg":
+        raise ConfigError(f"cameras.refine needs solver.method fg, not '{method}'")
     if method in SINGLE_FRAME_METHODS:
         from .baselines.single_frame import single_frame_objects
 
@@ -109,10 +118,31 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
                                        dropped)
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg)
+    cameras = None
+    if cfg["cameras"]["refine"]:
+        problems, results, cameras = refine_cameras(detections, problems, results, cfg)
     objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
     _log_diagnostics(detections, objects, dropped)
     return SolveResult(objects=objects, config=cfg, scene=detections.scene,
-                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped)
+                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped,
+                       cameras=cameras)
+
+
+def refine_cameras(detections: DetectionSet, problems: list[ObjectProblem],
+                   results: list[ObjectResult], cfg: dict
+                   ) -> tuple[list[ObjectProblem], list[ObjectResult], list[dict]]:
+    """The objects and the frames' poses solved together (:mod:`vid2cad_fg.graph.scene`):
+    the refined problems, results and the alignments.json ``cameras`` list."""
+    from .graph.scene import refine_scene
+
+    frames = np.array([f.index for f in detections.frames], dtype=int)
+    poses = np.stack([f.camera.camera_to_world for f in detections.frames])
+    out = refine_scene(problems, results, frames, poses, cfg)
+    log.info("cameras refined: %s, %d iterations, cost %.4g -> %.4g", out.status,
+             out.iterations, out.initial_cost, out.cost)
+    cameras = [{"frame": int(f), "camera_to_world": T.tolist()}
+               for f, T in zip(out.frames, out.poses)]
+    return out.problems, out.results, cameras
 
 
 def _log_diagnostics(detections: DetectionSet, objects: list[dict], dropped: list[dict]) -> None:

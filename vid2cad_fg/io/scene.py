@@ -23,7 +23,8 @@ logger = logging.getLogger(__name__)
 SCENE_KINDS = ("vid2cad-scene", "vid2cad-alignments")
 VERSION = 1
 TOP_KEYS = frozenset({"format", "version", "scene", "objects",
-                      "config", "solver", "dropped"})   # the last three: what solve adds
+                      "config", "solver", "dropped",    # what solve adds
+                      "cameras"})                       # ... with cameras.refine
 OBJECT_KEYS = ("id", "class", "cad_id", "symmetry", "score", "t", "q", "s")
 
 

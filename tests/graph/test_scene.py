@@ -1,0 +1,169 @@
+"""Camera poses as variables: the scene graph of graph/scene.py through ``solve``."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+
+from vid2cad_fg.config import default_config
+from vid2cad_fg.errors import ConfigError
+from vid2cad_fg.graph.factors.base import ObjectKeys
+from vid2cad_fg.graph.scene import add_camera_factors, camera_key, object_of
+from vid2cad_fg.io import parse_detections, parse_scene
+from vid2cad_fg.pipeline import solve
+from vid2cad_fg.synth.drift import drift_poses, pose_errors
+from vid2cad_fg.synth.video import generate
+
+ROOT = Path(__file__).resolve().parents[2]
+GIVEN = {"association": {"mode": "given"}, "solver": {"workers": 1}}
+
+
+def refine(**cameras) -> dict:
+    """GIVEN with the cameras refined (``cameras`` overrides of that section)."""
+    return {**GIVEN, "cameras": {"refine": True, **cameras}}
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("clean")
+    video = generate(folder, seed=2, n_objects=3, n_frames=12, profile="clean")
+    return folder, video
+
+
+@pytest.fixture(scope="module")
+def drifted(tmp_path_factory):
+    """A low-noise video whose given poses drift (seed 1: the drift visibly moves objects)."""
+    folder = tmp_path_factory.mktemp("drifted")
+    video = generate(folder, seed=1, n_objects=4, n_frames=20, profile="low")
+    return video, parse_detections(drift_poses(video.detections, seed=1), base_dir=folder)
+
+
+def camera_poses(result) -> np.ndarray:
+    return np.stack([np.asarray(c["camera_to_world"]) for c in result.cameras])
+
+
+def object_error(result, scene: dict) -> float:
+    """Mean distance (m) of each object's CAD origin from its ground truth (given
+    association: the track id is the ground-truth object's id)."""
+    truth = {o["id"]: np.asarray(o["t"]) for o in scene["objects"]}
+    return float(np.mean([np.linalg.norm(np.asarray(o["t"]) - truth[o["track_ids"][0]])
+                          for o in result.objects]))
+
+
+def test_exact_poses_change_nothing(clean):
+    """Noise-free detections and exact poses: the plain solve is at the truth and the joint
+    solve keeps objects and cameras there; every per-object field is written as before."""
+    folder, video = clean
+    ds = parse_detections(video.detections, base_dir=folder)
+    plain, refined = solve(ds, GIVEN), solve(ds, refine())
+    assert plain.cameras is None and "cameras" not in plain.to_json()
+    assert [c["frame"] for c in refined.cameras] == [f.index for f in ds.frames]
+    np.testing.assert_allclose(camera_poses(refined), video.poses, atol=1e-5)
+    assert len(refined.objects) == len(plain.objects) == 3
+    for a, b in zip(plain.objects, refined.objects):
+        assert set(a) == set(b) and a["status"] == b["status"] == "converged"
+        assert (a["class"], a["frames"], a["on_floor"]) == (b["class"], b["frames"], b["on_floor"])
+        np.testing.assert_allclose(b["t"], a["t"], atol=1e-4)
+        np.testing.assert_allclose(np.abs(np.dot(a["q"], b["q"])), 1.0, atol=1e-7)
+        np.testing.assert_allclose(b["s"], a["s"], rtol=1e-4)
+
+
+def test_stiff_camera_priors_give_the_batch_solution(drifted):
+    """With priors far tighter than the detections the cameras cannot move, and the scene
+    graph falls apart into the per-object graphs: the batch solution, on noisy data (scene
+    priors off: the batch leaves an object that nearly satisfies them unsolved under them,
+    the joint solve does not)."""
+    _, ds = drifted
+    cfg = {**GIVEN, "floor": {"enabled": False}, "manhattan": {"enabled": False}}
+    stiff = {**cfg, "cameras": {"refine": True, "prior_rotation_deg": 1e-5,
+                                "prior_translation_m": 1e-6, "drift_rotation_deg": 0.0,
+                                "drift_translation_m": 0.0}}
+    plain, refined = solve(ds, cfg), solve(ds, stiff)
+    np.testing.assert_allclose(camera_poses(refined),
+                               np.stack([f.camera.camera_to_world for f in ds.frames]),
+                               atol=1e-6)
+    assert len(plain.objects) == len(refined.objects) == 4
+    for a, b in zip(plain.objects, refined.objects):
+        np.testing.assert_allclose(b["t"], a["t"], atol=1e-6)
+        np.testing.assert_allclose(b["s"], a["s"], rtol=1e-6)
+        assert b["cost"] == pytest.approx(a["cost"], rel=1e-6)
+        assert b["status"] == a["status"] == "converged"
+
+
+def test_refinement_reduces_camera_and_object_errors(drifted):
+    video, ds = drifted
+    plain, refined = solve(ds, GIVEN), solve(ds, refine())
+    given = np.stack([f.camera.camera_to_world for f in ds.frames])
+    (t0, r0), (t1, r1) = pose_errors(given, video.poses), pose_errors(camera_poses(refined),
+                                                                      video.poses)
+    assert t1.mean() < 0.95 * t0.mean() and r1.mean() < 0.8 * r0.mean()
+    assert object_error(refined, video.scene) < 0.8 * object_error(plain, video.scene)
+
+
+def test_camera_factors_priors_and_odometry():
+    """Frame k's prior sigma grows as sqrt(prior^2 + k drift^2); the between-factor holds
+    the given relative motion (zero error at the given poses)."""
+    cams = default_config()["cameras"]
+    poses = [gtsam.Pose3(gtsam.Rot3.Yaw(0.1 * k), np.array([0.3 * k, 0.0, 1.0])).matrix()
+             for k in range(3)]
+    graph = gtsam.NonlinearFactorGraph()
+    add_camera_factors(graph, np.array([4, 9, 20]), np.stack(poses), cams)
+    assert graph.size() == 5                    # 3 priors, 2 between-factors
+    values = gtsam.Values()
+    for f, T in zip((4, 9, 20), poses):
+        values.insert(camera_key(f), gtsam.Pose3(T))
+    assert graph.error(values) == pytest.approx(0.0, abs=1e-18)
+    moved = gtsam.Values(values)
+    moved.update(camera_key(20), gtsam.Pose3(poses[2]).retract(np.r_[0, 0, 0, 0.01, 0, 0]))
+    prior_sigma = np.sqrt(cams["prior_translation_m"] ** 2 + 2 * cams["drift_translation_m"] ** 2)
+    want = 0.5 * (0.01 / prior_sigma) ** 2 + 0.5 * (0.01 / cams["odometry_translation_m"]) ** 2
+    assert graph.error(moved) == pytest.approx(want, rel=1e-6)
+
+
+def test_object_of_keys():
+    keys = ObjectKeys.for_object(7)
+    assert {object_of(k) for k in (keys.rot, keys.centre, keys.logscale, keys.kappa(3),
+                                   keys.beta(12))} == {7}
+    assert object_of(camera_key(7)) is None
+
+
+def test_refine_needs_method_fg(clean):
+    folder, video = clean
+    ds = parse_detections(video.detections, base_dir=folder)
+    with pytest.raises(ConfigError, match="cameras.refine needs solver.method fg"):
+        solve(ds, {"cameras": {"refine": True}, "solver": {"method": "single-frame"}})
+
+
+def test_cameras_validate_against_the_schema(clean):
+    jsonschema = pytest.importorskip("jsonschema")
+    folder, video = clean
+    doc = solve(parse_detections(video.detections, base_dir=folder),
+                refine()).to_json()
+    schema = json.loads((ROOT / "vid2cad_fg" / "schemas" / "alignments.schema.json").read_text())
+    validator = jsonschema.Draft202012Validator(schema)
+    validator.validate(json.loads(json.dumps(doc)))
+    parse_scene(doc)                               # the reader takes it (no unknown-key warning)
+    doc["cameras"][0]["camera_to_world"] = doc["cameras"][0]["camera_to_world"][:3]
+    assert not validator.is_valid(doc)
+
+
+def test_cli_solve_refine_cameras(clean, tmp_path):
+    folder, video = clean
+    (folder / "detections.json").write_text(json.dumps(video.detections))
+    out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve",
+                          str(folder / "detections.json"), "-o", "al.json", "--refine-cameras",
+                          "--association", "given"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120, check=False)
+    assert out.returncode == 0, out.stderr
+    assert "refined 12 camera poses ('cameras' in al.json)" in out.stdout
+    doc = json.loads((tmp_path / "al.json").read_text())
+    assert doc["config"]["cameras"]["refine"] is True
+    assert [c["frame"] for c in doc["cameras"]] == [f["index"] for f in video.detections["frames"]]
+    np.testing.assert_allclose(np.array([c["camera_to_world"] for c in doc["cameras"]]),
+                               video.poses, atol=1e-5)

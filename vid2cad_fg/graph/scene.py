@@ -1,0 +1,267 @@
+"""Camera poses as variables: all objects and every frame's pose in one scene graph.
+
+After the batch solve, :func:`refine_scene` builds one graph of the whole video: each frame's
+camera is a ``Pose3`` variable ``x_f`` (camera -> world, ``f`` the frame index) with
+
+* a ``PriorFactorPose3`` at the given pose, sigmas ``sqrt(prior^2 + k drift^2)`` for the k-th
+  frame (k = 0 for the first): the given trajectory is taken to be exact up to a random walk
+  that starts at the first frame, as a SLAM or odometry trajectory is (its world frame is its
+  first camera's);
+* a ``BetweenFactorPose3`` from each frame to the next with the given relative motion
+  (odometry) ``G_k^-1 G_(k+1)``, sigmas ``odometry``;
+
+and every object's terms (the per-object solve's, :func:`~.solve.add_object_factors` frame by
+frame with the camera keys, under :meth:`~.factors.base.ObjectKeys.for_object`), started from
+the per-object solutions and the given poses, solved jointly by Levenberg-Marquardt with the
+solver's stopping rules. Sigmas and the switch live in the ``cameras`` section of
+configs/default.yaml; the model and the measured effect: docs/refine.md.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+
+import gtsam
+import numpy as np
+
+from ..geometry import matrix_to_quat
+from .factors.base import AUX_FRAME_BITS, ObjectKeys
+from .problem import ObjectProblem
+from .solve import (
+    FAILURES,
+    ObjectResult,
+    _covariance,
+    add_object_factors,
+    add_weak_priors,
+    build_graph,
+    insert_auxiliaries,
+    insert_object_values,
+    object_estimate,
+    solve_object,
+)
+
+log = logging.getLogger(__name__)
+
+JOINT_STATUSES = ("converged", "max-iterations")
+"""Objects of these per-object statuses join the scene graph; the others (degenerate,
+behind the cameras, failed) constrain no camera reliably: they are re-solved alone with the
+refined cameras."""
+
+PER_FRAME = ("frames", "K", "T_cw", "size", "boxes", "centres", "scores", "rotations",
+             "has_rotation", "scales")
+"""The ObjectProblem fields with one entry per detection."""
+
+
+def camera_key(frame: int) -> int:
+    """gtsam key ``x<frame>`` of a frame's ``Pose3`` camera -> world variable."""
+    return gtsam.symbol("x", int(frame))
+
+
+@dataclass
+class SceneRefinement:
+    """The joint solution.
+
+    Attributes:
+        problems, results: every object, its problem's ``T_cw`` the refined cameras.
+        frames: (T,) frame indices in order. poses: (T, 4, 4) refined camera -> world.
+        cost, initial_cost: of the scene graph. iterations: of the joint LM.
+        status: ``converged``, ``max-iterations``, or ``failed`` (then the given poses and
+            the batch results are returned unchanged).
+    """
+
+    problems: list[ObjectProblem]
+    results: list[ObjectResult]
+    frames: np.ndarray
+    poses: np.ndarray
+    cost: float
+    initial_cost: float
+    iterations: int
+    status: str
+
+
+def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
+                 frames: np.ndarray, poses: np.ndarray, cfg: dict) -> SceneRefinement:
+    """Solve the objects and the cameras of a video together.
+
+    Args:
+        problems, results: the batch solve's objects (problem ``T_cw`` = the given poses).
+        frames: (T,) frame indices of the video. poses: (T, 4, 4) their given camera ->
+            world poses (any order; sorted by frame here).
+        cfg: resolved configuration (``cameras``, ``solver``, ``weights``, ``robust``, ...).
+
+    Never raises for a numerical failure of the joint solve: it is logged and the given
+    poses and batch results come back (status ``failed``).
+    """
+    order = np.argsort(frames, kind="stable")
+    frames, poses = np.asarray(frames)[order], np.asarray(poses, dtype=float)[order]
+    joint = [i for i, r in enumerate(results) if r.status in JOINT_STATUSES]
+    graph, values = scene_graph(problems, results, joint, frames, poses, cfg)
+    initial_cost = graph.error(values)
+    try:
+        out, iterations = _optimize(graph, values, cfg["solver"])
+        cost = graph.error(out)
+        if not np.isfinite(cost):
+            raise ArithmeticError("non-finite cost")
+    except FAILURES as exc:
+        log.warning("camera refinement failed, given poses kept: %s", exc)
+        return SceneRefinement(list(problems), list(results), frames, poses, float("nan"),
+                               float(initial_cost), 0, "failed")
+    refined = np.stack([out.atPose3(camera_key(f)).matrix() for f in frames])
+    status = "max-iterations" if iterations >= cfg["solver"]["max_iterations"] else "converged"
+    new_p, new_r = _objects(problems, results, joint, graph, values, out, frames, refined,
+                            iterations, cfg)
+    return SceneRefinement(new_p, new_r, frames, refined, float(cost), float(initial_cost),
+                           iterations, status)
+
+
+def scene_graph(problems: list[ObjectProblem], results: list[ObjectResult], joint: list[int],
+                frames: np.ndarray, poses: np.ndarray,
+                cfg: dict) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """The scene graph and its initial values: camera priors and odometry over (T,) sorted
+    ``frames`` at (T, 4, 4) camera -> world ``poses``, and the terms of the objects
+    ``joint`` (indices into ``problems``) under ``ObjectKeys.for_object(index)``."""
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    add_camera_factors(graph, frames, poses, cfg["cameras"])
+    for f, T in zip(frames, poses):
+        values.insert(camera_key(f), gtsam.Pose3(T))
+    for i in joint:
+        add_object(graph, values, problems[i], results[i], ObjectKeys.for_object(i), cfg)
+    return graph, values
+
+
+def add_camera_factors(graph: gtsam.NonlinearFactorGraph, frames: np.ndarray,
+                       poses: np.ndarray, cams: dict) -> None:
+    """Priors at the (T, 4, 4) camera -> world ``poses`` of the (T,) ``frames`` (in order)
+    and between-factors of consecutive frames, sigmas of the ``cameras`` config section."""
+    prior = _sigmas(cams["prior_rotation_deg"], cams["prior_translation_m"])
+    drift = _sigmas(cams["drift_rotation_deg"], cams["drift_translation_m"])
+    odometry = gtsam.noiseModel.Diagonal.Sigmas(
+        _sigmas(cams["odometry_rotation_deg"], cams["odometry_translation_m"]))
+    pose = [gtsam.Pose3(T) for T in poses]
+    for k, f in enumerate(frames):
+        sigmas = np.sqrt(prior ** 2 + k * drift ** 2)
+        graph.add(gtsam.PriorFactorPose3(camera_key(f), pose[k],
+                                         gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+        if k:
+            graph.add(gtsam.BetweenFactorPose3(camera_key(frames[k - 1]), camera_key(f),
+                                               pose[k - 1].between(pose[k]), odometry))
+
+
+def _sigmas(deg: float, metres: float) -> np.ndarray:
+    """(6,) Pose3 tangent sigmas, rotation (rad) first."""
+    return np.r_[np.full(3, np.radians(float(deg))), np.full(3, float(metres))]
+
+
+def add_object(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+               problem: ObjectProblem, result: ObjectResult, keys: ObjectKeys,
+               cfg: dict) -> None:
+    """One object's terms, detection by detection on the camera keys of its frames, its
+    weak priors, and its variables at ``result``."""
+    for j in range(problem.n):
+        add_object_factors(graph, detection_problem(problem, j), cfg, keys=keys,
+                           cameras=[camera_key(problem.frames[j])], aux_ids=[j])
+    add_weak_priors(graph, keys)
+    insert_object_values(values, result.R, result.centre, result.s, keys)
+    if cfg["solver"]["centre_term"] == "paper":
+        insert_auxiliaries(values, problem, result.centre, cfg["solver"]["min_depth"], keys)
+
+
+def detection_problem(problem: ObjectProblem, j: int) -> ObjectProblem:
+    """The one-detection problem of detection ``j`` (floor and layout priors kept: added
+    per detection they weigh what the whole problem's do)."""
+    return replace(problem, **{name: getattr(problem, name)[j:j + 1] for name in PER_FRAME})
+
+
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+              sol: dict) -> tuple[gtsam.Values, int]:
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(int(sol["max_iterations"]))
+    params.setRelativeErrorTol(float(sol["relative_error_tol"]))
+    params.setAbsoluteErrorTol(float(sol["absolute_error_tol"]))
+    params.setlambdaInitial(float(sol["lambda_initial"]))
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    return optimizer.optimize(), int(optimizer.iterations())
+
+
+def _objects(problems: list[ObjectProblem], results: list[ObjectResult], joint: list[int],
+             graph: gtsam.NonlinearFactorGraph, start: gtsam.Values, out: gtsam.Values,
+             frames: np.ndarray, refined: np.ndarray, iterations: int,
+             cfg: dict) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Every object with the refined cameras: the joint ones at the joint solution, the
+    others re-solved alone from their batch solution."""
+    T_cw = {int(f): np.linalg.inv(T) for f, T in zip(frames, refined)}
+    new_p = [replace(p, T_cw=np.stack([T_cw[int(f)] for f in p.frames])) for p in problems]
+    new_r = list(results)
+    costs = _object_costs(graph, start, out, joint)
+    for i in range(len(problems)):
+        if i in costs:
+            new_r[i] = _joint_result(new_p[i], results[i], out, ObjectKeys.for_object(i),
+                                     costs[i], iterations, cfg)
+        else:
+            new_r[i] = solve_object(new_p[i], cfg, start=results[i])
+    return new_p, new_r
+
+
+def _object_costs(graph: gtsam.NonlinearFactorGraph, start: gtsam.Values, out: gtsam.Values,
+                  joint: list[int]) -> dict[int, tuple[float, float]]:
+    """``{object: (initial cost, cost)}``: the errors of the factors on each object's
+    variables (its terms, auxiliaries and weak priors; camera factors excluded)."""
+    costs = {i: [0.0, 0.0] for i in joint}
+    for k in range(graph.size()):
+        factor = graph.at(k)
+        variables = factor.keys()            # a gtsam KeyVector
+        owner = {object_of(key) for key in variables} - {None}
+        if owner:
+            i = owner.pop()
+            costs[i][0] += factor.error(start)
+            costs[i][1] += factor.error(out)
+    return {i: (a, b) for i, (a, b) in costs.items()}
+
+
+def object_of(key: int) -> int | None:
+    """The object index of a key of :meth:`ObjectKeys.for_object` (its R, t, log s or a
+    per-frame auxiliary), None for a camera."""
+    sym = gtsam.Symbol(key)
+    name = chr(sym.chr())
+    if name in "rts":
+        return int(sym.index())
+    if name in "kb":
+        return int(sym.index()) >> AUX_FRAME_BITS
+    return None
+
+
+def _joint_result(problem: ObjectProblem, batch: ObjectResult, values: gtsam.Values,
+                  keys: ObjectKeys, costs: tuple[float, float], iterations: int,
+                  cfg: dict) -> ObjectResult:
+    """An object at the joint solution: its batch status (``max-iterations`` if the joint
+    solve hit the cap), its own terms' cost, the joint iteration count, and its covariance
+    (when asked for) with the refined cameras held fixed."""
+    R, centre, s = object_estimate(values, keys)
+    status = batch.status
+    if status == "converged" and iterations >= cfg["solver"]["max_iterations"]:
+        status = "max-iterations"
+    res = ObjectResult(R=R, centre=centre, s=s, t=centre - R @ (s * problem.box_centre),
+                       q=matrix_to_quat(R), status=status, cost=costs[1],
+                       initial_cost=costs[0], iterations=iterations)
+    if cfg["solver"]["covariance"]:
+        res.covariance = _fixed_camera_covariance(problem, res, values, keys, cfg)
+    return res
+
+
+def _fixed_camera_covariance(problem: ObjectProblem, res: ObjectResult, values: gtsam.Values,
+                             keys: ObjectKeys, cfg: dict) -> np.ndarray | None:
+    """The batch solve's (9, 9) covariance of the object at ``res`` (auxiliaries from the
+    joint ``values`` under ``keys``), cameras ``problem.T_cw`` taken as exact."""
+    from .factors.base import DEFAULT_KEYS
+    from .factors.centre import centre_rays
+
+    own = gtsam.Values()
+    insert_object_values(own, res.R, res.centre, res.s)
+    if cfg["solver"]["centre_term"] == "paper":
+        for j in range(problem.n):
+            own.insert(DEFAULT_KEYS.kappa(j), values.atVector(keys.kappa(j)))
+            own.insert(DEFAULT_KEYS.beta(j), values.atVector(keys.beta(j)))
+    symmetry = problem.symmetry if cfg["solver"]["use_symmetry"] else "none"
+    rays = centre_rays(problem.K, problem.T_cw, problem.centres)
+    return _covariance(build_graph(problem, cfg, *rays, symmetry), own, problem, cfg)
