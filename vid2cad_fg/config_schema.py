@@ -209,6 +209,7 @@ SCHEMA: dict[str, Spec] = {
     **{f"cameras.{k}_translation_m": Num(1e-6, 1e4) for k in ("prior", "odometry")},
     "cameras.drift_rotation_deg": Num(0.0, 180.0),     # 0: the prior does not grow
     "cameras.drift_translation_m": Num(0.0, 1e4),
+    "cameras.rounds": Num(1, 10, integer=True),
     "paper_gd.iterations": Num(1, 20_000, integer=True),   # ~5 s per object at the cap
     "paper_gd.learning_rate": Num(1e-9, 10.0),
     "single_frame.score_threshold": PROBABILITY,

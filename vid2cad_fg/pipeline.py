@@ -13,7 +13,7 @@ import os
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +103,23 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
                            seconds=time.perf_counter() - start)
     solver = object_solver(method)
     dropped: list[dict] = []
+    problems, results = _batch(detections, cfg, progress, solver, dropped)
+    cameras = None
+    if cfg["cameras"]["refine"]:
+        problems, results, cameras = refine_cameras(detections, problems, results, cfg,
+                                                    progress, dropped)
+    objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
+    _log_diagnostics(detections, objects, dropped)
+    return SolveResult(objects=objects, config=cfg, scene=detections.scene,
+                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped,
+                       cameras=cameras)
+
+
+def _batch(detections: DetectionSet, cfg: dict, progress: bool, solver: Solver,
+           dropped: list[dict]) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Association, the per-object solves, the merging passes and the scene priors, with the
+    cameras ``detections`` give; the groups that became no object go to ``dropped``."""
+    method = cfg["solver"]["method"]
     problems = build_problems(detections, cfg, associate(detections, cfg, dropped))
     results = _solve_all(problems, cfg, progress, solver)
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
@@ -118,31 +135,50 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
                                        dropped)
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg)
-    cameras = None
-    if cfg["cameras"]["refine"]:
-        problems, results, cameras = refine_cameras(detections, problems, results, cfg)
-    objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
-    _log_diagnostics(detections, objects, dropped)
-    return SolveResult(objects=objects, config=cfg, scene=detections.scene,
-                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped,
-                       cameras=cameras)
+    return problems, results
 
 
 def refine_cameras(detections: DetectionSet, problems: list[ObjectProblem],
-                   results: list[ObjectResult], cfg: dict
+                   results: list[ObjectResult], cfg: dict, progress: bool = False,
+                   dropped: list[dict] | None = None,
                    ) -> tuple[list[ObjectProblem], list[ObjectResult], list[dict]]:
     """The objects and the frames' poses solved together (:mod:`vid2cad_fg.graph.scene`):
-    the refined problems, results and the alignments.json ``cameras`` list."""
+    the refined problems, results and the alignments.json ``cameras`` list.
+
+    With ``cameras.rounds`` > 1, the batch passes (association, merging, priors) are run
+    again on the refined poses before each further joint solve (whose priors and odometry
+    stay at the given poses); ``dropped`` then holds the last round's records.
+    """
     from .graph.scene import refine_scene
 
     frames = np.array([f.index for f in detections.frames], dtype=int)
-    poses = np.stack([f.camera.camera_to_world for f in detections.frames])
-    out = refine_scene(problems, results, frames, poses, cfg)
+    given = np.stack([f.camera.camera_to_world for f in detections.frames])
+    out = refine_scene(problems, results, frames, given, cfg)
+    for _ in range(int(cfg["cameras"]["rounds"]) - 1):
+        if out.status == "failed":
+            break
+        moved = with_poses(detections, out.frames, out.poses)
+        again: list[dict] = []
+        problems, results = _batch(moved, cfg, progress, object_solver("fg"), again)
+        out = refine_scene(problems, results, frames, given, cfg, start=out.poses)
+        if dropped is not None:
+            dropped[:] = again
     log.info("cameras refined: %s, %d iterations, cost %.4g -> %.4g", out.status,
              out.iterations, out.initial_cost, out.cost)
     cameras = [{"frame": int(f), "camera_to_world": T.tolist()}
                for f, T in zip(out.frames, out.poses)]
     return out.problems, out.results, cameras
+
+
+def with_poses(detections: DetectionSet, frames: np.ndarray, poses: np.ndarray) -> DetectionSet:
+    """A copy of ``detections`` whose frames ``frames`` (T,) have the (T, 4, 4) camera ->
+    world ``poses``; detections and intrinsics shared."""
+    pose = {int(f): T for f, T in zip(frames, poses)}
+    out = []
+    for fr in detections.frames:
+        T_cw = np.linalg.inv(pose[fr.index]) if fr.index in pose else fr.camera.world_to_camera
+        out.append(replace(fr, camera=replace(fr.camera, world_to_camera=T_cw)))
+    return replace(detections, frames=out)
 
 
 def _log_diagnostics(detections: DetectionSet, objects: list[dict], dropped: list[dict]) -> None:

@@ -81,7 +81,8 @@ class SceneRefinement:
 
 
 def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
-                 frames: np.ndarray, poses: np.ndarray, cfg: dict) -> SceneRefinement:
+                 frames: np.ndarray, poses: np.ndarray, cfg: dict,
+                 start: np.ndarray | None = None) -> SceneRefinement:
     """Solve the objects and the cameras of a video together.
 
     Args:
@@ -89,14 +90,17 @@ def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
         frames: (T,) frame indices of the video. poses: (T, 4, 4) their given camera ->
             world poses (any order; sorted by frame here).
         cfg: resolved configuration (``cameras``, ``solver``, ``weights``, ``robust``, ...).
+        start: (T, 4, 4) camera -> world poses to start the cameras from, in the order of
+            ``poses`` (default: ``poses``); the priors and odometry stay at ``poses``.
 
     Never raises for a numerical failure of the joint solve: it is logged and the given
     poses and batch results come back (status ``failed``).
     """
     order = np.argsort(frames, kind="stable")
     frames, poses = np.asarray(frames)[order], np.asarray(poses, dtype=float)[order]
+    start = poses if start is None else np.asarray(start, dtype=float)[order]
     joint = [i for i, r in enumerate(results) if r.status in JOINT_STATUSES]
-    graph, values = scene_graph(problems, results, joint, frames, poses, cfg)
+    graph, values = scene_graph(problems, results, joint, frames, poses, cfg, start)
     initial_cost = graph.error(values)
     try:
         out, iterations = _optimize(graph, values, cfg["solver"])
@@ -116,14 +120,16 @@ def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
 
 
 def scene_graph(problems: list[ObjectProblem], results: list[ObjectResult], joint: list[int],
-                frames: np.ndarray, poses: np.ndarray,
-                cfg: dict) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+                frames: np.ndarray, poses: np.ndarray, cfg: dict,
+                start: np.ndarray | None = None
+                ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The scene graph and its initial values: camera priors and odometry over (T,) sorted
-    ``frames`` at (T, 4, 4) camera -> world ``poses``, and the terms of the objects
-    ``joint`` (indices into ``problems``) under ``ObjectKeys.for_object(index)``."""
+    ``frames`` at (T, 4, 4) camera -> world ``poses`` (cameras started there, or at
+    ``start``), and the terms of the objects ``joint`` (indices into ``problems``) under
+    ``ObjectKeys.for_object(index)``, started at their ``results``."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     add_camera_factors(graph, frames, poses, cfg["cameras"])
-    for f, T in zip(frames, poses):
+    for f, T in zip(frames, poses if start is None else start):
         values.insert(camera_key(f), gtsam.Pose3(T))
     for i in joint:
         add_object(graph, values, problems[i], results[i], ObjectKeys.for_object(i), cfg)
