@@ -95,6 +95,13 @@ merge:                       # fragment merging: cluster per-track results in 3D
   priors_first: true         # method fg: apply the floor and layout priors to per-track results
                              #   before clustering them, and again after
 
+online:                      # the online mapper (vid2cad_fg/online, docs/online.md; solve --online)
+  min_detections: 2          # a track enters the estimator with at least this many detections,
+                             #   once constrained: parallax (degenerate.*) or a predicted scale
+  relinearize_threshold: 0.1 # iSAM2: relinearise a variable whose step exceeds this (rad, m, log)
+  relinearize_skip: 10       # iSAM2: look for variables to relinearise every this many updates
+  merge: true                # merge a new or ended object into a matching one (merge.t, r_deg, s)
+
 floor:                       # support prior (method fg; not in the paper): a floor object's
                              # lowest CAD point at the floor height
   enabled: true
@@ -122,6 +129,19 @@ manhattan:                   # layout prior (method fg; not in the paper): an ob
   min_offset_deg: 1.0        # degrees: ... and those already this close are not re-solved
   max_cost_increase: 0.05    # as floor.max_cost_increase, for the layout prior (an object offered
                              #   both: the smaller, then each prior alone)
+
+cameras:                     # camera poses as variables (solve --refine-cameras; docs/refine.md):
+                             # after the batch solve, every frame's pose and all objects in one
+                             # graph; sigmas per axis, rotation in degrees, translation in metres
+  refine: false              # solve the cameras with the objects (method fg only)
+  prior_rotation_deg: 0.5    # prior at the given pose of the first frame (its pose noise) ...
+  prior_translation_m: 0.01
+  drift_rotation_deg: 1.0    # ... growing by this per frame (frame k: sqrt(prior^2 + k drift^2)):
+  drift_translation_m: 0.03  #   the given trajectory drifts like a random walk from its start
+  odometry_rotation_deg: 0.5 # between-factor of consecutive frames at their given relative motion
+  odometry_translation_m: 0.015
+  rounds: 2                  # > 1: re-run association, merging and priors on the refined poses,
+                             #   then solve jointly again, this many solves in all
 
 paper_gd:                    # the paper's own optimiser (method paper-gd), a reference only
   iterations: 3000           # gradient steps per object

@@ -32,6 +32,7 @@ STAGES: tuple[tuple[str, ...], ...] = (
     ("eval",),                      # metrics (a leaf: core and io only)
     ("diagnose",),                  # drop reasons and input warnings (the pipeline logs them)
     ("pipeline", ""),               # solve(); "" is vid2cad_fg/__init__.py, which wraps it
+    ("online",),                    # the online mapper (frame by frame; the pipeline's passes)
     ("viz",),                       # overlays, GLB, rerun
     ("batch",),                     # many videos
     ("kit",),                       # the experiment kit: simulator, bench, fuzz (not runtime)

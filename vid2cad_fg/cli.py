@@ -291,8 +291,8 @@ def _video_config(args: argparse.Namespace, base: dict | None = None) -> dict:
 
 
 def _flag_overrides(args: argparse.Namespace) -> list[str]:
-    """``--association``, ``--method``, ``--covariance`` as config overrides (they win over
-    --config and --set)."""
+    """``--association``, ``--method``, ``--covariance``, ``--refine-cameras`` as config
+    overrides (they win over --config and --set)."""
     out = []
     if getattr(args, "association", None):
         out.append(f"association.mode={args.association}")
@@ -300,6 +300,8 @@ def _flag_overrides(args: argparse.Namespace) -> list[str]:
         out.append(f"solver.method={args.method}")
     if getattr(args, "covariance", False):
         out.append("solver.covariance=true")
+    if getattr(args, "refine_cameras", False):
+        out.append("cameras.refine=true")
     return out
 
 
@@ -312,6 +314,10 @@ def _add_solver_flags(p: argparse.ArgumentParser) -> None:
                         "baselines, for comparison")
     p.add_argument("--covariance", action="store_true",
                    help="add the marginal covariance of (R, t, s) to every object")
+    p.add_argument("--refine-cameras", action="store_true",
+                   help="solve the frames' camera poses with the objects (priors at the "
+                        "given poses, odometry between frames: config section cameras, "
+                        "docs/refine.md); alignments.json gets the refined 'cameras'")
 
 
 def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> tuple[DetectionSet, dict]:
@@ -503,6 +509,9 @@ def _add_solve(sub) -> None:
     p.add_argument("-o", "--output", type=Path, default=Path("alignments.json"),
                    help="alignments.json to write (default: ./alignments.json)")
     _add_solver_flags(p)
+    p.add_argument("--online", action="store_true",
+                   help="replay the frames one by one through the online mapper (iSAM2; "
+                        "docs/online.md), write its finished result and the per-frame latency")
     p.add_argument("--config", type=Path, help=CONFIG_HELP)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key, e.g. solver.centre_term=paper (repeatable)")
@@ -886,14 +895,36 @@ def cmd_solve(args: argparse.Namespace) -> int:
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = load_config(args.config, overrides,
                           base=_recommended(detections, args.detections, args.quiet))
-    from .pipeline import solve  # gtsam is imported only once the input is known to be good
+    if args.online:
+        result = _solve_online(args, cfg)
+    else:
+        from .pipeline import solve  # gtsam is imported only once the input is known good
 
-    result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
+        result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
     result.save(args.output)
     if not args.quiet:
         _print_summary(result.objects, args.output, result.seconds)
+        if result.cameras is not None:
+            print(f"refined {len(result.cameras)} camera poses ('cameras' in {args.output})")
         _print_diagnostics(result, args.verbose)
     return 0
+
+
+def _solve_online(args: argparse.Namespace, cfg: dict):
+    """Replay the detections through the online mapper; its finish() as a SolveResult. Says
+    the per-frame latency (median, p95) unless quiet."""
+    from .io import read_json
+    from .online.replay import replay
+
+    doc = read_json(args.detections)
+    mapper, final = replay(doc, cfg, args.detections.parent, args.cad_roots,
+                           str(args.detections))
+    if not args.quiet:
+        st = mapper.stats()
+        print(f"online: {st['frames']} frames, per-frame latency median "
+              f"{1e3 * st['latency_median_s']:.2f} ms, p95 {1e3 * st['latency_p95_s']:.2f} ms "
+              f"(max {1e3 * st['latency_max_s']:.2f} ms)")
+    return final
 
 
 def _print_diagnostics(result, verbose: bool) -> None:

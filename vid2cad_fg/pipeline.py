@@ -14,7 +14,7 @@ import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +44,8 @@ class SolveResult:
         seconds: wall time of the solve.
         dropped: one record per group of detections that became no object (docs/formats.md,
             alignments.json ``dropped``: stage, reason code, class, detections, frames).
+        cameras: with ``cameras.refine``, the refined pose of every frame (alignments.json
+            ``cameras``: frame index, camera_to_world), else None.
     """
 
     objects: list[dict]
@@ -52,12 +54,17 @@ class SolveResult:
     seconds: float = 0.0
     problems: list[ObjectProblem] = field(default_factory=list, repr=False)
     dropped: list[dict] = field(default_factory=list)
+    cameras: list[dict] | None = None
 
     def to_json(self) -> dict:
-        """The alignments.json document (docs/formats.md), with the resolved config embedded."""
-        return {"format": "vid2cad-alignments", "version": 1, "scene": self.scene,
-                "objects": self.objects, "config": self.config,
-                "solver": {"seconds": round(self.seconds, 6)}, "dropped": self.dropped}
+        """The alignments.json document (docs/formats.md), with the resolved config embedded;
+        ``cameras`` (the refined poses) only when the cameras were refined."""
+        doc = {"format": "vid2cad-alignments", "version": 1, "scene": self.scene,
+               "objects": self.objects, "config": self.config,
+               "solver": {"seconds": round(self.seconds, 6)}, "dropped": self.dropped}
+        if self.cameras is not None:
+            doc["cameras"] = self.cameras
+        return doc
 
     def save(self, path: str | Path) -> Path:
         """Write the alignments.json document atomically to ``path``; returns the path.
@@ -86,6 +93,8 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
     cfg = merge(merge(default_config(), detections.solver_config), config or {})
     start = time.perf_counter()
     method = cfg["solver"]["method"]
+    if cfg["cameras"]["refine"] and method != "fg":
+        raise ConfigError(f"cameras.refine needs solver.method fg, not '{method}'")
     if method in SINGLE_FRAME_METHODS:
         from .baselines.single_frame import single_frame_objects
 
@@ -95,22 +104,94 @@ def solve(detections: DetectionSet | dict | str | os.PathLike, config: dict | No
                            seconds=time.perf_counter() - start)
     solver = object_solver(method)
     dropped: list[dict] = []
+    problems, results = _batch(detections, cfg, progress, solver, dropped)
+    cameras = None
+    if cfg["cameras"]["refine"]:
+        problems, results, cameras = refine_cameras(detections, problems, results, cfg,
+                                                    progress, dropped)
+    objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
+    _log_diagnostics(detections, objects, dropped)
+    return SolveResult(objects=objects, config=cfg, scene=detections.scene,
+                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped,
+                       cameras=cameras)
+
+
+def _batch(detections: DetectionSet, cfg: dict, progress: bool, solver: Solver,
+           dropped: list[dict]) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """Association, the per-object solves, the merging passes and the scene priors, with the
+    cameras ``detections`` give; the groups that became no object go to ``dropped``."""
     problems = build_problems(detections, cfg, associate(detections, cfg, dropped))
     results = _solve_all(problems, cfg, progress, solver)
+    return final_passes(detections, problems, results, cfg, solver, dropped)
+
+
+def final_passes(detections: DetectionSet, problems: list[ObjectProblem],
+                 results: list[ObjectResult], cfg: dict, solver: Solver,
+                 dropped: list[dict] | None = None, n_frames: int | None = None
+                 ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+    """The passes after the per-object solves: with automatic association, fragment merging,
+    verification, reassignment and the short-weak drop; with method fg, the scene priors.
+
+    ``detections`` supplies the CAD models (its frames are not read); ``n_frames`` is the
+    video's frame count (default ``len(detections.frames)``). The online mapper's ``finish``
+    runs the same passes on its tracks.
+    """
+    method = cfg["solver"]["method"]
+    n_frames = len(detections.frames) if n_frames is None else n_frames
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
         held = results                    # clustered as the priors hold them, kept free:
         if method == "fg" and cfg["merge"]["priors_first"]:     # the last pass decides
             _, held = scene_prior_pass(problems, results, cfg)
         problems, results = merge_steps(problems, results,
                                         lambda obs: problem_for(detections, cfg, obs),
-                                        lambda p: solver(p, cfg), cfg, len(detections.frames),
+                                        lambda p: solver(p, cfg), cfg, n_frames,
                                         dropped, held)
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg)
-    objects = [object_json(i, p, r, cfg) for i, (p, r) in enumerate(zip(problems, results))]
-    _log_diagnostics(detections, objects, dropped)
-    return SolveResult(objects=objects, config=cfg, scene=detections.scene,
-                       seconds=time.perf_counter() - start, problems=problems, dropped=dropped)
+    return problems, results
+
+
+def refine_cameras(detections: DetectionSet, problems: list[ObjectProblem],
+                   results: list[ObjectResult], cfg: dict, progress: bool = False,
+                   dropped: list[dict] | None = None,
+                   ) -> tuple[list[ObjectProblem], list[ObjectResult], list[dict]]:
+    """The objects and the frames' poses solved together (:mod:`vid2cad_fg.graph.scene`):
+    the refined problems, results and the alignments.json ``cameras`` list.
+
+    With ``cameras.rounds`` > 1, the batch passes (association, merging, priors) are run
+    again on the refined poses before each further joint solve (whose priors and odometry
+    stay at the given poses); ``dropped`` then holds the last round's records.
+    """
+    from .graph.scene import refine_scene
+
+    frames = np.array([f.index for f in detections.frames], dtype=int)
+    given = np.stack([f.camera.camera_to_world for f in detections.frames])
+    out = refine_scene(problems, results, frames, given, cfg)
+    for _ in range(int(cfg["cameras"]["rounds"]) - 1):
+        if out.status == "failed":
+            break
+        moved = with_poses(detections, out.frames, out.poses)
+        again: list[dict] = []
+        problems, results = _batch(moved, cfg, progress, object_solver("fg"), again)
+        out = refine_scene(problems, results, frames, given, cfg, start=out.poses)
+        if dropped is not None:
+            dropped[:] = again
+    log.info("cameras refined: %s, %d iterations, cost %.4g -> %.4g", out.status,
+             out.iterations, out.initial_cost, out.cost)
+    cameras = [{"frame": int(f), "camera_to_world": T.tolist()}
+               for f, T in zip(out.frames, out.poses)]
+    return out.problems, out.results, cameras
+
+
+def with_poses(detections: DetectionSet, frames: np.ndarray, poses: np.ndarray) -> DetectionSet:
+    """A copy of ``detections`` whose frames ``frames`` (T,) have the (T, 4, 4) camera ->
+    world ``poses``; detections and intrinsics shared."""
+    pose = {int(f): T for f, T in zip(frames, poses)}
+    out = []
+    for fr in detections.frames:
+        T_cw = np.linalg.inv(pose[fr.index]) if fr.index in pose else fr.camera.world_to_camera
+        out.append(replace(fr, camera=replace(fr.camera, world_to_camera=T_cw)))
+    return replace(detections, frames=out)
 
 
 def _log_diagnostics(detections: DetectionSet, objects: list[dict], dropped: list[dict]) -> None:

@@ -29,6 +29,7 @@ from .factors.base import (
     DEFAULT_KEYS,
     LOGSCALE,
     ROT,
+    WEAK_SIGMAS,
     Cameras,
     ObjectKeys,
     camera_keys,
@@ -58,9 +59,6 @@ from .problem import ObjectProblem
 
 log = logging.getLogger(__name__)
 
-# Weak priors that keep an unobserved direction (no rotation predictions, no scale, ...)
-# from making the linear system singular; far too weak to move a constrained solution.
-WEAK_SIGMAS = {"rot": 1e3, "centre": 1e4, "logscale": 1e2}
 
 
 @dataclass
@@ -92,17 +90,18 @@ numpy; each becomes status ``numerical-failure`` of that object alone (np.linalg
 is a ValueError)."""
 
 
-def solve_object(problem: ObjectProblem, cfg: dict,
-                 start: ObjectResult | None = None) -> ObjectResult:
+def solve_object(problem: ObjectProblem, cfg: dict, start: ObjectResult | None = None,
+                 retry_yaw: bool = False) -> ObjectResult:
     """Initialise from the data (or from ``start``, an earlier solution of the same object),
-    build the graph, run Levenberg-Marquardt.
+    build the graph, run Levenberg-Marquardt. A cold solve (and, with ``retry_yaw``, a warm
+    one) is repeated from its solution turned by +-90 degrees where the data back the turn.
 
     Never raises for one bad object: any numerical failure, and any non-finite cost or
     estimate, gives status ``numerical-failure`` with a finite pose (the start, else a
     fallback) so that the rest of the video is solved and written.
     """
     try:
-        result = _solve_object(problem, cfg, start)
+        result = _solve_object(problem, cfg, start, retry_yaw)
     except FAILURES as exc:
         log.warning("object %s (%d detections): %s", problem.cls, problem.n, exc)
         return failed_result(problem, start)
@@ -113,8 +112,8 @@ def solve_object(problem: ObjectProblem, cfg: dict,
     return result
 
 
-def _solve_object(problem: ObjectProblem, cfg: dict,
-                  start: ObjectResult | None) -> ObjectResult:
+def _solve_object(problem: ObjectProblem, cfg: dict, start: ObjectResult | None,
+                  retry_yaw: bool = False) -> ObjectResult:
     sol = cfg["solver"]
     symmetry = problem.symmetry if sol["use_symmetry"] else "none"
     origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
@@ -126,7 +125,7 @@ def _solve_object(problem: ObjectProblem, cfg: dict,
     initial_cost = graph.error(values)
     try:
         values, iterations = _optimize(graph, values, sol)
-        if start is None:
+        if start is None or retry_yaw:
             values, iterations = _try_yaw_hypotheses(problem, graph, values, iterations, sol,
                                                      symmetry)
     except FAILURES as exc:
@@ -136,7 +135,7 @@ def _solve_object(problem: ObjectProblem, cfg: dict,
                             else "converged")
     if status == "converged" and _behind_every_camera(problem, values.atPoint3(CENTRE), sol):
         status = "behind-cameras"
-    cov = _covariance(graph, values, problem) if sol["covariance"] else None
+    cov = _covariance(graph, values, problem, cfg) if sol["covariance"] else None
     return _result(problem, values, status, graph.error(values), initial_cost, iterations, cov)
 
 
@@ -453,14 +452,51 @@ def _result(problem: ObjectProblem, values: gtsam.Values, status: str, cost: flo
                         iterations=iterations, covariance=cov)
 
 
+def object_covariance(problem: ObjectProblem, cfg: dict, R: np.ndarray, centre: np.ndarray,
+                      s: np.ndarray) -> np.ndarray | None:
+    """(9, 9) covariance of (rotation, CAD-origin t, s) of the object at the estimate (3, 3)
+    ``R``, (3,) box ``centre`` and (3,) scale ``s``, as the batch solve reports it (calibrated
+    for the split centre terms), or None where it is unavailable."""
+    graph, values = _graph_at(problem, cfg, R, centre, s)
+    return _covariance(graph, values, problem, cfg)
+
+
+def object_cost(problem: ObjectProblem, cfg: dict, R: np.ndarray, centre: np.ndarray,
+                s: np.ndarray) -> float:
+    """The cost of the object's batch graph (every enabled term and the weak priors) at the
+    estimate (3, 3) ``R``, (3,) box ``centre``, (3,) scale ``s``."""
+    graph, values = _graph_at(problem, cfg, R, centre, s)
+    return float(graph.error(values))
+
+
+def _graph_at(problem: ObjectProblem, cfg: dict, R: np.ndarray, centre: np.ndarray,
+              s: np.ndarray) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """The object's batch graph and Values at an estimate (auxiliaries from the centre)."""
+    symmetry = problem.symmetry if cfg["solver"]["use_symmetry"] else "none"
+    origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
+    values = gtsam.Values()
+    insert_object_values(values, R, centre, s)
+    if cfg["solver"]["centre_term"] == "paper":
+        insert_auxiliaries(values, problem, centre, cfg["solver"]["min_depth"])
+    return build_graph(problem, cfg, origins, dirs, symmetry), values
+
+
 def _covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                problem: ObjectProblem) -> np.ndarray | None:
-    """(9, 9) marginal covariance of (rotation, CAD-origin t, s), first-order propagated."""
+                problem: ObjectProblem, cfg: dict) -> np.ndarray | None:
+    """(9, 9) marginal covariance of (rotation, CAD-origin t, s), first-order propagated;
+    calibrated (:mod:`.uncertainty`) for the centre terms that split per frame."""
+    from .frame_terms import SPLIT_CENTRE_TERMS, object_terms
+    from .uncertainty import calibrated_covariance
+
     try:
-        marginals = gtsam.Marginals(graph, values)
-        keys = gtsam.KeyVector([ROT, CENTRE, LOGSCALE])
-        C = marginals.jointMarginalCovariance(keys).fullMatrix()
-    except RuntimeError as exc:
+        if cfg["solver"]["centre_term"] in SPLIT_CENTRE_TERMS:
+            C = calibrated_covariance(object_terms(problem, cfg, robust=False), values,
+                                      [ROT, CENTRE, LOGSCALE])
+        else:
+            marginals = gtsam.Marginals(graph, values)
+            keys = gtsam.KeyVector([ROT, CENTRE, LOGSCALE])
+            C = marginals.jointMarginalCovariance(keys).fullMatrix()
+    except (RuntimeError, SolverError) as exc:
         log.warning("covariance unavailable: %s", exc)
         return None
     R, s = values.atRot3(ROT).matrix(), np.exp(values.atVector(LOGSCALE))

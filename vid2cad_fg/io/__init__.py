@@ -11,7 +11,13 @@ from ..core.types import (
     ObjectPose,
     Scene,
 )
-from .detections import detections_at, load_detections, parse_detections
+from .detections import (
+    detections_at,
+    load_detections,
+    parse_detections,
+    parse_frame,
+    parse_header,
+)
 from .json_io import read_json, write_json_atomic
 from .scene import load_scene, parse_scene, scene_to_json, write_scene
 
@@ -29,6 +35,8 @@ __all__ = [
     "load_detections",
     "load_scene",
     "parse_detections",
+    "parse_frame",
+    "parse_header",
     "parse_scene",
     "read_json",
     "scene_to_json",

@@ -146,6 +146,11 @@ def per_camera_blocks(J: np.ndarray) -> list[np.ndarray]:
 Residual = Callable[[gtsam.Values, bool], tuple[np.ndarray, list[np.ndarray]]]
 
 
+WEAK_SIGMAS = {"rot": 1e3, "centre": 1e4, "logscale": 1e2}
+"""Sigmas of the weak priors (rad, m, log units) that keep an unobserved direction (no
+rotation predictions, no scale, ...) from making the linear system singular; far too weak to
+move a constrained solution."""
+
 MIN_WEIGHT = 1e-12
 """Smallest term weight a noise model is built with."""
 
