@@ -804,6 +804,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise _usage(f"--variant: unknown {variant!r}; choose from {', '.join(VARIANTS)}")
     overrides = _bench_overrides(args.overrides)
     _check_writable(args.out, "--out", folder=True)
+    if not args.verbose:        # the simulator's false positives carry no track_id by design:
+        logging.getLogger("vid2cad_fg.associate.grouping").setLevel(logging.ERROR)  # -v says so
     start = time.perf_counter()
     report = run_bench(profiles, args.videos, args.seed, args.frames, args.objects, rows,
                        progress=not args.quiet and sys.stderr.isatty(), cad_index=cad_index,

@@ -148,3 +148,18 @@ def test_cli_variant_and_overrides_reach_every_row(tmp_path):
     assert report["settings"]["overrides"] == {"manhattan": {"max_cost_increase": 0.1}}
     md = (tmp_path / "bench.md").read_text()
     assert "Room variant: `unaligned`" in md and "F - F-nopriors" in md
+
+
+def test_given_rows_do_not_warn_per_video_of_untracked_false_positives(tmp_path):
+    """The simulated false positives have no track_id; the given-association rows skip them
+    in every video, which the bench says only with -v (the warning is per video)."""
+    said = []
+    for verbose in ([], ["-v"]):
+        out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "bench", "--videos", "2",
+                              "--profiles", "mask2cad", "--frames", "12", "--objects", "4",
+                              "--rows", "a4", "--no-plots", *verbose, "--out",
+                              str(tmp_path / f"out{len(verbose)}")],
+                             capture_output=True, text=True, check=False, timeout=300)
+        assert out.returncode == 0, out.stderr
+        said.append("detections without track_id skipped" in out.stderr)
+    assert said == [False, True]
