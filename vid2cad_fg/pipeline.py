@@ -46,6 +46,8 @@ class SolveResult:
             alignments.json ``dropped``: stage, reason code, class, detections, frames).
         cameras: with ``cameras.refine``, the refined pose of every frame (alignments.json
             ``cameras``: frame index, camera_to_world), else None.
+        solver: further alignments.json ``solver`` keys (the online replay's ``online``
+            latency statistics), beside ``seconds``.
     """
 
     objects: list[dict]
@@ -55,13 +57,15 @@ class SolveResult:
     problems: list[ObjectProblem] = field(default_factory=list, repr=False)
     dropped: list[dict] = field(default_factory=list)
     cameras: list[dict] | None = None
+    solver: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """The alignments.json document (docs/formats.md), with the resolved config embedded;
         ``cameras`` (the refined poses) only when the cameras were refined."""
         doc = {"format": "vid2cad-alignments", "version": 1, "scene": self.scene,
                "objects": self.objects, "config": self.config,
-               "solver": {"seconds": round(self.seconds, 6)}, "dropped": self.dropped}
+               "solver": {"seconds": round(self.seconds, 6), **self.solver},
+               "dropped": self.dropped}
         if self.cameras is not None:
             doc["cameras"] = self.cameras
         return doc

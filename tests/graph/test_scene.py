@@ -116,11 +116,11 @@ def test_camera_factors_priors_and_odometry():
     add_camera_factors(graph, np.array([4, 9, 20]), np.stack(poses), cams)
     assert graph.size() == 5                    # 3 priors, 2 between-factors
     values = gtsam.Values()
-    for f, T in zip((4, 9, 20), poses):
-        values.insert(camera_key(f), gtsam.Pose3(T))
+    for k, T in enumerate(poses):                  # keyed by position, not by index
+        values.insert(camera_key(k), gtsam.Pose3(T))
     assert graph.error(values) == pytest.approx(0.0, abs=1e-18)
     moved = gtsam.Values(values)
-    moved.update(camera_key(20), gtsam.Pose3(poses[2]).retract(np.r_[0, 0, 0, 0.01, 0, 0]))
+    moved.update(camera_key(2), gtsam.Pose3(poses[2]).retract(np.r_[0, 0, 0, 0.01, 0, 0]))
     prior_sigma = np.sqrt(cams["prior_translation_m"] ** 2 + 2 * cams["drift_translation_m"] ** 2)
     want = 0.5 * (0.01 / prior_sigma) ** 2 + 0.5 * (0.01 / cams["odometry_translation_m"]) ** 2
     assert graph.error(moved) == pytest.approx(want, rel=1e-6)
@@ -167,3 +167,19 @@ def test_cli_solve_refine_cameras(clean, tmp_path):
     assert [c["frame"] for c in doc["cameras"]] == [f["index"] for f in video.detections["frames"]]
     np.testing.assert_allclose(np.array([c["camera_to_world"] for c in doc["cameras"]]),
                                video.poses, atol=1e-5)
+
+
+def test_frame_indices_are_labels_the_chain_follows_the_file(tmp_path):
+    """Any unique integers may index the frames (negative, descending): the cameras are keyed
+    by position and chained in the file's order, so relabelled frames refine the same."""
+    video = generate(tmp_path, seed=1, n_objects=4, n_frames=20, profile="low")
+    doc = drift_poses(video.detections, seed=1)
+    det = parse_detections(doc, base_dir=tmp_path)
+    n = len(doc["frames"])
+    for k, frame in enumerate(doc["frames"]):
+        frame["index"] = -10 * k - 7                 # negative, descending, not contiguous
+    a, b = solve(det, refine()), solve(parse_detections(doc, base_dir=tmp_path), refine())
+    assert [c["frame"] for c in b.cameras] == [-10 * k - 7 for k in range(n)]
+    assert np.allclose(camera_poses(a), camera_poses(b), atol=1e-6)
+    for x, y in zip(a.objects, b.objects):
+        assert np.allclose(x["t"], y["t"], atol=1e-6)

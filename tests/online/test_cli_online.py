@@ -32,6 +32,7 @@ def test_solve_online_writes_the_batch_alignments_and_the_latency(tmp_path):
     a = json.loads((tmp_path / "online.json").read_text())
     b = json.loads((tmp_path / "batch.json").read_text())
     assert a["objects"] and a["config"] == b["config"] and a["dropped"] == b["dropped"]
+    assert a["solver"]["online"] and a["solver"]["seconds"] > 0      # the latency kept
     assert_close_objects(a["objects"], b["objects"], 1e-4, 1e-4)
 
 
@@ -43,6 +44,12 @@ def test_solve_online_names_a_bad_frame(tmp_path):
     assert out.returncode == 2
     assert "frames[3].index" in out.stderr
     assert not (tmp_path / "x.json").exists()
+    good = write_json_atomic(tmp_path / "good.json", video(tmp_path, seed=2, n_objects=2,
+                                                            n_frames=6))
+    both = _run(["-m", "vid2cad_fg", "solve", str(good), "--online", "--refine-cameras", "-o",
+                 "x.json"], tmp_path)
+    assert both.returncode == 2 and "does not refine camera poses" in both.stderr
+    assert len(both.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.json").exists()
 
 
 def test_the_slam_integration_example_runs(tmp_path):

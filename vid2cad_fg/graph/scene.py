@@ -53,9 +53,11 @@ PER_FRAME = ("frames", "K", "T_cw", "size", "boxes", "centres", "scores", "rotat
 """The ObjectProblem fields with one entry per detection."""
 
 
-def camera_key(frame: int) -> int:
-    """gtsam key ``x<frame>`` of a frame's ``Pose3`` camera -> world variable."""
-    return gtsam.symbol("x", int(frame))
+def camera_key(position: int) -> int:
+    """gtsam key ``x<position>`` of the ``Pose3`` camera -> world variable of the video's
+    frame at ``position`` (0, 1, ... in the file's, i.e. temporal, order). Keyed by position,
+    not by frame ``index``, which may be any unique integer (negative, huge, unsorted)."""
+    return gtsam.symbol("x", int(position))
 
 
 @dataclass
@@ -64,7 +66,8 @@ class SceneRefinement:
 
     Attributes:
         problems, results: every object, its problem's ``T_cw`` the refined cameras.
-        frames: (T,) frame indices in order. poses: (T, 4, 4) refined camera -> world.
+        frames: (T,) frame indices in the video's order. poses: (T, 4, 4) refined camera
+        -> world.
         cost, initial_cost: of the scene graph. iterations: of the joint LM.
         status: ``converged``, ``max-iterations``, or ``failed`` (then the given poses and
             the batch results are returned unchanged).
@@ -87,8 +90,9 @@ def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
 
     Args:
         problems, results: the batch solve's objects (problem ``T_cw`` = the given poses).
-        frames: (T,) frame indices of the video. poses: (T, 4, 4) their given camera ->
-            world poses (any order; sorted by frame here).
+        frames: (T,) frame indices of the video, in its (temporal) order: the odometry
+            links consecutive entries and the prior widens along them. poses: (T, 4, 4)
+            their given camera -> world poses.
         cfg: resolved configuration (``cameras``, ``solver``, ``weights``, ``robust``, ...).
         start: (T, 4, 4) camera -> world poses to start the cameras from, in the order of
             ``poses`` (default: ``poses``); the priors and odometry stay at ``poses``.
@@ -96,9 +100,8 @@ def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
     Never raises for a numerical failure of the joint solve: it is logged and the given
     poses and batch results come back (status ``failed``).
     """
-    order = np.argsort(frames, kind="stable")
-    frames, poses = np.asarray(frames)[order], np.asarray(poses, dtype=float)[order]
-    start = poses if start is None else np.asarray(start, dtype=float)[order]
+    frames, poses = np.asarray(frames), np.asarray(poses, dtype=float)
+    start = poses if start is None else np.asarray(start, dtype=float)
     joint = [i for i, r in enumerate(results) if r.status in JOINT_STATUSES]
     graph, values = scene_graph(problems, results, joint, frames, poses, cfg, start)
     initial_cost = graph.error(values)
@@ -111,7 +114,7 @@ def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
         log.warning("camera refinement failed, given poses kept: %s", exc)
         return SceneRefinement(list(problems), list(results), frames, poses, float("nan"),
                                float(initial_cost), 0, "failed")
-    refined = np.stack([out.atPose3(camera_key(f)).matrix() for f in frames])
+    refined = np.stack([out.atPose3(camera_key(k)).matrix() for k in range(len(frames))])
     status = "max-iterations" if iterations >= cfg["solver"]["max_iterations"] else "converged"
     new_p, new_r = _objects(problems, results, joint, graph, values, out, frames, refined,
                             iterations, cfg)
@@ -123,34 +126,37 @@ def scene_graph(problems: list[ObjectProblem], results: list[ObjectResult], join
                 frames: np.ndarray, poses: np.ndarray, cfg: dict,
                 start: np.ndarray | None = None
                 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
-    """The scene graph and its initial values: camera priors and odometry over (T,) sorted
-    ``frames`` at (T, 4, 4) camera -> world ``poses`` (cameras started there, or at
+    """The scene graph and its initial values: camera priors and odometry over the (T,)
+    ``frames`` (in the video's order) at (T, 4, 4) camera -> world ``poses`` (cameras started there, or at
     ``start``), and the terms of the objects ``joint`` (indices into ``problems``) under
     ``ObjectKeys.for_object(index)``, started at their ``results``."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     add_camera_factors(graph, frames, poses, cfg["cameras"])
-    for f, T in zip(frames, poses if start is None else start):
-        values.insert(camera_key(f), gtsam.Pose3(T))
+    for k, T in enumerate(poses if start is None else start):
+        values.insert(camera_key(k), gtsam.Pose3(T))
+    position = {int(f): k for k, f in enumerate(frames)}
     for i in joint:
-        add_object(graph, values, problems[i], results[i], ObjectKeys.for_object(i), cfg)
+        add_object(graph, values, problems[i], results[i], ObjectKeys.for_object(i), cfg,
+                   position)
     return graph, values
 
 
 def add_camera_factors(graph: gtsam.NonlinearFactorGraph, frames: np.ndarray,
                        poses: np.ndarray, cams: dict) -> None:
-    """Priors at the (T, 4, 4) camera -> world ``poses`` of the (T,) ``frames`` (in order)
-    and between-factors of consecutive frames, sigmas of the ``cameras`` config section."""
+    """Priors at the (T, 4, 4) camera -> world ``poses`` of the (T,) ``frames`` (in the
+    video's order; camera ``k`` is :func:`camera_key` ``(k)``) and between-factors of
+    consecutive frames, sigmas of the ``cameras`` config section."""
     prior = _sigmas(cams["prior_rotation_deg"], cams["prior_translation_m"])
     drift = _sigmas(cams["drift_rotation_deg"], cams["drift_translation_m"])
     odometry = gtsam.noiseModel.Diagonal.Sigmas(
         _sigmas(cams["odometry_rotation_deg"], cams["odometry_translation_m"]))
     pose = [gtsam.Pose3(T) for T in poses]
-    for k, f in enumerate(frames):
+    for k in range(len(frames)):
         sigmas = np.sqrt(prior ** 2 + k * drift ** 2)
-        graph.add(gtsam.PriorFactorPose3(camera_key(f), pose[k],
+        graph.add(gtsam.PriorFactorPose3(camera_key(k), pose[k],
                                          gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
         if k:
-            graph.add(gtsam.BetweenFactorPose3(camera_key(frames[k - 1]), camera_key(f),
+            graph.add(gtsam.BetweenFactorPose3(camera_key(k - 1), camera_key(k),
                                                pose[k - 1].between(pose[k]), odometry))
 
 
@@ -161,12 +167,14 @@ def _sigmas(deg: float, metres: float) -> np.ndarray:
 
 def add_object(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                problem: ObjectProblem, result: ObjectResult, keys: ObjectKeys,
-               cfg: dict) -> None:
-    """One object's terms, detection by detection on the camera keys of its frames, its
-    weak priors, and its variables at ``result``."""
+               cfg: dict, position: dict[int, int]) -> None:
+    """One object's terms, detection by detection on the camera keys of its frames
+    (``position``: frame index -> the frame's position in the video), its weak priors, and
+    its variables at ``result``."""
     for j in range(problem.n):
         add_object_factors(graph, detection_problem(problem, j), cfg, keys=keys,
-                           cameras=[camera_key(problem.frames[j])], aux_ids=[j])
+                           cameras=[camera_key(position[int(problem.frames[j])])],
+                           aux_ids=[j])
     add_weak_priors(graph, keys)
     insert_object_values(values, result.R, result.centre, result.s, keys)
     if cfg["solver"]["centre_term"] == "paper":

@@ -33,7 +33,7 @@ import numpy as np
 from ..associate.tracker import Observation, TrackParams, drop_record
 from ..cad.vote import vote_cad, vote_class
 from ..core.config import check_recommendation, default_config, merge
-from ..core.errors import ConfigError, InputError
+from ..core.errors import ConfigError, InputError, SolverError
 from ..core.geometry import matrix_to_quat
 from ..core.types import DetectionSet, Frame
 from ..graph import (
@@ -69,7 +69,9 @@ class OnlineUpdate:
 
     Attributes:
         frame: the frame's ``index``.
-        created: objects that entered the estimator.
+        created: objects that entered the estimator (one merged into an older object in the
+            same frame is listed under ``merged`` only). :meth:`OnlineMapper.result` may
+            still leave out an object of too low a mean score, as the batch solve does.
         updated: objects that got this frame's detections (or were re-created).
         merged: ``{"into": id, "from": [ids]}`` per online merge (``from`` ids are gone).
         dropped: objects no longer in the result (merged into another).
@@ -149,6 +151,9 @@ class OnlineMapper:
         if self.config["solver"]["method"] != "fg":
             raise ConfigError("the online mapper solves with solver.method fg, not "
                               f"'{self.config['solver']['method']}'")
+        if self.config["cameras"]["refine"]:         # not silently ignored: not built yet
+            raise ConfigError("the online mapper does not refine camera poses "
+                              "(cameras.refine is the batch solve's, `solve --refine-cameras`)")
         self._quick = merge(self.config, {"solver": {"covariance": False}})
         self._models = _load_models(self.header, self.config["cad"]["vertex_count"])
         self._assoc = _association(self.config, source)
@@ -195,6 +200,7 @@ class OnlineMapper:
         self._commit(batch)
         if self.config["online"]["merge"]:
             self._merge_new(update)
+        update.created = [i for i in update.created if i in self._objects]  # not merged away
         update.updated = [i for i in dict.fromkeys(update.updated) if i not in update.created
                           and i in self._objects]
         update.seconds = time.perf_counter() - start
@@ -349,7 +355,10 @@ class OnlineMapper:
             if obj.keys is not None:
                 problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
                 self._insert(obj, problem, batch)
-        out = self._isam.update(batch.graph, batch.values)
+        try:
+            out = self._isam.update(batch.graph, batch.values)
+        except RuntimeError as exc:      # a typed error, not gtsam's, reaches the caller
+            raise SolverError(f"online mapper: iSAM2 rebuild failed: {exc}") from exc
         indices = iter(out.getNewFactorsIndices())
         for oid, n in batch.owners:
             self._objects[oid].factors += [next(indices) for _ in range(n)]

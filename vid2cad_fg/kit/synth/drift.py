@@ -56,11 +56,11 @@ def drifted_trajectory(poses: np.ndarray, rng: np.random.Generator,
 def drift_poses(detections: dict, seed: int = 0,
                 model: DriftModel = DriftModel()) -> dict:
     """A copy of a detections.json document whose frames' ``camera_to_world`` drift
-    (:func:`drifted_trajectory`, frames in ``index`` order, seeded by ``seed``); detections,
+    (:func:`drifted_trajectory`, frames in the file's order, seeded by ``seed``); detections,
     intrinsics and every other key unchanged. A frame given ``world_to_camera`` keeps that key
     (drifted)."""
     doc = copy.deepcopy(detections)
-    frames = sorted(doc["frames"], key=lambda f: f["index"])
+    frames = doc["frames"]                       # temporal order is the file's (formats.md)
     true = np.stack([_camera_to_world(f) for f in frames])
     drifted = drifted_trajectory(true, np.random.default_rng([seed, 7]), model)
     for frame, pose in zip(frames, drifted):
