@@ -12,10 +12,10 @@ from vid2cad_fg.core.geometry import quat_to_matrix, rot_y, rotation_angle
 from vid2cad_fg.graph.factors.base import CENTRE, LOGSCALE, ROT
 from vid2cad_fg.graph.factors.centre import centre_rays
 from vid2cad_fg.graph.solve import (
-    _optimize,
     _result,
     build_graph,
     footprint_aspect,
+    optimize_lm,
     solve_object,
     yaw_hypotheses,
 )
@@ -52,7 +52,7 @@ def test_converges_from_a_bad_start(tmp_path, symmetry):
     values.insert(LOGSCALE, np.log(truth.s * 1.3))
     start_err = errors(_result(problem, values, "", 0, 0, 0, None), gt)
     assert start_err[0] > 0.2
-    solved, _ = _optimize(graph, values, cfg["solver"])
+    solved, _ = optimize_lm(graph, values, cfg["solver"])
     t_err, r_err, s_err = errors(_result(problem, solved, "", 0, 0, 0, None), gt)
     assert t_err < 0.01 and r_err < 1.0 and s_err < 0.01
 
@@ -159,9 +159,9 @@ def test_a_failing_yaw_re_solve_keeps_the_first_solution(tmp_path, monkeypatch):
         calls.append(1)
         if len(calls) > 1:
             raise RuntimeError("indeterminant linear system")
-        return _optimize(graph, values, sol)
+        return optimize_lm(graph, values, sol)
 
-    monkeypatch.setattr(solve_module, "_optimize", failing_after_first)
+    monkeypatch.setattr(solve_module, "optimize_lm", failing_after_first)
     result = solve_object(problem, config(yaw_hypothesis_support=0.05))
     assert len(calls) == 2                     # the first solve and the one backed re-solve
     assert result.status == "converged"

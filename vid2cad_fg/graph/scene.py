@@ -38,6 +38,7 @@ from .solve import (
     insert_auxiliaries,
     insert_object_values,
     object_estimate,
+    optimize_lm,
     solve_object,
 )
 
@@ -106,7 +107,7 @@ def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
     graph, values = scene_graph(problems, results, joint, frames, poses, cfg, start)
     initial_cost = graph.error(values)
     try:
-        out, iterations = _optimize(graph, values, cfg["solver"])
+        out, iterations = optimize_lm(graph, values, cfg["solver"])
         cost = graph.error(out)
         if not np.isfinite(cost):
             raise ArithmeticError("non-finite cost")
@@ -185,17 +186,6 @@ def detection_problem(problem: ObjectProblem, j: int) -> ObjectProblem:
     """The one-detection problem of detection ``j`` (floor and layout priors kept: added
     per detection they weigh what the whole problem's do)."""
     return replace(problem, **{name: getattr(problem, name)[j:j + 1] for name in PER_FRAME})
-
-
-def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-              sol: dict) -> tuple[gtsam.Values, int]:
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(int(sol["max_iterations"]))
-    params.setRelativeErrorTol(float(sol["relative_error_tol"]))
-    params.setAbsoluteErrorTol(float(sol["absolute_error_tol"]))
-    params.setlambdaInitial(float(sol["lambda_initial"]))
-    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-    return optimizer.optimize(), int(optimizer.iterations())
 
 
 def _objects(problems: list[ObjectProblem], results: list[ObjectResult], joint: list[int],

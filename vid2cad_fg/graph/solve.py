@@ -124,7 +124,7 @@ def _solve_object(problem: ObjectProblem, cfg: dict, start: ObjectResult | None,
     graph = build_graph(problem, cfg, origins, dirs, symmetry)
     initial_cost = graph.error(values)
     try:
-        values, iterations = _optimize(graph, values, sol)
+        values, iterations = optimize_lm(graph, values, sol)
         if start is None or retry_yaw:
             values, iterations = _try_yaw_hypotheses(problem, graph, values, iterations, sol,
                                                      symmetry)
@@ -371,8 +371,10 @@ def add_weak_priors(graph: gtsam.NonlinearFactorGraph, keys: ObjectKeys = DEFAUL
                                       iso(3, WEAK_SIGMAS["logscale"])))
 
 
-def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-              sol: dict) -> tuple[gtsam.Values, int]:
+def optimize_lm(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                sol: dict) -> tuple[gtsam.Values, int]:
+    """Levenberg-Marquardt on ``graph`` from ``values`` with the ``solver`` section's
+    stopping rules (``sol``); the solution and the iteration count."""
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(sol["max_iterations"]))
     params.setRelativeErrorTol(float(sol["relative_error_tol"]))
@@ -421,7 +423,7 @@ def _try_yaw_hypotheses(problem: ObjectProblem, graph: gtsam.NonlinearFactorGrap
         start = gtsam.Values(values)
         start.update(ROT, gtsam.Rot3(cand))
         try:
-            trial = _optimize(graph, start, sol)
+            trial = optimize_lm(graph, start, sol)
         except (SolverError, RuntimeError) as exc:       # keep the solution there is
             log.debug("object %s: yaw re-solve failed: %s", problem.cls, exc)
             continue
