@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -15,6 +14,7 @@ import pytest
 from vid2cad_fg.batch.work import HOLD_ENV
 
 from .batch.videos import assert_same_alignments, make_videos
+from .waiting import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 DONE_BEFORE_KILL = 3   # videos v00-v02 finish; the workers block on the others until killed
@@ -101,10 +101,8 @@ def test_kill_9_mid_batch_then_resume(tmp_path):
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 240
-        while len(list(out.glob("*/batch.json"))) < DONE_BEFORE_KILL:
-            assert time.monotonic() < deadline and proc.poll() is None, "batch stalled"
-            time.sleep(0.05)
+        wait_until(lambda: len(list(out.glob("*/batch.json"))) >= DONE_BEFORE_KILL,
+                   "the first videos of the batch", stop=lambda: proc.poll() is not None)
         os.kill(proc.pid, signal.SIGKILL)                 # the driver, mid-batch
         proc.wait(timeout=30)
         _wait_gone(proc.pid)                              # its workers follow it
@@ -129,15 +127,15 @@ def test_kill_9_mid_batch_then_resume(tmp_path):
         assert_same_alignments(resumed_docs[name], doc)
 
 
-def _wait_gone(pgid: int, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+def _wait_gone(pgid: int) -> None:
+    """Wait until the process group ``pgid`` (the killed driver's workers) is empty."""
+    def gone() -> bool:
         try:
             os.killpg(pgid, 0)
         except ProcessLookupError:
-            return
-        time.sleep(0.05)
-    raise AssertionError("batch workers still running after their driver was killed")
+            return True
+        return False
+    wait_until(gone, "batch workers exiting after their driver was killed")
 
 
 def _kill_group(pgid: int) -> None:

@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from dataclasses import replace
 
 import pytest
@@ -16,6 +15,7 @@ from vid2cad_fg.batch import local
 from vid2cad_fg.batch.jobs import discover
 from vid2cad_fg.batch.work import BatchSettings, process_job
 
+from ..waiting import wait_until
 from .videos import assert_same_alignments, make_videos
 
 
@@ -73,9 +73,7 @@ def test_a_worker_exits_when_its_driver_is_killed(tmp_path):
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          check=True, timeout=30)
     child = int(out.stdout.split()[0])
-    deadline = time.monotonic() + 10
-    while _alive(child) and time.monotonic() < deadline:
-        time.sleep(0.1)
+    wait_until(lambda: not _alive(child), "the orphaned worker exiting")
     assert not _alive(child)
 
 
