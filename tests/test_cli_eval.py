@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.real_data import DATA as REAL_DATA
 from tests.tolerances import NUMERIC
 from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.io.gt_files import load_gt
 from vid2cad_fg.io.scene import scene_to_json
 
-DATA = (Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "scan2cad").resolve()
+DATA = REAL_DATA / "scan2cad"
 SCENES = ("scene0470_00", "scene0339_00")
 
 

@@ -36,7 +36,7 @@ def test_no_reference_outside_the_repository() -> None:
     files = [ROOT / "README.md", *ROOT.glob("docs/*.md"), *ROOT.glob("vid2cad_fg/**/*.py"),
              *ROOT.glob("vid2cad_fg/schemas/*.json")]
     bad = [str(f.relative_to(ROOT)) for f in files if re.search(r"\bFORMATS\b", f.read_text())
-           or "../shared" in f.read_text() and f.suffix == ".md" and f.name != "README.md"]
+           or "../shared" in f.read_text() and f.suffix == ".md"]
     assert bad == []
     for command in ("solve", "detect", "run"):
         out = subprocess.run([sys.executable, "-m", "vid2cad_fg", command, "--help"],

@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.real_data import DATA
 from vid2cad_fg.core.geometry import normalize_symmetry
 from vid2cad_fg.core.types import ObjectPose, Scene
 from vid2cad_fg.eval import aggregate, benchmark_class, evaluate, object_errors
 
-DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
 ROCA = DATA / "roca" / "roca_eval_output.json"
 
 

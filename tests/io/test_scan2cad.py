@@ -5,17 +5,16 @@ from __future__ import annotations
 import copy
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tests.real_data import DATA
 from tests.tolerances import ROUNDING
 from vid2cad_fg.core.errors import InputError
 from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix, rot_y
 from vid2cad_fg.io.scan2cad import load_scan2cad_entry, scan2cad_entry_to_scene
 
-DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
 S2C = DATA / "scan2cad"
 needs_data = pytest.mark.skipif(not S2C.is_dir(), reason=f"real data not found at {S2C}")
 

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from tests.io.helpers import raises_naming
+from tests.real_data import DATA
 from tests.tolerances import NUMERIC
 from vid2cad_fg.core.errors import ConfigError
 from vid2cad_fg.core.geometry import is_rotation, matrix_to_quat, quat_to_matrix
 from vid2cad_fg.io import parse_detections
 from vid2cad_fg.io.video_reader import VideoFrame, frames_skeleton, open_video, select_frames
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 SCENE = DATA / "scannet" / "scene0707_00"
 W, H = 32, 24
 K_TEXT = "50,51,16,12"

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
+from tests.real_data import DATA
+
 """The real reference data (../shared/data); tests that need it skip without it."""
 
 
