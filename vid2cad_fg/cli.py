@@ -137,13 +137,11 @@ def _add_run(sub) -> None:
     p.set_defaults(func=cmd_run)
 
 
-def _add_overlay(sub) -> None:
-    p = sub.add_parser("overlay", help="draw aligned CADs over the frames of a posed video")
+def _add_drawn_video(p: argparse.ArgumentParser, detections_help: str) -> None:
+    """The inputs of the commands that draw a solved video (overlay, view): the video, its
+    alignments, poses and intrinsics, frame selection, configuration, meshes, detections."""
     p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
     p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
-    p.add_argument("-o", "--output", type=Path, default=Path("overlay"),
-                   help="folder for NNNNNN.png, the frame index zero-padded to 6 digits "
-                        "(default: ./overlay)")
     p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
     p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
     _add_frame_options(p)
@@ -152,9 +150,16 @@ def _add_overlay(sub) -> None:
                    help="override one config key (repeatable)")
     p.add_argument("--cads", type=Path, help="cad_models.json of the CAD meshes (default: the "
                                              "detections' cad_models, else INPUT/cad_models.json)")
-    p.add_argument("--detections", type=Path,
-                   help="detections.json the objects were solved from (default: the one "
+    p.add_argument("--detections", type=Path, help=detections_help)
+
+
+def _add_overlay(sub) -> None:
+    p = sub.add_parser("overlay", help="draw aligned CADs over the frames of a posed video")
+    _add_drawn_video(p, "detections.json the objects were solved from (default: the one "
                         "beside the alignments, if any)")
+    p.add_argument("-o", "--output", type=Path, default=Path("overlay"),
+                   help="folder for NNNNNN.png, the frame index zero-padded to 6 digits "
+                        "(default: ./overlay)")
     p.add_argument("--boxes", action="store_true", help="also draw the detections' boxes")
     p.add_argument("--gt", type=Path, help="scene.json: also draw the ground truth (white)")
     p.add_argument("--style", choices=["silhouette", "wireframe"], default="silhouette",
@@ -168,20 +173,10 @@ def _add_overlay(sub) -> None:
 def _add_view(sub) -> None:
     p = sub.add_parser("view", help="frames, cameras, detections and objects in the rerun "
                                     "viewer (pip install -e \".[viewer]\")")
-    p.add_argument("input", type=Path, help="ScanNet scene folder, image folder or video file")
-    p.add_argument("alignments", type=Path, help="alignments.json (docs/formats.md)")
+    _add_drawn_video(p, "detections.json of the boxes (default: the one beside the "
+                        "alignments)")
     p.add_argument("--save", type=Path, metavar="OUT.rrd",
                    help="write a rerun recording here instead of opening the viewer")
-    p.add_argument("--poses", type=Path, help="TUM trajectory file or COLMAP text model")
-    p.add_argument("--intrinsics", help="3x3/4x4 matrix file or 'fx,fy,cx,cy'")
-    _add_frame_options(p)
-    p.add_argument("--config", type=Path, help=CONFIG_HELP)
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one config key (repeatable)")
-    p.add_argument("--cads", type=Path, help="cad_models.json of the CAD meshes (default: the "
-                                             "detections' cad_models, else INPUT/cad_models.json)")
-    p.add_argument("--detections", type=Path,
-                   help="detections.json of the boxes (default: the one beside the alignments)")
     p.add_argument("--gt", type=Path, help="scene.json: also show the ground truth (grey)")
     p.set_defaults(func=cmd_view)
 
