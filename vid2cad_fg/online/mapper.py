@@ -35,6 +35,7 @@ from ..cad.vote import vote_cad, vote_class
 from ..core.config import check_recommendation, default_config, merge
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.geometry import matrix_to_quat
+from ..core.rays import centre_rays, geometry_status
 from ..core.types import DetectionSet, Frame
 from ..graph import (
     ObjectKeys,
@@ -46,8 +47,6 @@ from ..graph import (
     insert_object_values,
     object_estimate,
 )
-from ..graph.factors.centre import centre_rays
-from ..graph.init import geometry_status
 from ..graph.problem import build_problem
 from ..graph.solve import object_cost, object_covariance, solve_object
 from ..io.detections import parse_frame, parse_header
