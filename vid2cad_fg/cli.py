@@ -330,24 +330,12 @@ def _detect(args: argparse.Namespace, cfg: dict, output: Path) -> tuple[Detectio
 def _cad_models(args: argparse.Namespace, out_dir: Path) -> list[dict] | None:
     """``cad_models`` entries from --cads (or INPUT/cad_models.json), paths made right from
     ``out_dir``; None when there is no such file (the model's own table is used)."""
-    from .core.errors import InputError
-    from .io import read_json
+    from .io.detections import relocated_cad_list
 
     path = _cads_file(args)
     if path is None:
         return None
-    entries = read_json(path)
-    if not isinstance(entries, list):
-        raise InputError(path, "$", "a list of cad_models entries")
-    out = []
-    for i, entry in enumerate(entries):
-        if not isinstance(entry, dict):
-            raise InputError(path, f"[{i}]", "a cad_models entry object", entry)
-        entry = dict(entry)
-        if isinstance(entry.get("path"), str):
-            entry["path"] = os.path.relpath(path.parent.resolve() / entry["path"],
-                                            out_dir.resolve())
-        out.append(entry)
+    out = relocated_cad_list(path, out_dir)
     if not getattr(args, "quiet", False):           # said once the library has been read
         print(f"CAD library: {path} ({len(out)} models)", file=sys.stderr)
     return out
@@ -403,7 +391,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         for line in detection_summary(doc):
             print(f"  {line}")
     if detections.solver_config:           # the detector's recommendation, under the user's
-        cfg = _video_config(args, base=_recommended(detections, det_path, args.quiet))
+        cfg = _video_config(args, base=_recommended(detections, args.quiet))
     result = solve(detections, cfg, progress=not args.quiet and sys.stderr.isatty())
     al_path = result.save(args.output / "alignments.json")
     if not args.quiet:
@@ -863,17 +851,9 @@ def _bench_rows(spec: str | None, rows: tuple) -> tuple:
     return tuple(known[r] for r in wanted)
 
 
-def _recommended(detections, file: Path, quiet: bool) -> dict:
-    """The detections' ``solver_config``, checked against the configuration's schema and the
-    allow-list of recommendable keys."""
-    from .core.config import check_recommendation
-    from .core.errors import ConfigError, InputError
-
-    try:
-        check_recommendation(detections.solver_config)
-    except ConfigError as exc:
-        raise InputError(file, "solver_config", "configuration overrides",
-                         str(exc)) from None
+def _recommended(detections, quiet: bool) -> dict:
+    """The detections' ``solver_config`` (held to the allow-list of recommendable keys where
+    the detections were read), announced unless ``quiet``."""
     if not quiet:
         print(f"applying the detector's solver_config {json.dumps(detections.solver_config)} "
               f"(--config / --set override it)", file=sys.stderr)
@@ -891,7 +871,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
     detections = load_detections(args.detections, args.cad_roots)
     if detections.solver_config:           # the detector's recommendation, under the user's
         cfg = load_config(args.config, overrides,
-                          base=_recommended(detections, args.detections, args.quiet))
+                          base=_recommended(detections, args.quiet))
     if args.online:
         result = _solve_online(args, cfg)
     else:

@@ -657,3 +657,28 @@ def test_a_cad_file_over_the_size_limit(base: Path, monkeypatch) -> None:
     monkeypatch.setattr(mod, "MAX_CAD_BYTES", 8)
     with raises_naming(FILE, "cad_models[0].path", "at most 0 MiB"):
         parse(good_doc(), base)
+
+
+def test_relocated_cad_list_names_the_same_files_from_another_folder(tmp_path: Path) -> None:
+    """cad_models.json paths are rewritten relative to where the detections will be written,
+    so they still name the same mesh; other keys are kept; a bad table is a one-line error."""
+    from vid2cad_fg.io.detections import relocated_cad_list
+
+    lib = tmp_path / "lib"
+    (lib / "meshes").mkdir(parents=True)
+    (lib / "meshes" / "a.obj").write_text("v 0 0 0\n")
+    table = lib / "cad_models.json"
+    table.write_text(json.dumps([{"id": "a", "cls": "chair", "path": "meshes/a.obj"},
+                                 {"id": "b", "cls": "table"}]))
+    out = tmp_path / "runs" / "one"
+    out.mkdir(parents=True)
+    entries = relocated_cad_list(table, out)
+    assert entries[0]["path"] == "../../lib/meshes/a.obj"
+    assert (out / entries[0]["path"]).resolve() == (lib / "meshes" / "a.obj").resolve()
+    assert entries[1] == {"id": "b", "cls": "table"}
+    table.write_text(json.dumps({"id": "a"}))
+    with pytest.raises(InputError, match="a list of cad_models entries"):
+        relocated_cad_list(table, out)
+    table.write_text(json.dumps([{"id": "a"}, 3]))
+    with pytest.raises(InputError, match=r"\[1\]"):
+        relocated_cad_list(table, out)

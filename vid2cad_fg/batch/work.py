@@ -16,8 +16,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core.config import check_overrides, load_config
-from ..core.errors import ConfigError, InputError
+from ..core.config import load_config
 from ..io.json_io import dumps
 from .jobs import CAD_LIST_FILE, DETECTIONS, Job
 
@@ -132,39 +131,26 @@ def _documents(job: Job, settings: BatchSettings) -> dict[str, dict]:
         from ..io import load_detections
 
         detections = load_detections(job.path)
-        return {"alignments.json": _solve(detections, job.path, settings)}
+        return {"alignments.json": _solve(detections, settings)}
     det_doc = scene_detections(job, settings)
     detections = _parse_scene_detections(det_doc, settings.out_dir / job.name, job.path)
     return {"detections.json": det_doc,
-            "alignments.json": _solve(detections, detections.source, settings)}
+            "alignments.json": _solve(detections, settings)}
 
 
-def _solve(detections, file: Path, settings: BatchSettings) -> dict:
+def _solve(detections, settings: BatchSettings) -> dict:
     """The alignments.json document, configured as ``vid2cad-fg solve`` configures it."""
     from ..pipeline import solve
 
     cfg = settings.base_config()
     if detections.solver_config:           # the detector's recommendation, under the user's
-        cfg = settings.base_config(recommended(detections.solver_config, file))
+        cfg = settings.base_config(detections.solver_config)
     run_cfg = cfg
     if settings.inprocess_objects:
         run_cfg = {**cfg, "solver": {**cfg["solver"], "workers": 1}}
     doc = solve(detections, run_cfg).to_json()
     doc["config"]["solver"]["workers"] = cfg["solver"]["workers"]
     return doc
-
-
-def recommended(solver_config: dict, file: Path) -> dict:
-    """A detections' ``solver_config``, checked against the configuration's keys.
-
-    Raises:
-        InputError: it names an unknown key or a value of the wrong kind.
-    """
-    try:
-        check_overrides(solver_config)
-    except ConfigError as exc:
-        raise InputError(file, "solver_config", "configuration overrides", str(exc)) from None
-    return solver_config
 
 
 def scene_detections(job: Job, settings: BatchSettings) -> dict:
@@ -183,21 +169,10 @@ def scene_detections(job: Job, settings: BatchSettings) -> dict:
 
 def _scene_cads(folder: Path, out: Path) -> list[dict] | None:
     """The scene's cad_models.json entries with paths made right from ``out``, or None."""
-    from ..io import read_json
+    from ..io.detections import relocated_cad_list
 
     file = folder / CAD_LIST_FILE
-    if not file.is_file():
-        return None
-    entries = read_json(file)
-    if not isinstance(entries, list):
-        raise InputError(file, "$", "a list of cad_models entries")
-    fixed = []
-    for entry in entries:
-        entry = dict(entry) if isinstance(entry, dict) else entry
-        if isinstance(entry, dict) and isinstance(entry.get("path"), str):
-            entry["path"] = os.path.relpath(folder / entry["path"], out)
-        fixed.append(entry)
-    return fixed
+    return relocated_cad_list(file, out) if file.is_file() else None
 
 
 def _parse_scene_detections(doc: dict, out: Path, scene: Path):

@@ -8,6 +8,7 @@ ignored with one logged warning per key name. Optional keys given as ``null`` co
 from __future__ import annotations
 
 import logging
+import os
 import stat
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.errors import InputError
 from ..core.geometry import is_rotation, quat_to_matrix, rigid_inverse
 from ..core.types import BOX_KINDS, CadModelRef, Camera, Detection, DetectionSet, Frame
 from .json_io import MISSING, Checker, key_path, read_json
@@ -192,6 +194,30 @@ def load_cad_models(path: str | Path, cad_roots: Sequence[str | Path] = ()) -> l
     path = Path(path)
     roots = CadRoots(path.parent, tuple(Path(r).resolve() for r in (path.parent, *cad_roots)))
     return _cad_models(Checker(str(path), logger), read_json(path), roots)
+
+
+def relocated_cad_list(path: str | Path, out_dir: str | Path) -> list[dict]:
+    """The entries of the cad_models.json at ``path`` with each ``path`` rewritten relative to
+    ``out_dir``, so that a detections.json written there names the same files. The entries are
+    otherwise as read: they are validated when the detections are parsed.
+
+    Raises:
+        InputError: unreadable file, not JSON, not a list, or an entry that is not an object.
+    """
+    path, out_dir = Path(path), Path(out_dir)
+    entries = read_json(path)
+    if not isinstance(entries, list):
+        raise InputError(path, "$", "a list of cad_models entries")
+    out = []
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict):
+            raise InputError(path, f"[{i}]", "a cad_models entry object", entry)
+        entry = dict(entry)
+        if isinstance(entry.get("path"), str):
+            entry["path"] = os.path.relpath(path.parent.resolve() / entry["path"],
+                                            out_dir.resolve())
+        out.append(entry)
+    return out
 
 
 @dataclass(frozen=True)
