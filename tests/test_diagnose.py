@@ -50,6 +50,17 @@ def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=300)
 
 
+@pytest.fixture(scope="module")
+def _medium_det() -> dict:
+    return synth_video(None, seed=0, n_objects=4, n_frames=40, profile="medium")[0]
+
+
+@pytest.fixture
+def medium_det(_medium_det: dict) -> dict:
+    """A 4-object, 40-frame ``medium`` simulated video with procedural CADs (a fresh copy)."""
+    return copy.deepcopy(_medium_det)
+
+
 def test_one_detection_video_records_why_nothing_was_solved() -> None:
     result = vid2cad_fg.solve(one_detection_doc())
     assert result.objects == []
@@ -120,8 +131,8 @@ def test_cad_library_without_meshes_names_the_input_not_a_flag() -> None:
     assert "cad_models" in warnings[0] and "--" not in warnings[0]
 
 
-def test_inverted_poses_are_told_apart(caplog) -> None:
-    det, _ = synth_video(None, seed=0, n_objects=4, n_frames=40, profile="medium")
+def test_inverted_poses_are_told_apart(caplog, medium_det: dict) -> None:
+    det = medium_det
     poses = [np.array(f["camera_to_world"]) for f in det["frames"]]
     assert not poses_look_inverted(poses)[0]
     assert poses_look_inverted([rigid_inverse(T) for T in poses])[0]
@@ -173,7 +184,7 @@ def test_detection_summary() -> None:
                      "4 of 5 frames without a detection"]
 
 
-def test_cli_reports_drops_warnings_and_is_quiet_with_q(tmp_path: Path) -> None:
+def test_cli_reports_drops_warnings_and_is_quiet_with_q(tmp_path: Path, medium_det: dict) -> None:
     (tmp_path / "one.json").write_text(json.dumps(one_detection_doc()))
     out = cli("solve", "one.json", "-o", "al.json", cwd=tmp_path)
     assert out.returncode == 0, out.stderr
@@ -182,8 +193,7 @@ def test_cli_reports_drops_warnings_and_is_quiet_with_q(tmp_path: Path) -> None:
         in out.stdout
     quiet = cli("solve", "one.json", "-o", "al.json", "-q", cwd=tmp_path)
     assert quiet.returncode == 0 and quiet.stdout == "" and quiet.stderr == ""
-    det, _ = synth_video(None, seed=0, n_objects=4, n_frames=40, profile="medium")
-    (tmp_path / "inv.json").write_text(json.dumps(inverted(det)))
+    (tmp_path / "inv.json").write_text(json.dumps(inverted(medium_det)))
     inv = cli("solve", "inv.json", "-o", "inv_al.json", cwd=tmp_path)
     assert inv.returncode == 0
     assert "vid2cad-fg: warning: the camera poses look inverted" in inv.stderr
