@@ -176,12 +176,19 @@ class Tracker:
         self.params = params
         self.tracks: list[Track] = []
         self.frames = 0
+        self._live: list[Track] = []      # creation order; none ended before ``frames``
 
     def live(self, pos: int | None = None) -> list[Track]:
         """Tracks that frame position ``pos`` (default: the next frame) may still continue:
-        unmatched for at most ``max_gap`` frames."""
+        unmatched for at most ``max_gap`` frames, in creation order. From the next frame on
+        it scans only the tracks live so far (a track once ended stays ended), so a step's
+        cost does not grow with the number of tracks the video ever had."""
         pos = self.frames if pos is None else pos
-        return [t for t in self.tracks if pos - t.last - 1 <= self.params.max_gap]
+        pool = self._live if pos >= self.frames else self.tracks
+        live = [t for t in pool if pos - t.last - 1 <= self.params.max_gap]
+        if pos == self.frames:
+            self._live = live
+        return live
 
     def step(self, index: int, camera: Camera, detections: list[Detection]) -> list[Track]:
         """Link one frame's detections (those scoring at least ``score_threshold``) to the
@@ -197,6 +204,7 @@ class Tracker:
             if track is None:
                 track = Track([], pos)
                 self.tracks.append(track)
+                self._live.append(track)
             track.add(obs, pos, p)
             touched.append(track)
         self.frames += 1
