@@ -433,6 +433,11 @@ class Checker:
         ``n=None``: any length from 1 to ``max_len``."""
         items = _as_list(value)
         ok = items is not None and (len(items) == n if n else 0 < len(items) <= max_len)
+        if ok and all(type(x) is float for x in items):      # the usual case, checked at once
+            out = np.asarray(items, dtype=float)
+            if np.all(np.isfinite(out) & (np.abs(out) <= bound) & (out > 0 if positive
+                                                                  else True)):
+                return out
         ok = ok and all(is_finite_number(x) and (not positive or x > 0) and abs(x) <= bound
                         for x in items)
         if not ok:
