@@ -2,21 +2,30 @@
 
 Per frame (:meth:`OnlineMapper.add_frame`): the frame is validated like a frame of a
 detections.json file (nothing changes on a bad one), its detections are associated by the
-tracker's per-frame step, and one ``gtsam.ISAM2`` receives only the new factors: one frame's
-terms of each object seen in it (:func:`~vid2cad_fg.graph.add_object_factors` of a one-frame
-problem, on the object's own :class:`~vid2cad_fg.graph.ObjectKeys`). A track enters the
-estimator once it has ``online.min_detections`` detections and is constrained (centre rays
-with enough baseline and parallax, ``degenerate.*``, or a predicted scale with the box term),
-initialised by the batch per-object solve of its detections so far. An object whose tracks
-all ended (unseen for more than ``track.max_gap`` frames) is frozen: its estimate is kept and
-its factors leave the iSAM2 (``removeFactorIndices``), so the cost of a frame does not grow
-with the video's length. A new or ended object that matches another of its class (the merge
+tracker's per-frame step, and one ``gtsam.ISAM2`` holds the live objects. The iSAM2 would
+re-linearise every Python factor of an object each time the object gets a new one (it does
+for all factors of the affected cliques), so an object's terms enter it as one Gaussian
+summary: all its detections' terms (:func:`~vid2cad_fg.graph.add_object_factors`, stacked
+over frames, on the object's own :class:`~vid2cad_fg.graph.ObjectKeys`) linearised at its
+estimate, a ``LinearContainerFactor`` the iSAM2 re-linearises in C++. Every
+``online.linearize_every`` frames (objects staggered) an object with new detections gets a
+new summary at its current estimate, replacing the old one (``removeFactorIndices``): one
+Gauss-Newton step of its whole problem; detections older than the last ``online.window``
+stay linearised where they left the window, so the cost of a turn is bounded in time.
+
+A track enters the estimator once it has ``online.min_detections`` detections and is
+constrained (centre rays with enough baseline and parallax, ``degenerate.*``, or a predicted
+scale with the box term), initialised by the batch per-object solve of its detections so far
+(at most ``online.start_iterations`` iterations, ``online.max_new_per_frame`` per frame). An
+object whose tracks all ended (unseen for more than ``track.max_gap`` frames) is frozen: its
+estimate is kept and its factors leave the iSAM2, so the cost of a frame does not grow with
+the video's length. A new or ended object that matches another of its class (the merge
 gates ``merge.t``, ``r_deg``, ``s``) and never shares a frame with it is merged into it (both
 objects' factors removed, one object re-created from all their detections).
 
 :meth:`OnlineMapper.result` is the alignments.json document of the objects so far (online
-estimates, no scene priors); :meth:`OnlineMapper.finish` runs the batch solve's final
-passes on the finished tracks, starting from the online estimates.
+estimates, no scene priors); :meth:`OnlineMapper.finish` solves the finished tracks as the
+batch solve does and runs its final passes.
 """
 
 from __future__ import annotations
@@ -102,8 +111,11 @@ class _Object:
     first_frame: int
     result: ObjectResult                # the latest estimate (R, centre, s, t, q, ...)
     keys: ObjectKeys | None = None      # None: frozen (not in the iSAM2)
-    factors: list[int] = field(default_factory=list)
-    aux: int = 0                        # auxiliary ids used so far (paper centre form)
+    factors: list[int] = field(default_factory=list)   # iSAM2 indices: weak priors, summary
+    summary: int | None = None          # iSAM2 index of the linearised terms (one factor)
+    pending: int = 0                    # detections not yet in the summary
+    history: gtsam.LinearContainerFactor | None = None   # the first ``retired`` detections
+    retired: int = 0                    # ... linearised once, when they left the window
     updates: int = 0
 
 
@@ -113,7 +125,8 @@ class _Batch:
 
     graph: gtsam.NonlinearFactorGraph = field(default_factory=gtsam.NonlinearFactorGraph)
     values: gtsam.Values = field(default_factory=gtsam.Values)
-    owners: list[tuple[int, int]] = field(default_factory=list)   # (object id, n factors)
+    owners: list[tuple[int, int, bool]] = field(default_factory=list)
+    # (object id, n factors, whether they are the object's summary)
     remove: list[int] = field(default_factory=list)
 
     def empty(self) -> bool:
@@ -153,11 +166,15 @@ class OnlineMapper:
         if self.config["cameras"]["refine"]:         # not silently ignored: not built yet
             raise ConfigError("the online mapper does not refine camera poses "
                               "(cameras.refine is the batch solve's, `solve --refine-cameras`)")
-        self._quick = merge(self.config, {"solver": {"covariance": False}})
+        online = self.config["online"]
+        self._quick = merge(self.config, {"solver": {
+            "covariance": False, "max_iterations": int(online["start_iterations"])}})
         self._models = _load_models(self.header, self.config["cad"]["vertex_count"])
         self._assoc = _association(self.config, source)
         self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
         self._objects: dict[int, _Object] = {}
+        self._live: set[int] = set()         # ids of the objects in the iSAM2
+        self._waiting: dict[int, None] = {}  # tracks without an object, oldest first
         self._of_track: dict[int, int] = {}
         self._below: dict[str, list[Observation]] = {}
         self._next_id = self._next_slot = 0
@@ -191,11 +208,13 @@ class OnlineMapper:
         for key, obs in touched:
             oid = self._of_track.get(key)
             if oid is None:
-                self._try_create(key, parsed.index, batch, update)
+                self._waiting[key] = None
             else:
                 new.setdefault(oid, []).append(obs)
+        self._create_waiting(parsed.index, batch, update)
         for oid, obs in new.items():
             self._extend(self._objects[oid], obs, batch, update)
+        self._relinearise_due(batch)
         self._commit(batch)
         if self.config["online"]["merge"]:
             self._merge_new(update)
@@ -230,20 +249,34 @@ class OnlineMapper:
 
     # --- objects entering, growing, ending ----------------------------------------------
 
-    def _try_create(self, key: int, frame: int, batch: _Batch, update: OnlineUpdate) -> None:
+    def _create_waiting(self, frame: int, batch: _Batch, update: OnlineUpdate) -> None:
+        """Try the tracks without an object that got a detection (or wait for a start solve),
+        oldest first, at most ``online.max_new_per_frame`` start solves per frame (the
+        others wait for the next frame), so that many objects appearing at once do not stall
+        one frame."""
+        budget = int(self.config["online"]["max_new_per_frame"])
+        for key in list(self._waiting):
+            if budget <= 0:
+                return
+            solved = self._try_create(key, frame, batch, update)
+            del self._waiting[key]
+            budget -= solved
+
+    def _try_create(self, key: int, frame: int, batch: _Batch, update: OnlineUpdate) -> bool:
         """Let track ``key`` enter the estimator if it has enough detections and is
-        constrained; its start is the batch per-object solve of its detections so far."""
+        constrained; its start is the batch per-object solve of its detections so far
+        (at most ``online.start_iterations`` iterations). Whether it ran that solve."""
         obs = self._assoc.observations(key)
         if len(obs) < int(self.config["online"]["min_detections"]):
-            return
+            return False
         cls, cad_id = self._vote(obs)
         problem = self._problem(obs, cls, cad_id)
         if not self._constrained(problem):
-            return
+            return False
         result = solve_object(problem, self._quick)
         if result.status == "numerical-failure":
             log.debug("track %d stays pending: its solve failed", key)
-            return
+            return True
         obj = _Object(self._next_id, [key], cls, cad_id, frame, result)
         self._next_id += 1
         self._objects[obj.id] = obj
@@ -252,6 +285,7 @@ class OnlineMapper:
         update.created.append(obj.id)
         log.debug("object %d (%s) created at frame %d from %d detections", obj.id, cls, frame,
                   len(obs))
+        return True
 
     def _constrained(self, problem: ObjectProblem) -> bool:
         """Enough baseline and parallax between the centre rays, or a predicted scale that
@@ -266,64 +300,118 @@ class OnlineMapper:
                 update: OnlineUpdate) -> None:
         """Add a known object's new detections (of one frame): their factors, or the whole
         object re-created when the class / CAD vote changed or it was frozen."""
-        all_obs = self._observations(obj)
-        cls = vote_class([d for _, _, d in all_obs])
-        cad_id = obj.cad_id
-        if cls != obj.cls or len(all_obs) % REVOTE_EVERY < len(obs):
-            cls, cad_id = self._vote(all_obs)
+        n = sum(len(self._assoc.observations(k)) for k in obj.tracks)
+        cls, cad_id = obj.cls, obj.cad_id
+        if any(d.cls != cls for _, _, d in obs):     # else the score-weighted vote stands
+            cls = vote_class([d for _, _, d in self._observations(obj)])
+        if cls != obj.cls or n % REVOTE_EVERY < len(obs):
+            cls, cad_id = self._vote(self._observations(obj))
         if obj.keys is None or (cls, cad_id) != (obj.cls, obj.cad_id):
             obj.cls, obj.cad_id = cls, cad_id
-            self._recreate(obj, all_obs, batch)
+            self._recreate(obj, self._observations(obj), batch)
         else:
-            one = self._problem(obs, cls, cad_id)
-            self._add_factors(obj, one, batch)
+            obj.pending += len(obs)
         update.updated.append(obj.id)
 
     def _freeze_ended(self, batch: _Batch, update: OnlineUpdate) -> None:
         """Freeze the live objects none of whose tracks the next frame can continue."""
         live_tracks = self._assoc.live()
-        for obj in self._objects.values():
-            if obj.keys is not None and not live_tracks.intersection(obj.tracks):
+        for oid in sorted(self._live):
+            obj = self._objects[oid]
+            if not live_tracks.intersection(obj.tracks):
                 obj.result = self._estimate(obj)
-                batch.remove += obj.factors
-                obj.keys, obj.factors = None, []
+                self._take_out(obj, batch)
                 update.frozen.append(obj.id)
+
+    def _take_out(self, obj: _Object, batch: _Batch) -> None:
+        """Remove a live object's factors from the estimator (in the next update)."""
+        batch.remove += obj.factors
+        obj.keys, obj.factors, obj.summary, obj.pending = None, [], None, 0
+        self._live.discard(obj.id)
 
     # --- the iSAM2 ------------------------------------------------------------------------
 
     def _insert(self, obj: _Object, problem: ObjectProblem, batch: _Batch) -> None:
-        """Put a live object into the next update on fresh keys, at ``obj.result``."""
+        """Put a live object into the next update on fresh keys, at ``obj.result``: its
+        weak priors and the summary of all its terms linearised there."""
         obj.keys = ObjectKeys.for_object(self._next_slot)
         self._next_slot += 1
-        obj.aux, obj.factors = 0, []
+        self._live.add(obj.id)
+        obj.factors, obj.summary, obj.pending = [], None, 0
+        obj.history, obj.retired = None, 0
         r = obj.result
         insert_object_values(batch.values, r.R, r.centre, r.s, obj.keys)
         before = batch.graph.size()
         add_weak_priors(batch.graph, obj.keys)
-        batch.owners.append((obj.id, batch.graph.size() - before))
-        self._add_factors(obj, problem, batch)
+        batch.owners.append((obj.id, batch.graph.size() - before, False))
+        self._add_summary(obj, problem.observations, r, batch)
 
-    def _add_factors(self, obj: _Object, problem: ObjectProblem, batch: _Batch) -> None:
-        """The terms of ``problem``'s detections on the object's keys (and the paper
-        form's new auxiliaries at the latest centre)."""
-        aux = np.arange(obj.aux, obj.aux + problem.n)
-        obj.aux += problem.n
-        before = batch.graph.size()
-        add_object_factors(batch.graph, problem, self.config, keys=obj.keys, aux_ids=aux)
-        batch.owners.append((obj.id, batch.graph.size() - before))
+    def _add_summary(self, obj: _Object, obs: list[Observation], at: ObjectResult,
+                     batch: _Batch) -> None:
+        """The object's terms linearised at the estimate ``at`` (Huber weights there) as one
+        Gaussian factor on its three keys: a ``LinearContainerFactor`` of a
+        ``HessianFactor``, which the iSAM2 re-linearises in C++ (no Python call). The
+        detections ``obs`` (all of the object's, in order) of the last ``online.window``
+        or so are linearised anew each time; older ones were linearised once, when they
+        left the window (``obj.history``), so the cost of a turn does not grow with the
+        track's length. The previous summary leaves in the same update."""
+        values = gtsam.Values()
+        insert_object_values(values, at.R, at.centre, at.s, obj.keys)
+        window = max(int(self.config["online"]["window"]), 1)
+        if len(obs) - obj.retired > 2 * window:
+            old = obs[obj.retired:len(obs) - window]
+            obj.history = gtsam.LinearContainerFactor(
+                gtsam.HessianFactor(self._linear(obj, old, at, values)), values)
+            obj.retired = len(obs) - window
+        linear = self._linear(obj, obs[obj.retired:], at, values)
+        if obj.summary is not None:
+            batch.remove.append(obj.summary)
+            obj.factors.remove(obj.summary)
+        batch.graph.add(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), values))
+        batch.owners.append((obj.id, 1, True))
+        obj.pending = 0
+
+    def _linear(self, obj: _Object, obs: list[Observation], at: ObjectResult,
+                values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """The terms of ``obs`` (stacked over frames) and ``obj.history`` linearised at
+        ``values`` (= ``at``), the ``paper`` form's auxiliaries eliminated."""
+        keys = obj.keys
+        graph = gtsam.NonlinearFactorGraph()
+        add_object_factors(graph, self._problem(obs, obj.cls, obj.cad_id), self.config,
+                           keys=keys)
+        if obj.history is not None:
+            graph.add(obj.history)
+        point = values
         if self.config["solver"]["centre_term"] == "paper":
-            insert_auxiliaries(batch.values, problem, obj.result.centre,
-                               self.config["solver"]["min_depth"], obj.keys, aux)
+            point = gtsam.Values(values)
+            insert_auxiliaries(point, self._problem(obs, obj.cls, obj.cad_id), at.centre,
+                               self.config["solver"]["min_depth"], keys)
+        linear = graph.linearize(point)
+        own = {keys.rot, keys.centre, keys.logscale}
+        aux = [k for k in linear.keyVector() if k not in own]
+        if aux:
+            _, linear = linear.eliminatePartialSequential(gtsam.Ordering(aux))
+        return linear
+
+    def _relinearise_due(self, batch: _Batch) -> None:
+        """Re-linearise the summary of each live object with new detections whose turn it
+        is: every ``online.linearize_every`` frames, objects staggered by id (so about
+        1 / linearize_every of them per frame), at its current estimate (one Gauss-Newton
+        step of its whole problem per turn)."""
+        every = max(int(self.config["online"]["linearize_every"]), 1)
+        for oid in sorted(self._live):
+            obj = self._objects[oid]
+            if obj.pending and obj.summary is not None and (self.frames + oid) % every == 0:
+                self._add_summary(obj, self._observations(obj), self._estimate(obj), batch)
 
     def _recreate(self, obj: _Object, obs: list[Observation], batch: _Batch) -> None:
         """Remove the object's factors and solve it again from all ``obs`` (warm, from its
         estimate); back into the estimator when one of its tracks is live."""
         if obj.keys is not None:
             start = self._estimate(obj)
-            batch.remove += obj.factors
+            self._take_out(obj, batch)
         else:
             start = obj.result
-        obj.keys, obj.factors = None, []
         problem = self._problem(obs, obj.cls, obj.cad_id)
         result = solve_object(problem, self._quick, start=start, retry_yaw=True)
         obj.result = start if result.status == "numerical-failure" else result
@@ -340,27 +428,33 @@ class OnlineMapper:
             log.warning("iSAM2 update failed (%s): rebuilding the estimator", exc)
             self._rebuild()
             return
-        indices = iter(out.getNewFactorsIndices())
-        for oid, n in batch.owners:
-            self._objects[oid].factors += [next(indices) for _ in range(n)]
-        for oid, _ in batch.owners:
+        self._own(batch, out)
+        for oid in dict.fromkeys(oid for oid, _, _ in batch.owners):
             self._objects[oid].updates += 1
+
+    def _own(self, batch: _Batch, out: gtsam.ISAM2Result) -> None:
+        """Give each object the iSAM2 indices of its new factors."""
+        indices = iter(out.getNewFactorsIndices())
+        for oid, n, summary in batch.owners:
+            obj = self._objects[oid]
+            new = [next(indices) for _ in range(n)]
+            obj.factors += new
+            if summary:
+                obj.summary = new[0]
 
     def _rebuild(self) -> None:
         """A fresh iSAM2 with every live object re-inserted at its last estimate."""
         self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
         batch = _Batch()
-        for obj in self._objects.values():
-            if obj.keys is not None:
-                problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
-                self._insert(obj, problem, batch)
+        for oid in sorted(self._live):
+            obj = self._objects[oid]
+            problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
+            self._insert(obj, problem, batch)
         try:
             out = self._isam.update(batch.graph, batch.values)
         except RuntimeError as exc:      # a typed error, not gtsam's, reaches the caller
             raise SolverError(f"online mapper: iSAM2 rebuild failed: {exc}") from exc
-        indices = iter(out.getNewFactorsIndices())
-        for oid, n in batch.owners:
-            self._objects[oid].factors += [next(indices) for _ in range(n)]
+        self._own(batch, out)
 
     def _estimate(self, obj: _Object, values: gtsam.Values | None = None) -> ObjectResult:
         """The object's current estimate (from the iSAM2 while live)."""
@@ -427,7 +521,7 @@ class OnlineMapper:
     def _merge(self, into: _Object, gone: _Object, batch: _Batch) -> None:
         """Re-create ``into`` from the detections of both (``gone``'s factors removed)."""
         if gone.keys is not None:
-            batch.remove += gone.factors
+            self._take_out(gone, batch)
         into.tracks += gone.tracks
         for key in gone.tracks:
             self._of_track[key] = into.id
@@ -472,16 +566,18 @@ class OnlineMapper:
 
     def finish(self) -> dict:
         """The alignments.json document of the whole video so far, of the batch solve's
-        quality: the finished tracks (split and filtered as the batch tracker does), each
-        solved from its online estimate and from the data (the lower cost kept), then the batch's final passes (fragment merging,
-        verification, reassignment, short-weak drop, floor and layout priors). The mapper is
-        not changed (frames may still be added)."""
+        quality: the finished tracks (split and filtered as the batch tracker does, the same
+        tracker), each solved from the data as the batch solve starts it, then the batch's
+        final passes (fragment merging, verification, reassignment, short-weak drop, floor
+        and layout priors): the batch result of the frames so far. The online estimates
+        are not used as starts: warm starts reach other local minima on some tracks, which
+        then change what the merge passes do. The mapper is not changed (frames may still
+        be added)."""
         start = time.perf_counter()
         dropped = self._below_records()
         groups = self._assoc.finished(dropped)
         problems = build_problems(self.header, self.config, groups)
-        starts = self._starts()
-        results = [self._final_solve(p, starts.get(id(p.observations[0]))) for p in problems]
+        results = [solve_object(p, self.config) for p in problems]
         problems, results = final_passes(self.header, problems, results, self.config,
                                          solve_object, dropped, self.frames)
         objects = [object_json(i, p, r, self.config)
@@ -491,29 +587,10 @@ class OnlineMapper:
         doc["solver"]["online"] = self.stats()
         return doc
 
-    def _final_solve(self, problem: ObjectProblem, start: ObjectResult | None) -> ObjectResult:
-        """The track's solve from its online estimate (with the +-90 degree yaw retries) and
-        from the data, as the batch solve starts it; the lower cost wins (ties: the data's,
-        so that a clean video gives the batch result)."""
-        cold = solve_object(problem, self.config)
-        if start is None:
-            return cold
-        warm = solve_object(problem, self.config, start=start, retry_yaw=True)
-        return warm if warm.cost < cold.cost - 1e-9 * max(1.0, abs(cold.cost)) else cold
-
-    def _starts(self) -> dict[int, ObjectResult]:
-        """``id(observation)`` -> the online estimate of the object holding it."""
-        values = self._isam.calculateEstimate()
-        out = {}
-        for obj in self._objects.values():
-            r = self._estimate(obj, values if obj.keys is not None else None)
-            out.update((id(o), r) for o in self._observations(obj))
-        return out
-
     def stats(self) -> dict:
         """Frames so far, objects (live / frozen) and the per-frame latency in seconds
         (median, p95, max)."""
-        live = sum(o.keys is not None for o in self._objects.values())
+        live = len(self._live)
         lat = sorted(self.latencies)
         out = {"frames": self.frames, "live": live, "frozen": len(self._objects) - live}
         if lat:
