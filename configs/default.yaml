@@ -100,12 +100,12 @@ online:                      # the online mapper (vid2cad_fg/online, docs/online
                              #   once constrained: parallax (degenerate.*) or a predicted scale
   relinearize_threshold: 0.1 # iSAM2: relinearise a variable whose step exceeds this (rad, m, log)
   relinearize_skip: 10       # iSAM2: look for variables to relinearise every this many updates
-  linearize_every: 4         # a live object's terms are re-linearised (one Gauss-Newton step of
-                             #   all its detections) every this many frames, objects staggered
-  max_new_per_frame: 2       # at most this many start solves (objects entering) per frame
-  start_iterations: 10       # Levenberg-Marquardt iterations of an entering object's start solve
-  window: 32                 # ... of its last this many to 2x this many detections; older ones stay
-                             #   linearised where they left this window (cost bounded in time)
+  linearize_every: 8         # a live object's terms are re-linearised at its estimate (one
+                             #   Gauss-Newton step) every this many frames, objects staggered
+  window: 32                 # ... those of its last 32 to 64 detections; older ones stay linearised
+                             #   where they left this window (the cost is bounded in time)
+  max_new_per_frame: 1       # at most this many start solves (objects entering) per frame
+  start_iterations: 5        # Levenberg-Marquardt iterations of an entering object's start solve
   merge: true                # merge a new or ended object into a matching one (merge.t, r_deg, s)
 
 floor:                       # support prior (method fg; not in the paper): a floor object's

@@ -3,10 +3,14 @@
 
 Measured in one run, on seeded simulated videos:
 
-1. Latency: ``OnlineMapper.add_frame`` wall time per frame on 20-object ``medium`` videos
-   (40 and 100 frames): median, p95 and max over all frames and over the frames where at
-   least 10 objects were live, with the live-object counts. Targets (issue 16): median <= 5 ms,
-   p95 <= 30 ms with 20 live objects.
+1. Latency: ``OnlineMapper.add_frame`` wall time per frame: on a room whose 20 objects stay
+   in view (the camera backs off until every object is in the image and sweeps 1.2 m
+   sideways; :func:`in_view_video`, 60 and 240 frames), over the frames with 20 live
+   objects, and on the 20-object handheld ``medium`` videos (40 and 100 frames, where objects
+   leave the view and fewer are live), with the live-object counts; median, p95 and max, and
+   the share of a frame's time in its parts (validation, tracker step, start solves,
+   re-linearisations, iSAM2 update). Targets (issue 16): median <= 5 ms, p95 <= 30 ms with
+   20 live objects.
 2. Accuracy: Scan2CAD class and global average (vid2cad_fg/eval) of ``finish()`` against the
    batch ``solve`` on the same videos, per bench profile (low, medium, high, mask2cad).
    Target: within 1 point.
@@ -46,34 +50,112 @@ from vid2cad_fg.pipeline import solve
 OUT = ROOT / "benchmarks" / "online"
 PROFILES = ("low", "medium", "high", "mask2cad")
 ONE = {"solver": {"workers": 1}}
-MANY_LIVE = 10
+MANY_LIVE = 20
+PARTS = {"validate": "_validated", "track": "_assoc", "start solves": "_create_waiting",
+         "re-linearise": "_relinearise_due", "isam2 update": "_commit"}
+"""A frame's parts: the OnlineMapper methods (``_assoc``: its association's ``step``) timed."""
 
 
-def feed(folder: Path, doc: dict) -> tuple[OnlineMapper, list[float], list[int], dict]:
+def in_view_video(folder: Path, seed: int, n_objects: int, n_frames: int,
+                  profile: str = "medium") -> dict:
+    """A detections document of a procedural room (the simulator's) seen from outside: the
+    camera looks at the room's middle from behind a top corner, backed off until every
+    object's vertices are in the image at both ends of a 1.2 m sideways sweep, 6 frames a
+    second, so that every object stays in view (and live) the whole video."""
+    from vid2cad_fg.core.geometry import project_points
+    from vid2cad_fg.kit.synth import simulate as sim
+    from vid2cad_fg.kit.synth.camera import camera_poses
+
+    noise, cam = sim.get_profile(profile), sim.get_intrinsics("scannet", None, None)
+    library, _ = sim._libraries(folder, None, None, False)
+    rng = {k: np.random.default_rng([seed, v]) for k, v in sim.STREAMS.items()}
+    room, objects = sim.place_objects(rng["layout"], library, n_objects, None,
+                                      sim._variant("standard"))
+    aim = np.array([*room.centre, room.floor + 0.5])
+    back = np.array([*room.origin[:2], room.floor + room.size[2]]) - aim
+    back /= np.linalg.norm(back)
+    side = np.cross(back, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    points = np.concatenate([o.world_vertices() for o in objects])
+    for dist in np.arange(1.0, 40.0, 0.25):
+        eyes = aim + dist * back + np.linspace(-0.6, 0.6, n_frames)[:, None] * side
+        g = aim - eyes
+        poses = camera_poses(eyes, np.arctan2(g[:, 1], g[:, 0]),
+                             np.arctan2(-g[:, 2], np.linalg.norm(g[:, :2], axis=1)),
+                             np.zeros(n_frames))
+        if all(_inside(project_points(cam.K, np.linalg.inv(T), points), cam)
+               for T in poses[[0, -1]]):
+            break
+    det = sim._Detector(noise, cam, "amodal", library, objects, rng["detector"],
+                        rng["false_positives"])
+    frames = [det.frame(k, k / 6.0, poses[k])[0] for k in range(n_frames)]
+    return {"format": "vid2cad-detections", "version": 1, "scene": f"in_view_{seed:04d}",
+            "boxes": "amodal", "cad_models": library.entries, "frames": frames}
+
+
+def _inside(uv: np.ndarray, cam, margin: float = 20.0) -> bool:
+    return bool(np.all((uv > margin) & (uv < np.array([cam.width, cam.height]) - margin)))
+
+
+class _Parts:
+    """Wall time of the PARTS of each add_frame of one mapper (instance attributes wrapped)."""
+
+    def __init__(self, mapper: OnlineMapper):
+        self.seconds = {name: 0.0 for name in PARTS}
+        for name, attr in PARTS.items():
+            if attr == "_assoc":
+                mapper._assoc.step = self._timed(name, mapper._assoc.step)
+            else:
+                setattr(mapper, attr, self._timed(name, getattr(mapper, attr)))
+
+    def _timed(self, name: str, fn):
+        def run(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.seconds[name] += time.perf_counter() - t0
+        return run
+
+
+def feed(folder: Path, doc: dict, parts: dict | None = None
+         ) -> tuple[OnlineMapper, list[float], list[int], dict]:
     """A mapper fed every frame: per-frame seconds, live objects after each frame, and the
-    result() document after the first half."""
+    result() document after the first half; ``parts``: filled with the seconds of each of
+    PARTS over the whole video."""
     mapper = OnlineMapper({k: v for k, v in doc.items() if k != "frames"}, ONE,
                           base_dir=folder)
+    timer = _Parts(mapper) if parts is not None else None
     seconds, live, half = [], [], None
     for k, frame in enumerate(doc["frames"]):
         seconds.append(mapper.add_frame(frame).seconds)
         live.append(mapper.stats()["live"])
         if k == len(doc["frames"]) // 2 - 1:
             half = mapper.result()
+    if timer is not None:
+        parts.update(timer.seconds)
     return mapper, seconds, live, half
 
 
-def latency_run(n_frames: int, seed: int) -> dict:
-    """add_frame latency on one 20-object medium video."""
+def latency_run(n_frames: int, seed: int, video: str) -> dict:
+    """add_frame latency on one 20-object medium video: ``in-view`` (:func:`in_view_video`)
+    or ``handheld`` (the simulator's walk through the room)."""
+    parts: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
-        doc, _ = synth_video(Path(tmp), seed=seed, n_objects=20, n_frames=n_frames,
-                             profile="medium")
-        _, seconds, live, _ = feed(Path(tmp), doc)
+        if video == "in-view":
+            doc = in_view_video(Path(tmp), seed, 20, n_frames)
+        else:
+            doc, _ = synth_video(Path(tmp), seed=seed, n_objects=20, n_frames=n_frames,
+                                 profile="medium")
+        _, seconds, live, _ = feed(Path(tmp), doc, parts)
     ms = np.array(seconds) * 1e3
     many = ms[np.array(live) >= MANY_LIVE]
-    return {"frames": n_frames, "seed": seed, "objects": 20,
+    total = float(np.sum(seconds))
+    return {"video": video, "frames": n_frames, "seed": seed, "objects": 20,
             "all": _stats(ms), f"live>={MANY_LIVE}": _stats(many),
-            "live_max": int(max(live)), "live_median": float(np.median(live))}
+            "live_max": int(max(live)), "live_median": float(np.median(live)),
+            "parts_ms_per_frame": {k: round(1e3 * v / n_frames, 2) for k, v in parts.items()},
+            "parts_share": {k: round(v / total, 3) for k, v in parts.items()}}
 
 
 def _stats(ms: np.ndarray) -> dict:
@@ -155,13 +237,17 @@ def markdown(report: dict) -> str:
              f"({report['machine']['platform']}, Python {report['machine']['python']}); "
              "a shared machine, other jobs running."), "",
              "## add_frame latency (20-object medium videos)", "",
-             (f"| frames | live max | live median | all: median / p95 / max ms | "
-             f"live >= {MANY_LIVE}: n, median / p95 ms |"), "|---|---|---|---|---|"]
+             (f"| video | frames | live max | live median | all: median / p95 / max ms | "
+             f"live >= {MANY_LIVE}: n, median / p95 / max ms | ms per frame: "
+             + ", ".join(PARTS) + " |"), "|---|---|---|---|---|---|---|"]
     for r in report["latency"]:
         a, m = r["all"], r[f"live>={MANY_LIVE}"]
-        many = (f"{m['n']}, {m['median_ms']} / {m['p95_ms']}" if m["n"] else "0")
-        lines.append(f"| {r['frames']} | {r['live_max']} | {r['live_median']} | "
-                     f"{a['median_ms']} / {a['p95_ms']} / {a['max_ms']} | {many} |")
+        many = (f"{m['n']}, {m['median_ms']} / {m['p95_ms']} / {m['max_ms']}" if m["n"]
+                else "0")
+        parts = " / ".join(str(r["parts_ms_per_frame"][k]) for k in PARTS)
+        lines.append(f"| {r['video']} | {r['frames']} | {r['live_max']} | {r['live_median']} "
+                     f"| {a['median_ms']} / {a['p95_ms']} / {a['max_ms']} | {many} | "
+                     f"{parts} |")
     lines += ["", "Targets: median <= 5 ms, p95 <= 30 ms with 20 live objects.", "",
               "## Accuracy (Scan2CAD, %, 40-frame videos)", "",
               ("| profile | videos | batch class / global | finish() class / global | "
@@ -185,7 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
     start = time.perf_counter()
-    latency = [latency_run(40, args.seed), latency_run(100, args.seed)]
+    latency = [latency_run(60, args.seed, "in-view"), latency_run(240, args.seed, "in-view"),
+               latency_run(40, args.seed, "handheld"), latency_run(100, args.seed, "handheld")]
     runs = [accuracy_run(p, args.seed + k) for p in PROFILES for k in range(args.videos)]
     report = {"command": "python tools/bench_online.py " + shlex.join(argv or sys.argv[1:]),
               "machine": machine(), "latency": latency, "accuracy": summarise(runs),

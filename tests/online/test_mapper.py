@@ -96,24 +96,43 @@ def _first_observable(doc: dict, track_id, folder, cfg_deg=(0.02, 2.0)):
     return None
 
 
+UNLIMITED = {**GIVEN, "online": {"max_new_per_frame": 1000}}
+
+
+def _created_at(mapper, updates) -> dict:
+    """track id -> frame index at which its object was created."""
+    objects = {o["id"]: o for o in mapper.result()["objects"]}
+    return {objects[oid]["track_ids"][0]: u.frame for u in updates for oid in u.created}
+
+
 def test_objects_appear_once_observable_not_before(clean):
     folder, doc = clean
     doc = _without_scales(doc)        # no scale prior: parallax alone makes them observable
-    mapper, updates = _fed(folder, doc, GIVEN)
-    created_at = {}
-    for u in updates:
-        for oid in u.created:
-            created_at[oid] = u.frame
-    objects = {o["id"]: o for o in mapper.result()["objects"]}
+    created_at = _created_at(*_fed(folder, doc, UNLIMITED))
     assert len(created_at) >= 3
-    for oid, frame in created_at.items():
-        (track,) = objects[oid]["track_ids"]
+    for track, frame in created_at.items():
         assert frame == _first_observable(doc, track, folder)
+
+
+def test_start_solves_beyond_the_per_frame_budget_wait_for_the_next_frames(clean):
+    folder, doc = clean
+    doc = _without_scales(doc)
+    free = _created_at(*_fed(folder, doc, UNLIMITED))
+    mapper, updates = _fed(folder, doc, {**GIVEN, "online": {"max_new_per_frame": 1}})
+    assert max(len(u.created) for u in updates) == 1
+    budgeted = _created_at(mapper, updates)
+    assert set(budgeted) == set(free)
+    assert all(budgeted[k] >= free[k] for k in free)
+    frames = [f["index"] for f in doc["frames"]]
+    order = sorted(free, key=lambda k: free[k])     # the oldest waiting track goes first
+    assert [budgeted[k] for k in order] == sorted(budgeted.values())
+    assert any(budgeted[k] > free[k] for k in free) == \
+        (len(set(free.values())) < len(free)), frames
 
 
 def test_a_predicted_scale_makes_an_object_enter_at_its_second_detection(clean):
     folder, doc = clean
-    mapper, updates = _fed(folder, doc, GIVEN)
+    mapper, updates = _fed(folder, doc, UNLIMITED)
     objects = {o["id"]: o for o in mapper.result()["objects"]}
     for u in updates:
         for oid in u.created:
