@@ -502,7 +502,15 @@ def _covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
         log.warning("covariance unavailable: %s", exc)
         return None
     R, s = values.atRot3(ROT).matrix(), np.exp(values.atVector(LOGSCALE))
-    sc = s * problem.box_centre
+    return origin_covariance(C, R, s, problem.box_centre)
+
+
+def origin_covariance(C: np.ndarray, R: np.ndarray, s: np.ndarray,
+                      box_centre: np.ndarray) -> np.ndarray:
+    """(9, 9) covariance of (rotation, CAD-origin t, s) from the (9, 9) covariance ``C`` of
+    the variables (rotation tangent, box centre, log s), first-order propagated at (3, 3)
+    ``R`` and (3,) ``s``, for the CAD's (3,) ``box_centre``."""
+    sc = s * box_centre
     J = np.eye(9)
     J[3:6, 0:3] = R @ skew(sc)
     J[3:6, 6:9] = -R @ np.diag(sc)

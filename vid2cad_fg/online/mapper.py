@@ -57,11 +57,12 @@ from ..graph import (
     object_estimate,
 )
 from ..graph.problem import build_problem
-from ..graph.solve import object_cost, object_covariance, solve_object
+from ..graph.solve import object_cost, solve_object
 from ..io.detections import parse_frame, parse_header
 from ..merge.cluster import ClusterThresholds, Estimate, same_object
 from ..pipeline import SolveResult, build_problems, final_passes, object_json
 from .association import AutoAssociation, GivenAssociation
+from .covariance import object_covariance_online
 
 log = logging.getLogger(__name__)
 
@@ -558,7 +559,7 @@ class OnlineMapper:
         cost = object_cost(problem, self.config, r.R, r.centre, r.s)
         cov = None
         if self.config["solver"]["covariance"]:
-            cov = object_covariance(problem, self.config, r.R, r.centre, r.s)
+            cov = object_covariance_online(problem, self.config, r.R, r.centre, r.s)
         return ObjectResult(R=r.R, centre=r.centre, s=r.s, t=r.t, q=r.q,
                             status="online" if live else "frozen", cost=cost,
                             initial_cost=obj.result.initial_cost, iterations=obj.updates,
