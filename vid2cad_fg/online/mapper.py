@@ -117,6 +117,7 @@ class _Object:
     pending: int = 0                    # detections not yet in the summary
     history: gtsam.LinearContainerFactor | None = None   # the first ``retired`` detections
     retired: int = 0                    # ... linearised once, when they left the window
+    included: int = 0                   # detections in the estimate (the first ones)
     updates: int = 0
 
 
@@ -320,7 +321,7 @@ class OnlineMapper:
         for oid in sorted(self._live):
             obj = self._objects[oid]
             if not live_tracks.intersection(obj.tracks):
-                obj.result = self._estimate(obj)
+                obj.result = self._settled(obj)
                 self._take_out(obj, batch)
                 update.frozen.append(obj.id)
 
@@ -370,7 +371,27 @@ class OnlineMapper:
             obj.factors.remove(obj.summary)
         batch.graph.add(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), values))
         batch.owners.append((obj.id, 1, True))
-        obj.pending = 0
+        obj.pending, obj.included = 0, len(obs)
+
+    def _settled(self, obj: _Object) -> ObjectResult:
+        """The estimate of a live object about to leave the iSAM2, with the detections not
+        yet in its summary: one more Gauss-Newton step of its terms (and weak priors)."""
+        at = self._estimate(obj)
+        if not obj.pending:
+            return at
+        obs = self._observations(obj)
+        values = gtsam.Values()
+        insert_object_values(values, at.R, at.centre, at.s, obj.keys)
+        linear = self._linear(obj, obs[obj.retired:], at, values)
+        priors = gtsam.NonlinearFactorGraph()
+        add_weak_priors(priors, obj.keys)
+        linear.push_back(priors.linearize(values))
+        try:
+            stepped = values.retract(linear.optimize())
+        except RuntimeError:            # an indeterminate step: keep the estimate
+            return at
+        obj.included = len(obs)
+        return self._estimate(obj, stepped)
 
     def _linear(self, obj: _Object, obs: list[Observation], at: ObjectResult,
                 values: gtsam.Values) -> gtsam.GaussianFactorGraph:
@@ -558,8 +579,10 @@ class OnlineMapper:
         r = self._estimate(obj, values if live else None)
         cost = object_cost(problem, self.config, r.R, r.centre, r.s)
         cov = None
-        if self.config["solver"]["covariance"]:
-            cov = object_covariance_online(problem, self.config, r.R, r.centre, r.s)
+        if self.config["solver"]["covariance"]:     # of the detections in the estimate
+            used = problem if obj.included >= problem.n else self._problem(
+                self._observations(obj)[:obj.included], obj.cls, obj.cad_id)
+            cov = object_covariance_online(used, self.config, r.R, r.centre, r.s)
         return ObjectResult(R=r.R, centre=r.centre, s=r.s, t=r.t, q=r.q,
                             status="online" if live else "frozen", cost=cost,
                             initial_cost=obj.result.initial_cost, iterations=obj.updates,
