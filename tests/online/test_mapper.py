@@ -44,6 +44,20 @@ def test_finish_equals_the_batch_solve_on_a_clean_video(clean):
     assert online["config"] == batch["config"]
 
 
+def test_finish_maps_the_online_ids_to_its_own(clean):
+    folder, doc = clean
+    mapper, _ = _fed(folder, doc)
+    online = mapper.result()["objects"]
+    final = mapper.finish()
+    ids = final["solver"]["online"]["final_ids"]
+    assert len(online) >= 3 and set(ids) >= {str(o["id"]) for o in online}
+    mapped = [ids[str(o["id"])] for o in online]
+    assert sorted(mapped) == list(range(len(final["objects"])))    # one to one here
+    for o, i in zip(online, mapped):
+        assert set(o["frames"]) <= set(final["objects"][i]["frames"])
+        assert o["class"] == final["objects"][i]["class"]
+
+
 def test_result_holds_the_online_estimates_with_their_ids(clean):
     folder, doc = clean
     mapper, updates = _fed(folder, doc)

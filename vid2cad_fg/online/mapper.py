@@ -33,6 +33,7 @@ from __future__ import annotations
 import logging
 import statistics
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -608,8 +609,19 @@ class OnlineMapper:
                    for i, (p, r) in enumerate(zip(problems, results))]
         doc = SolveResult(objects=objects, config=self.config, scene=self.header.scene,
                           seconds=time.perf_counter() - start, dropped=dropped).to_json()
-        doc["solver"]["online"] = self.stats()
+        doc["solver"]["online"] = {**self.stats(), "final_ids": self._final_ids(problems)}
         return doc
+
+    def _final_ids(self, problems: list[ObjectProblem]) -> dict[str, int | None]:
+        """Online object id (as text, a JSON key) -> the id in finish() of the object
+        holding most of its detections (None: none of them is in the final result)."""
+        final = {id(o): i for i, p in enumerate(problems) for o in p.observations}
+        out = {}
+        for oid, obj in self._objects.items():
+            votes = Counter(final.get(id(o)) for o in self._observations(obj))
+            votes.pop(None, None)
+            out[str(oid)] = min(votes, key=lambda i: (-votes[i], i)) if votes else None
+        return out
 
     def stats(self) -> dict:
         """Frames so far, objects (live / frozen) and the per-frame latency in seconds
