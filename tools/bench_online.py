@@ -21,6 +21,8 @@ Writes ``benchmarks/online/bench_online.json`` and ``.md`` (with the command and
 
     python tools/bench_online.py                 # 3 videos per profile (some minutes)
     python tools/bench_online.py --videos 1      # quicker
+    python tools/bench_online.py --baseline DIR  # also the latency of another checkout's
+                                                 # mapper (e.g. the previous commit), same run
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, os.environ.get("VID2CAD_BENCH_ROOT", str(ROOT)))   # --baseline's checkout
 
 from vid2cad_fg.core.types import Scene
 from vid2cad_fg.eval.scan2cad import aggregate, evaluate
@@ -103,6 +105,8 @@ class _Parts:
     def __init__(self, mapper: OnlineMapper):
         self.seconds = {name: 0.0 for name in PARTS}
         for name, attr in PARTS.items():
+            if attr != "_assoc" and not hasattr(mapper, attr):     # an older mapper
+                continue
             if attr == "_assoc":
                 mapper._assoc.step = self._timed(name, mapper._assoc.step)
             else:
@@ -248,6 +252,17 @@ def markdown(report: dict) -> str:
         lines.append(f"| {r['video']} | {r['frames']} | {r['live_max']} | {r['live_median']} "
                      f"| {a['median_ms']} / {a['p95_ms']} / {a['max_ms']} | {many} | "
                      f"{parts} |")
+    if "baseline" in report:
+        lines += ["", (f"Before (the mapper of `{report['baseline']['checkout']}`, measured in "
+                  "the same run, just before):"), "",
+                  (f"| video | frames | live max | all: median / p95 / max ms | live >= "
+                  f"{MANY_LIVE}: n, median / p95 / max ms |"), "|---|---|---|---|---|"]
+        for r in report["baseline"]["latency"]:
+            a, m = r["all"], r[f"live>={MANY_LIVE}"]
+            many = (f"{m['n']}, {m['median_ms']} / {m['p95_ms']} / {m['max_ms']}" if m["n"]
+                    else "0")
+            lines.append(f"| {r['video']} | {r['frames']} | {r['live_max']} | "
+                         f"{a['median_ms']} / {a['p95_ms']} / {a['max_ms']} | {many} |")
     lines += ["", "Targets: median <= 5 ms, p95 <= 30 ms with 20 live objects.", "",
               "## Accuracy (Scan2CAD, %, 40-frame videos)", "",
               ("| profile | videos | batch class / global | finish() class / global | "
@@ -264,19 +279,48 @@ def markdown(report: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def latencies(seed: int, long: bool = True) -> list[dict]:
+    """The latency runs: the in-view room (60 frames, and 240 with ``long``), the handheld
+    videos (40 and 100 frames)."""
+    return [latency_run(60, seed, "in-view")] + \
+        ([latency_run(240, seed, "in-view")] if long else []) + \
+        [latency_run(40, seed, "handheld"), latency_run(100, seed, "handheld")]
+
+
+def baseline(checkout: Path, seed: int) -> list[dict]:
+    """The latency runs but the 240-frame one (an older mapper's frames may cost seconds
+    there) with ``checkout``'s package (this file's videos and timing)."""
+    import subprocess
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "latency.json"
+        env = {**os.environ, "VID2CAD_BENCH_ROOT": str(Path(checkout).resolve())}
+        subprocess.run([sys.executable, __file__, "--latency-only", str(out), "--seed",
+                        str(seed)], env=env, check=True)
+        return json.loads(out.read_text())
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--videos", type=int, default=3, help="videos per profile")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--baseline", type=Path, help="a checkout whose mapper's latency is "
+                    "measured too, in a subprocess of this run (before / after)")
+    ap.add_argument("--latency-only", type=Path, help=argparse.SUPPRESS)  # --baseline's child
     args = ap.parse_args(argv)
     start = time.perf_counter()
-    latency = [latency_run(60, args.seed, "in-view"), latency_run(240, args.seed, "in-view"),
-               latency_run(40, args.seed, "handheld"), latency_run(100, args.seed, "handheld")]
+    if args.latency_only:
+        write_json_atomic(args.latency_only, latencies(args.seed, long=False))
+        return 0
+    before = baseline(args.baseline, args.seed) if args.baseline else None
+    latency = latencies(args.seed)
     runs = [accuracy_run(p, args.seed + k) for p in PROFILES for k in range(args.videos)]
     report = {"command": "python tools/bench_online.py " + shlex.join(argv or sys.argv[1:]),
               "machine": machine(), "latency": latency, "accuracy": summarise(runs),
               "seconds": round(time.perf_counter() - start, 1)}
+    if before is not None:
+        report["baseline"] = {"checkout": str(args.baseline), "latency": before}
     args.out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(args.out / "bench_online.json", report)
     (args.out / "bench_online.md").write_text(markdown(report))
