@@ -37,10 +37,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, os.environ.get("VID2CAD_BENCH_ROOT", str(ROOT)))   # --baseline's checkout
+sys.path += [p for p in os.environ.get("VID2CAD_BENCH_SITE", "").split(os.pathsep) if p]
+
+import numpy as np
 
 from vid2cad_fg.core.types import Scene
 from vid2cad_fg.eval.scan2cad import aggregate, evaluate
@@ -290,12 +291,16 @@ def latencies(seed: int, long: bool = True) -> list[dict]:
 def baseline(checkout: Path, seed: int) -> list[dict]:
     """The latency runs but the 240-frame one (an older mapper's frames may cost seconds
     there) with ``checkout``'s package (this file's videos and timing)."""
+    import site
     import subprocess
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "latency.json"
-        env = {**os.environ, "VID2CAD_BENCH_ROOT": str(Path(checkout).resolve())}
-        subprocess.run([sys.executable, __file__, "--latency-only", str(out), "--seed",
+        # python -S: no .pth files, so an editable install of this checkout cannot shadow
+        # the other one; the site-packages are put on the path by hand
+        env = {**os.environ, "VID2CAD_BENCH_ROOT": str(Path(checkout).resolve()),
+               "VID2CAD_BENCH_SITE": os.pathsep.join(site.getsitepackages())}
+        subprocess.run([sys.executable, "-S", __file__, "--latency-only", str(out), "--seed",
                         str(seed)], env=env, check=True)
         return json.loads(out.read_text())
 
@@ -313,6 +318,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.latency_only:
         write_json_atomic(args.latency_only, latencies(args.seed, long=False))
         return 0
+    if args.baseline and not (args.baseline / "vid2cad_fg" / "online").is_dir():
+        ap.error(f"--baseline {args.baseline}: no vid2cad_fg/online there")
     before = baseline(args.baseline, args.seed) if args.baseline else None
     latency = latencies(args.seed)
     runs = [accuracy_run(p, args.seed + k) for p in PROFILES for k in range(args.videos)]
