@@ -102,6 +102,7 @@ online:                      # the online mapper (vid2cad_fg/online, docs/online
   relinearize_skip: 10       # iSAM2: look for variables to relinearise every this many updates
   linearize_every: 8         # a live object's terms are re-linearised at its estimate (one
                              #   Gauss-Newton step) every this many frames, objects staggered
+                             #   (one with n < 2x this detections: every n / 2 frames)
   window: 32                 # ... those of its last 32 to 64 detections; older ones stay linearised
                              #   where they left this window (the cost is bounded in time)
   max_new_per_frame: 1       # at most this many start solves (objects entering) per frame

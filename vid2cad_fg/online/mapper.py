@@ -67,6 +67,10 @@ from .covariance import object_covariance_online
 
 log = logging.getLogger(__name__)
 
+YOUNG = 2
+"""An object with n detections in its estimate is re-linearised every n // YOUNG frames
+(at least every frame, at most every ``online.linearize_every``): young objects, whose
+estimates move most, more often."""
 REVOTE_EVERY = 8
 """A live object's CAD is re-voted on every this many detections (and whenever its class
 vote changes); a changed vote re-creates the object with the new CAD."""
@@ -424,7 +428,8 @@ class OnlineMapper:
         every = max(int(self.config["online"]["linearize_every"]), 1)
         for oid in sorted(self._live):
             obj = self._objects[oid]
-            if obj.pending and obj.summary is not None and (self.frames + oid) % every == 0:
+            period = min(every, max(1, obj.included // YOUNG))   # young objects more often
+            if obj.pending and obj.summary is not None and (self.frames + oid) % period == 0:
                 self._add_summary(obj, self._observations(obj), self._estimate(obj), batch)
 
     def _recreate(self, obj: _Object, obs: list[Observation], batch: _Batch) -> None:
