@@ -472,6 +472,12 @@ class OnlineMapper:
 
     def _rebuild(self) -> None:
         """A fresh iSAM2 with every live object re-inserted at its last estimate."""
+        for oid in self._live:
+            obj = self._objects[oid]
+            try:
+                obj.result = self._estimate(obj)
+            except RuntimeError:         # the old estimator cannot say: the last solve's
+                log.debug("object %d re-enters at its last solve", oid)
         self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
         batch = _Batch()
         for oid in sorted(self._live):
