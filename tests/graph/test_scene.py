@@ -11,14 +11,15 @@ import gtsam
 import numpy as np
 import pytest
 
-from vid2cad_fg.core.config import default_config
+from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.errors import ConfigError
+from vid2cad_fg.eval.scan2cad import evaluate
 from vid2cad_fg.graph.factors.base import ObjectKeys
 from vid2cad_fg.graph.scene import add_camera_factors, camera_key, object_of
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.kit.synth.drift import drift_poses, pose_errors
 from vid2cad_fg.kit.synth.simulate import generate
-from vid2cad_fg.pipeline import solve
+from vid2cad_fg.pipeline import _batch, object_solver, solve
 
 ROOT = Path(__file__).resolve().parents[2]
 GIVEN = {"association": {"mode": "given"}, "solver": {"workers": 1}}
@@ -76,24 +77,46 @@ def test_exact_poses_change_nothing(clean):
 
 def test_stiff_camera_priors_give_the_batch_solution(drifted):
     """With priors far tighter than the detections the cameras cannot move, and the scene
-    graph falls apart into the per-object graphs: the batch solution, on noisy data (scene
-    priors off: the batch leaves an object that nearly satisfies them unsolved under them,
-    the joint solve does not)."""
+    graph falls apart into the per-object graphs: the batch solution, on noisy data, with
+    the scene priors on (the joint solve makes the batch's prior decisions: an object that
+    already satisfied its priors and was not solved under them stays so)."""
     _, ds = drifted
-    cfg = {**GIVEN, "floor": {"enabled": False}, "manhattan": {"enabled": False}}
-    stiff = {**cfg, "cameras": {"refine": True, "prior_rotation_deg": 1e-5,
-                                "prior_translation_m": 1e-6, "drift_rotation_deg": 0.0,
-                                "drift_translation_m": 0.0}}
-    plain, refined = solve(ds, cfg), solve(ds, stiff)
+    cfg = merge(default_config(), GIVEN)
+    problems, _ = _batch(ds, cfg, False, object_solver("fg"), [])
+    assert any(p.floor is not None and not p.priors_solved for p in problems)
+    assert any(p.floor is not None and p.priors_solved for p in problems)
+    stiff = {**GIVEN, "cameras": {"refine": True, "prior_rotation_deg": 1e-5,
+                                  "prior_translation_m": 1e-6, "drift_rotation_deg": 0.0,
+                                  "drift_translation_m": 0.0}}
+    plain, refined = solve(ds, GIVEN), solve(ds, stiff)
     np.testing.assert_allclose(camera_poses(refined),
                                np.stack([f.camera.camera_to_world for f in ds.frames]),
                                atol=1e-6)
     assert len(plain.objects) == len(refined.objects) == 4
     for a, b in zip(plain.objects, refined.objects):
-        np.testing.assert_allclose(b["t"], a["t"], atol=1e-6)
-        np.testing.assert_allclose(b["s"], a["s"], rtol=1e-6)
-        assert b["cost"] == pytest.approx(a["cost"], rel=1e-6)
-        assert b["status"] == a["status"] == "converged"
+        assert (a["on_floor"], a["status"]) == (b["on_floor"], b["status"])
+        np.testing.assert_allclose(b["t"], a["t"], atol=1e-3)    # the prior re-solve's
+        np.testing.assert_allclose(b["s"], a["s"], rtol=1e-3)    #   looser stopping rule
+        assert 0.99 * a["cost"] <= b["cost"] <= a["cost"] * (1 + 1e-9)   # converged further
+
+
+def test_exact_poses_keep_the_accuracy_on_noisy_data(tmp_path):
+    """Exact poses, noisy detections, default sigmas, scene priors on: the cameras may move
+    within their priors to fit the detections' noise, and the objects with them, but by no
+    more than the noise (centimetres), and no object's accuracy is lost."""
+    video = generate(tmp_path, seed=3, n_objects=5, n_frames=20, profile="medium")
+    ds = parse_detections(video.detections, base_dir=tmp_path)
+    plain, refined = solve(ds, GIVEN), solve(ds, refine())
+    gt = parse_scene(video.scene)
+    before = evaluate(gt, parse_scene(plain.to_json()))
+    after = evaluate(gt, parse_scene(refined.to_json()))
+    assert after.global_average() >= before.global_average()
+    t, r = pose_errors(camera_poses(refined), video.poses)
+    assert t.max() < 0.03 and r.max() < 1.0
+    assert len(plain.objects) == len(refined.objects)
+    for a, b in zip(plain.objects, refined.objects):
+        assert a["on_floor"] == b["on_floor"]
+        assert np.linalg.norm(np.subtract(a["t"], b["t"])) < 0.1
 
 
 def test_refinement_reduces_camera_and_object_errors(drifted):

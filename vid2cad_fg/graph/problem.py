@@ -29,6 +29,10 @@ class ObjectProblem:
         layout: ``((3,) unit world direction, (3,) unit world up)`` when the object's CAD x
             axis is held parallel to a wall direction (the layout prior of
             :mod:`.factors.manhattan`), else None.
+        priors_solved: False when the object already satisfied its ``floor`` / ``layout``
+            (within ``floor.min_offset`` / ``manhattan.min_offset_deg``) and the scene-prior
+            pass kept its unconstrained solution instead of solving it under them; the camera
+            refinement's scene graph then leaves those priors out too (graph/scene.py).
     """
 
     cls: str
@@ -51,6 +55,7 @@ class ObjectProblem:
     observations: list[Observation] = field(default_factory=list, repr=False)
     floor: tuple[np.ndarray, float] | None = None
     layout: tuple[np.ndarray, np.ndarray] | None = None
+    priors_solved: bool = True
 
     @property
     def n(self) -> int:

@@ -147,18 +147,27 @@ def add_camera_factors(graph: gtsam.NonlinearFactorGraph, frames: np.ndarray,
     """Priors at the (T, 4, 4) camera -> world ``poses`` of the (T,) ``frames`` (in the
     video's order; camera ``k`` is :func:`camera_key` ``(k)``) and between-factors of
     consecutive frames, sigmas of the ``cameras`` config section."""
-    prior = _sigmas(cams["prior_rotation_deg"], cams["prior_translation_m"])
-    drift = _sigmas(cams["drift_rotation_deg"], cams["drift_translation_m"])
-    odometry = gtsam.noiseModel.Diagonal.Sigmas(
-        _sigmas(cams["odometry_rotation_deg"], cams["odometry_translation_m"]))
+    odometry = gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(cams))
     pose = [gtsam.Pose3(T) for T in poses]
     for k in range(len(frames)):
-        sigmas = np.sqrt(prior ** 2 + k * drift ** 2)
-        graph.add(gtsam.PriorFactorPose3(camera_key(k), pose[k],
-                                         gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+        graph.add(gtsam.PriorFactorPose3(camera_key(k), pose[k], gtsam.noiseModel.Diagonal.Sigmas(
+            prior_sigmas(cams, k))))
         if k:
             graph.add(gtsam.BetweenFactorPose3(camera_key(k - 1), camera_key(k),
                                                pose[k - 1].between(pose[k]), odometry))
+
+
+def prior_sigmas(cams: dict, k: int) -> np.ndarray:
+    """(6,) sigmas of the prior of the ``k``-th frame (0: the first), rotation (rad) first:
+    ``sqrt(prior^2 + k drift^2)`` of the ``cameras`` config section."""
+    prior = _sigmas(cams["prior_rotation_deg"], cams["prior_translation_m"])
+    drift = _sigmas(cams["drift_rotation_deg"], cams["drift_translation_m"])
+    return np.sqrt(prior ** 2 + k * drift ** 2)
+
+
+def odometry_sigmas(cams: dict) -> np.ndarray:
+    """(6,) sigmas of the between-factor of consecutive frames, rotation (rad) first."""
+    return _sigmas(cams["odometry_rotation_deg"], cams["odometry_translation_m"])
 
 
 def _sigmas(deg: float, metres: float) -> np.ndarray:
@@ -172,6 +181,7 @@ def add_object(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     """One object's terms, detection by detection on the camera keys of its frames
     (``position``: frame index -> the frame's position in the video), its weak priors, and
     its variables at ``result``."""
+    problem = as_solved(problem)
     for j in range(problem.n):
         add_object_factors(graph, detection_problem(problem, j), cfg, keys=keys,
                            cameras=[camera_key(position[int(problem.frames[j])])],
@@ -180,6 +190,15 @@ def add_object(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     insert_object_values(values, result.R, result.centre, result.s, keys)
     if cfg["solver"]["centre_term"] == "paper":
         insert_auxiliaries(values, problem, result.centre, cfg["solver"]["min_depth"], keys)
+
+
+def as_solved(problem: ObjectProblem) -> ObjectProblem:
+    """The problem as the batch solve solved it: without the floor / layout priors that
+    the scene-prior pass offered but did not solve it under (``priors_solved`` False: it
+    already satisfied them), so that the joint solve makes the batch's prior decisions."""
+    if problem.priors_solved:
+        return problem
+    return replace(problem, floor=None, layout=None)
 
 
 def detection_problem(problem: ObjectProblem, j: int) -> ObjectProblem:
@@ -203,7 +222,7 @@ def _objects(problems: list[ObjectProblem], results: list[ObjectResult], joint: 
             new_r[i] = _joint_result(new_p[i], results[i], out, ObjectKeys.for_object(i),
                                      costs[i], iterations, cfg)
         else:
-            new_r[i] = solve_object(new_p[i], cfg, start=results[i])
+            new_r[i] = solve_object(as_solved(new_p[i]), cfg, start=results[i])
     return new_p, new_r
 
 
@@ -266,6 +285,7 @@ def _fixed_camera_covariance(problem: ObjectProblem, res: ObjectResult, values: 
         for j in range(problem.n):
             own.insert(DEFAULT_KEYS.kappa(j), values.atVector(keys.kappa(j)))
             own.insert(DEFAULT_KEYS.beta(j), values.atVector(keys.beta(j)))
+    problem = as_solved(problem)
     symmetry = problem.symmetry if cfg["solver"]["use_symmetry"] else "none"
     rays = centre_rays(problem.K, problem.T_cw, problem.centres)
     return _covariance(build_graph(problem, cfg, *rays, symmetry), own, problem, cfg)

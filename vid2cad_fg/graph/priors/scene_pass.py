@@ -75,13 +75,13 @@ def accepted_priors(problem: ObjectProblem, free: ObjectResult, floor: Prior, wa
     does is kept: ``tol`` = (floor, layout) fractions, the smaller for both together. None
     accepted: the object keeps ``free`` and no prior flag.
     """
-    plain = replace(problem, floor=None, layout=None)
+    plain = replace(problem, floor=None, layout=None, priors_solved=True)
     ref = None
     for f, w in _candidates(floor, wall):
         cand = replace(plain, floor=None if f is None else f[0],
                        layout=None if w is None else w[0])
-        if not any(p is not None and p[1] for p in (f, w)):
-            return cand, free                         # already satisfied: nothing moves
+        if not any(p is not None and p[1] for p in (f, w)):     # already satisfied:
+            return replace(cand, priors_solved=False), free       #   nothing moves
         res = solve_object(cand, cfg, start=free)
         ref = data_cost(plain, cfg, free) if ref is None else ref
         limit = min(t for t, p in zip(tol, (f, w)) if p is not None)
