@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from vid2cad_fg.io import write_json_atomic
 
 from .helpers import assert_close_objects, video
@@ -44,12 +46,20 @@ def test_solve_online_names_a_bad_frame(tmp_path):
     assert out.returncode == 2
     assert "frames[3].index" in out.stderr
     assert not (tmp_path / "x.json").exists()
-    good = write_json_atomic(tmp_path / "good.json", video(tmp_path, seed=2, n_objects=2,
-                                                            n_frames=6))
-    both = _run(["-m", "vid2cad_fg", "solve", str(good), "--online", "--refine-cameras", "-o",
-                 "x.json"], tmp_path)
-    assert both.returncode == 2 and "does not refine camera poses" in both.stderr
-    assert len(both.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.json").exists()
+
+
+def test_solve_online_refine_cameras_writes_the_cameras(tmp_path):
+    doc = video(tmp_path, seed=2, n_objects=2, n_frames=6)
+    det = write_json_atomic(tmp_path / "detections.json", doc)
+    out = _run(["-m", "vid2cad_fg", "solve", str(det), "--online", "--refine-cameras", "-o",
+                "x.json"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "refined 6 camera poses ('cameras' in x.json)" in out.stdout
+    written = json.loads((tmp_path / "x.json").read_text())
+    assert [c["frame"] for c in written["cameras"]] == [f["index"] for f in doc["frames"]]
+    assert written["config"]["cameras"]["refine"] is True and written["objects"]
+    for cam, frame in zip(written["cameras"], doc["frames"]):     # clean: exact poses kept
+        assert np.abs(np.subtract(cam["camera_to_world"], frame["camera_to_world"])).max() < 1e-4
 
 
 def test_the_slam_integration_example_runs(tmp_path):

@@ -202,8 +202,6 @@ def test_a_bad_header_or_method_is_refused(clean):
         OnlineMapper({**header(doc), "version": 7}, base_dir=folder)
     with pytest.raises(ConfigError, match="fg"):
         OnlineMapper(header(doc), {"solver": {"method": "paper-gd"}}, base_dir=folder)
-    with pytest.raises(ConfigError, match="does not refine camera poses"):
-        OnlineMapper(header(doc), {"cameras": {"refine": True}}, base_dir=folder)
 
 
 def test_ended_objects_are_frozen_and_leave_the_estimator(clean):

@@ -53,6 +53,7 @@ from ..io.detections import parse_frame, parse_header
 from ..merge.cluster import ClusterThresholds, Estimate, same_object
 from ..pipeline import SolveResult, build_problems, final_passes, object_json
 from .association import AutoAssociation, GivenAssociation
+from .cameras import OnlineCameras
 
 log = logging.getLogger(__name__)
 
@@ -150,9 +151,7 @@ class OnlineMapper:
         if self.config["solver"]["method"] != "fg":
             raise ConfigError("the online mapper solves with solver.method fg, not "
                               f"'{self.config['solver']['method']}'")
-        if self.config["cameras"]["refine"]:         # not silently ignored: not built yet
-            raise ConfigError("the online mapper does not refine camera poses "
-                              "(cameras.refine is the batch solve's, `solve --refine-cameras`)")
+        self._cameras = OnlineCameras(self.config) if self.config["cameras"]["refine"] else None
         self._quick = merge(self.config, {"solver": {"covariance": False}})
         self._models = _load_models(self.header, self.config["cad"]["vertex_count"])
         self._assoc = _association(self.config, source)
@@ -186,6 +185,8 @@ class OnlineMapper:
         self._last, self.frames = parsed, self.frames + 1
         self._time = parsed.time if parsed.time is not None else self._time
         batch = _Batch()
+        if self._cameras is not None:                # camera keys before any object factor
+            self._cameras.add_frame(batch.values, parsed)
         self._freeze_ended(batch, update)
         new: dict[int, list[Observation]] = {}
         for key, obs in touched:
@@ -196,6 +197,8 @@ class OnlineMapper:
                 new.setdefault(oid, []).append(obs)
         for oid, obs in new.items():
             self._extend(self._objects[oid], obs, batch, update)
+        if self._cameras is not None:                # after the objects' (see _commit)
+            self._cameras.add_factors(batch.graph)
         self._commit(batch)
         if self.config["online"]["merge"]:
             self._merge_new(update)
@@ -309,7 +312,10 @@ class OnlineMapper:
         aux = np.arange(obj.aux, obj.aux + problem.n)
         obj.aux += problem.n
         before = batch.graph.size()
-        add_object_factors(batch.graph, problem, self.config, keys=obj.keys, aux_ids=aux)
+        if self._cameras is None:
+            add_object_factors(batch.graph, problem, self.config, keys=obj.keys, aux_ids=aux)
+        else:
+            self._cameras.add_object_factors(batch.graph, problem, obj.keys, aux)
         batch.owners.append((obj.id, batch.graph.size() - before))
         if self.config["solver"]["centre_term"] == "paper":
             insert_auxiliaries(batch.values, problem, obj.result.centre,
@@ -354,6 +360,8 @@ class OnlineMapper:
             if obj.keys is not None:
                 problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
                 self._insert(obj, problem, batch)
+        if self._cameras is not None:                # after the objects' factors
+            self._cameras.reinsert(batch.graph, batch.values)
         try:
             out = self._isam.update(batch.graph, batch.values)
         except RuntimeError as exc:      # a typed error, not gtsam's, reaches the caller
@@ -443,16 +451,20 @@ class OnlineMapper:
         updates, no scene priors; objects whose tracks fail the tracker's final length and
         score filters so far are left out."""
         values = self._isam.calculateEstimate()
+        poses = None if self._cameras is None else self._cameras.estimates(values)
         objects = []
         for obj in self._objects.values():
             if not any(self._assoc.kept(k) for k in obj.tracks):
                 continue
             problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
+            if poses is not None:
+                problem = self._cameras.refined(problem, poses)
             objects.append(object_json(obj.id, problem, self._reported(obj, problem, values),
                                        self.config))
         dropped = self._below_records()
         doc = SolveResult(objects=objects, config=self.config, scene=self.header.scene,
-                          seconds=sum(self.latencies), dropped=dropped).to_json()
+                          seconds=sum(self.latencies), dropped=dropped,
+                          cameras=None if poses is None else self._cameras.json(poses)).to_json()
         doc["solver"]["online"] = self.stats()
         return doc
 
@@ -484,10 +496,15 @@ class OnlineMapper:
         results = [self._final_solve(p, starts.get(id(p.observations[0]))) for p in problems]
         problems, results = final_passes(self.header, problems, results, self.config,
                                          solve_object, dropped, self.frames)
+        cameras = None
+        if self._cameras is not None:                # the batch's joint solve
+            problems, results, cameras = self._cameras.finish(
+                problems, results, self._cameras.estimates(self._isam.calculateEstimate()))
         objects = [object_json(i, p, r, self.config)
                    for i, (p, r) in enumerate(zip(problems, results))]
         doc = SolveResult(objects=objects, config=self.config, scene=self.header.scene,
-                          seconds=time.perf_counter() - start, dropped=dropped).to_json()
+                          seconds=time.perf_counter() - start, dropped=dropped,
+                          cameras=cameras).to_json()
         doc["solver"]["online"] = self.stats()
         return doc
 

@@ -36,5 +36,5 @@ def replay(doc: dict, config: dict | None = None, base_dir: str | Path = ".",
     extra = {k: v for k, v in final["solver"].items() if k != "seconds"}   # online: latency
     result = SolveResult(objects=final["objects"], config=final["config"],
                          scene=final["scene"], seconds=time.perf_counter() - start,
-                         dropped=final["dropped"], solver=extra)
+                         dropped=final["dropped"], solver=extra, cameras=final.get("cameras"))
     return mapper, result

@@ -1,0 +1,113 @@
+"""Camera poses as variables in the online mapper (``cameras.refine``; docs/online.md).
+
+Each accepted frame's camera becomes a ``Pose3`` variable ``x_k`` (camera -> world, ``k``
+the frame's position in the stream, as :func:`~vid2cad_fg.graph.scene.camera_key` numbers
+the frames of a file) in the mapper's iSAM2, with the batch refinement's factors
+(:func:`~vid2cad_fg.graph.scene.add_camera_factors`): a prior at the given pose, sigmas
+``sqrt(prior^2 + k drift^2)``, and a between-factor from the previous frame at the given
+relative motion. Each object's image terms go in detection by detection on the camera keys
+of their frames, so every frame's update refines the recent cameras with the objects.
+The camera variables stay in the iSAM2 (a chain: a new frame touches the recent cliques).
+:meth:`OnlineCameras.finish` runs the batch's joint solve on the finished objects, the
+cameras started at the online estimates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gtsam
+import numpy as np
+
+from ..core.types import Frame
+from ..graph import ObjectKeys, ObjectProblem, ObjectResult, add_object_factors
+from ..graph.scene import (
+    camera_key,
+    detection_problem,
+    odometry_sigmas,
+    prior_sigmas,
+    refine_scene,
+)
+
+__all__ = ["OnlineCameras"]
+
+
+class OnlineCameras:
+    """The camera chain of one mapper: frame indices, given poses and their factors.
+
+    Args:
+        cfg: the mapper's resolved configuration (``cameras`` sigmas, ``solver``, ...).
+    """
+
+    def __init__(self, cfg: dict):
+        self.cfg = cfg
+        self.frames: list[int] = []            # frame index of each position
+        self.given: list[np.ndarray] = []      # (4, 4) given camera -> world per position
+        self.position: dict[int, int] = {}     # frame index -> position
+
+    def add_frame(self, values: gtsam.Values, frame: Frame) -> None:
+        """Register the frame's camera and put its variable, at the given pose, into the
+        next iSAM2 update's ``values``; :meth:`add_factors` adds its factors."""
+        k = len(self.frames)
+        pose = np.asarray(frame.camera.camera_to_world, dtype=float)
+        self.frames.append(int(frame.index))
+        self.given.append(pose)
+        self.position[int(frame.index)] = k
+        values.insert(camera_key(k), gtsam.Pose3(pose))
+
+    def add_factors(self, graph: gtsam.NonlinearFactorGraph) -> None:
+        """The latest frame's prior and odometry into the update's ``graph``, after the
+        objects' factors (the mapper maps the first new factor indices to its objects)."""
+        self._factors(graph, len(self.frames) - 1)
+
+    def _factors(self, graph: gtsam.NonlinearFactorGraph, k: int) -> None:
+        """Camera ``k``'s prior and the between-factor from camera ``k - 1``."""
+        cams = self.cfg["cameras"]
+        given = gtsam.Pose3(self.given[k])
+        graph.add(gtsam.PriorFactorPose3(camera_key(k), given,
+                                         gtsam.noiseModel.Diagonal.Sigmas(prior_sigmas(cams, k))))
+        if k:
+            odometry = gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(cams))
+            previous = gtsam.Pose3(self.given[k - 1])
+            graph.add(gtsam.BetweenFactorPose3(camera_key(k - 1), camera_key(k),
+                                               previous.between(given), odometry))
+
+    def reinsert(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
+        """Every camera so far, at its given pose, with its factors (a rebuilt iSAM2)."""
+        for k, pose in enumerate(self.given):
+            values.insert(camera_key(k), gtsam.Pose3(pose))
+            self._factors(graph, k)
+
+    def add_object_factors(self, graph: gtsam.NonlinearFactorGraph, problem: ObjectProblem,
+                           keys: ObjectKeys, aux: np.ndarray) -> None:
+        """``problem``'s image terms on ``keys``, one detection at a time on the camera
+        key of its frame (``aux``: (N,) the detections' auxiliary ids)."""
+        for j in range(problem.n):
+            add_object_factors(graph, detection_problem(problem, j), self.cfg, keys=keys,
+                               cameras=[camera_key(self.position[int(problem.frames[j])])],
+                               aux_ids=np.asarray(aux)[j:j + 1])
+
+    def estimates(self, values: gtsam.Values) -> np.ndarray:
+        """(T, 4, 4) the current camera -> world estimates from the iSAM2's ``values``."""
+        return np.stack([values.atPose3(camera_key(k)).matrix()
+                         for k in range(len(self.frames))])
+
+    def refined(self, problem: ObjectProblem, poses: np.ndarray) -> ObjectProblem:
+        """``problem`` with the world -> camera of its frames from (T, 4, 4) camera -> world
+        ``poses`` (positions as in :attr:`frames`)."""
+        T_cw = [np.linalg.inv(poses[self.position[int(f)]]) for f in problem.frames]
+        return replace(problem, T_cw=np.stack(T_cw) if T_cw else problem.T_cw)
+
+    def json(self, poses: np.ndarray) -> list[dict]:
+        """The alignments.json ``cameras`` list of (T, 4, 4) camera -> world ``poses``."""
+        return [{"frame": f, "camera_to_world": T.tolist()} for f, T in zip(self.frames, poses)]
+
+    def finish(self, problems: list[ObjectProblem], results: list[ObjectResult],
+               start: np.ndarray) -> tuple[list[ObjectProblem], list[ObjectResult], list[dict]]:
+        """The batch joint solve (:func:`~vid2cad_fg.graph.scene.refine_scene`) of the
+        finished objects (solved on the given poses) with every camera, started at the
+        (T, 4, 4) online estimates ``start``: the refined problems, results and the
+        ``cameras`` list."""
+        out = refine_scene(problems, results, np.array(self.frames, dtype=int),
+                           np.stack(self.given), self.cfg, start=start)
+        return out.problems, out.results, self.json(out.poses)
