@@ -15,7 +15,14 @@ from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.errors import ConfigError
 from vid2cad_fg.eval.scan2cad import evaluate
 from vid2cad_fg.graph.factors.base import ObjectKeys
-from vid2cad_fg.graph.scene import add_camera_factors, camera_key, object_of
+from vid2cad_fg.graph.scene import (
+    add_camera_factors,
+    camera_covariances,
+    camera_key,
+    object_of,
+    refine_scene,
+    scene_graph,
+)
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.kit.synth.drift import drift_poses, pose_errors
 from vid2cad_fg.kit.synth.simulate import generate
@@ -206,3 +213,32 @@ def test_frame_indices_are_labels_the_chain_follows_the_file(tmp_path):
     assert np.allclose(camera_poses(a), camera_poses(b), atol=1e-6)
     for x, y in zip(a.objects, b.objects):
         assert np.allclose(x["t"], y["t"], atol=1e-6)
+
+
+def test_the_cameras_uncertainty_enters_the_covariances(drifted):
+    """The covariance the cameras add (free minus held, from the scene graph) is positive
+    semi-definite, grows the translation variance, and vanishes with stiff camera priors."""
+    _, ds = drifted
+    cfg = merge(default_config(), GIVEN)
+    problems, results = _batch(ds, cfg, False, object_solver("fg"), [])
+    frames = np.array([f.index for f in ds.frames])
+    poses = np.stack([f.camera.camera_to_world for f in ds.frames])
+    joint = list(range(len(problems)))
+    stiff = merge(cfg, {"cameras": {"prior_rotation_deg": 1e-4, "prior_translation_m": 1e-5,
+                                    "drift_rotation_deg": 0.0, "drift_translation_m": 0.0,
+                                    "odometry_rotation_deg": 1e-4,
+                                    "odometry_translation_m": 1e-5}})
+    added = {}
+    for name, c in (("default", cfg), ("stiff", stiff)):
+        graph, values = scene_graph(problems, results, joint, frames, poses, c)
+        added[name] = camera_covariances(graph, values, joint)
+        assert sorted(added[name]) == joint
+    for i in joint:
+        a, b = added["default"][i], added["stiff"][i]
+        assert np.linalg.eigvalsh(a).min() > -1e-9 * np.trace(a)
+        assert np.trace(a[3:6, 3:6]) > 1e-6                 # (m^2): centimetres at least
+        assert np.abs(b).max() < 1e-3 * np.abs(a).max()
+    refined = refine_scene(problems, results, frames, poses,
+                           merge(cfg, {"solver": {"covariance": True}}))
+    assert all(r.covariance is not None and r.covariance.shape == (9, 9)
+               for r in refined.results)

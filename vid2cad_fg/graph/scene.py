@@ -39,6 +39,7 @@ from .solve import (
     insert_object_values,
     object_estimate,
     optimize_lm,
+    origin_jacobian,
     solve_object,
 )
 
@@ -217,10 +218,11 @@ def _objects(problems: list[ObjectProblem], results: list[ObjectResult], joint: 
     new_p = [replace(p, T_cw=np.stack([T_cw[int(f)] for f in p.frames])) for p in problems]
     new_r = list(results)
     costs = _object_costs(graph, start, out, joint)
+    added = camera_covariances(graph, out, joint) if cfg["solver"]["covariance"] else {}
     for i in range(len(problems)):
         if i in costs:
             new_r[i] = _joint_result(new_p[i], results[i], out, ObjectKeys.for_object(i),
-                                     costs[i], iterations, cfg)
+                                     costs[i], iterations, cfg, added.get(i))
         else:
             new_r[i] = solve_object(as_solved(new_p[i]), cfg, start=results[i])
     return new_p, new_r
@@ -256,10 +258,12 @@ def object_of(key: int) -> int | None:
 
 def _joint_result(problem: ObjectProblem, batch: ObjectResult, values: gtsam.Values,
                   keys: ObjectKeys, costs: tuple[float, float], iterations: int,
-                  cfg: dict) -> ObjectResult:
+                  cfg: dict, added: np.ndarray | None = None) -> ObjectResult:
     """An object at the joint solution: its batch status (``max-iterations`` if the joint
     solve hit the cap), its own terms' cost, the joint iteration count, and its covariance
-    (when asked for) with the refined cameras held fixed."""
+    (when asked for): the batch solve's with the refined cameras held fixed, plus ``added``,
+    the (9, 9) part the cameras' uncertainty adds (:func:`camera_covariances`, in the
+    solver's rotation, box centre, log s)."""
     R, centre, s = object_estimate(values, keys)
     status = batch.status
     if status == "converged" and iterations >= cfg["solver"]["max_iterations"]:
@@ -269,7 +273,50 @@ def _joint_result(problem: ObjectProblem, batch: ObjectResult, values: gtsam.Val
                        initial_cost=costs[0], iterations=iterations)
     if cfg["solver"]["covariance"]:
         res.covariance = _fixed_camera_covariance(problem, res, values, keys, cfg)
+        if res.covariance is not None and added is not None:
+            J = origin_jacobian(R, s, problem.box_centre)
+            res.covariance = res.covariance + J @ added @ J.T
     return res
+
+
+def camera_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                       joint: list[int]) -> dict[int, np.ndarray]:
+    """``{object: (9, 9)}``: what the cameras' uncertainty adds to the covariance of each
+    ``joint`` object's (rotation, box centre, log s): its marginal with the cameras free minus
+    its marginal with them held, both from the scene graph linearised at ``values`` (first
+    order: the object's sensitivity to its cameras times their marginal covariance, which the
+    camera priors and odometry, calibrated sigmas, dominate). Empty if the information matrix
+    is singular."""
+    keys = list(values.keys())
+    ordering, layout, n = gtsam.Ordering(), {}, 0
+    for key in keys:
+        ordering.push_back(key)
+        d = int(values.zeroVectors().at(key).shape[0])
+        layout[key], n = np.arange(n, n + d), n + d
+    H = graph.linearize(values).hessian(ordering)[0]
+    try:
+        C = _spd_inverse(H)
+        out = {}
+        for i in joint:
+            ks = ObjectKeys.for_object(i)
+            own = np.concatenate([layout[k] for k in keys if object_of(k) == i])
+            main = np.concatenate([layout[ks.rot], layout[ks.centre], layout[ks.logscale]])
+            fixed = _spd_inverse(H[np.ix_(own, own)])
+            at = np.searchsorted(own, main) if np.all(np.diff(own) > 0) else \
+                np.array([int(np.flatnonzero(own == m)[0]) for m in main])
+            extra = C[np.ix_(main, main)] - fixed[np.ix_(at, at)]
+            out[i] = 0.5 * (extra + extra.T)
+    except np.linalg.LinAlgError as exc:
+        log.warning("camera part of the covariances unavailable: %s", exc)
+        return {}
+    return out
+
+
+def _spd_inverse(H: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive definite matrix (LinAlgError if it is not)."""
+    L = np.linalg.cholesky(H)
+    Linv = np.linalg.inv(L)
+    return Linv.T @ Linv
 
 
 def _fixed_camera_covariance(problem: ObjectProblem, res: ObjectResult, values: gtsam.Values,

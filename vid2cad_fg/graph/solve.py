@@ -501,10 +501,17 @@ def _covariance(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     except (RuntimeError, SolverError) as exc:
         log.warning("covariance unavailable: %s", exc)
         return None
-    R, s = values.atRot3(ROT).matrix(), np.exp(values.atVector(LOGSCALE))
-    sc = s * problem.box_centre
+    J = origin_jacobian(values.atRot3(ROT).matrix(), np.exp(values.atVector(LOGSCALE)),
+                        problem.box_centre)
+    return J @ C @ J.T
+
+
+def origin_jacobian(R: np.ndarray, s: np.ndarray, box_centre: np.ndarray) -> np.ndarray:
+    """(9, 9) Jacobian of (rotation, CAD-origin t, s) w.r.t. the solver's (rotation,
+    box centre, log s), at (3, 3) ``R``, (3,) ``s`` and the CAD's (3,) ``box_centre``."""
+    sc = s * box_centre
     J = np.eye(9)
     J[3:6, 0:3] = R @ skew(sc)
     J[3:6, 6:9] = -R @ np.diag(sc)
     J[6:9, 6:9] = np.diag(s)
-    return J @ C @ J.T
+    return J
