@@ -1,8 +1,9 @@
 #!/usr/bin/env python
 """Camera refinement on simulated pose drift: Scan2CAD accuracy and camera errors.
 
-Each seeded simulated video (profile ``medium`` by default) is solved three times with the
-default configuration: with the true poses, with drifted poses
+Each seeded simulated video (profile ``medium`` by default) is solved four times with the
+default configuration: with the true poses (plain and refined: refinement must cost nothing
+there), with drifted poses
 (:func:`vid2cad_fg.kit.synth.drift.drift_poses`: a random walk of 2 cm and 0.6 degrees per frame
 plus 1 cm / 0.5 degree jitter, RMS norms; the detections unchanged, made with the true
 cameras) and with the drifted poses refined (``cameras.refine``). Reported: class and global
@@ -42,11 +43,15 @@ from vid2cad_fg.kit.synth.drift import DriftModel, drift_poses, pose_errors
 from vid2cad_fg.kit.synth.simulate import generate
 from vid2cad_fg.pipeline import solve
 
-ROWS = ("true", "drifted", "refined")
+ROWS = ("true", "true_refined", "drifted", "refined")
+"""true_refined: the true poses refined (refinement must cost nothing there)."""
+
+
+CAMERA_ROWS = ("drifted", "refined", "true_refined")
 
 
 def run_video(job: tuple) -> dict:
-    """One video: the three solves' evaluations, times and the camera errors."""
+    """One video: the four solves' evaluations, times and the camera errors."""
     profile, seed, frames, cameras = job
     with tempfile.TemporaryDirectory() as tmp:
         video = generate(Path(tmp), seed=seed, n_frames=frames, profile=profile)
@@ -57,16 +62,21 @@ def run_video(job: tuple) -> dict:
         base = merge(default_config(), {"solver": {"workers": 1}})
         refine = merge(base, {"cameras": {**cameras, "refine": True}})
         out = {"seed": seed}
-        for row, ds, cfg in (("true", true, base), ("drifted", drifted, base),
-                             ("refined", drifted, refine)):
+        results = {}
+        for row, ds, cfg in (("true", true, base), ("true_refined", true, refine),
+                             ("drifted", drifted, base), ("refined", drifted, refine)):
             t0 = time.perf_counter()
-            result = solve(ds, cfg)
-            out[row] = {"eval": evaluate(gt, parse_scene(result.to_json())),
+            results[row] = solve(ds, cfg)
+            out[row] = {"eval": evaluate(gt, parse_scene(results[row].to_json())),
                         "seconds": time.perf_counter() - t0}
+        result = results["refined"]
         given = np.stack([f.camera.camera_to_world for f in drifted.frames])
         refined = np.stack([np.asarray(c["camera_to_world"]) for c in result.cameras])
+        exact = np.stack([np.asarray(c["camera_to_world"])
+                          for c in results["true_refined"].cameras])
         out["camera"] = {"drifted": _errors(given, video.poses),
-                         "refined": _errors(refined, video.poses)}
+                         "refined": _errors(refined, video.poses),
+                         "true_refined": _errors(exact, video.poses)}
     return out
 
 
@@ -87,7 +97,7 @@ def summarise(videos: list[dict]) -> dict:
     recovered = {k: _recovered(rows, k) for k in ("class_avg", "global_avg")}
     cams = {state: {k: float(np.mean([v["camera"][state][k] for v in videos]))
                     for k in ("t_m", "r_deg", "t_last_m", "r_last_deg")}
-            for state in ("drifted", "refined")}
+            for state in CAMERA_ROWS}
     per_video = [{"seed": v["seed"],
                   **{row: round(100 * v[row]["eval"].global_average(), 1) for row in ROWS},
                   "camera": v["camera"]} for v in videos]
@@ -122,13 +132,14 @@ def markdown(r: dict) -> str:
                  f"{_fmt(rec['class_avg'])}, global {_fmt(rec['global_avg'])}.\n")
     lines += [("| camera error vs truth | mean centre (m) | mean rotation (deg) | last frame "
                "centre (m) | last frame rotation (deg) |"), "|---|---|---|---|---|"]
-    for state in ("drifted", "refined"):
+    for state in CAMERA_ROWS:
         c = s["camera"][state]
         lines.append(f"| {state} | {c['t_m']:.4f} | {c['r_deg']:.3f} | {c['t_last_m']:.4f} | "
                      f"{c['r_last_deg']:.3f} |")
     lines += ["\nPer video (global %): " + ", ".join(
-        f"{v['seed']}: {v['true']:.0f} / {v['drifted']:.0f} / {v['refined']:.0f}"
-        for v in s["videos"]) + " (true / drifted / refined)"]
+        f"{v['seed']}: {v['true']:.0f} / {v['true_refined']:.0f} / {v['drifted']:.0f} / "
+        f"{v['refined']:.0f}"
+        for v in s["videos"]) + " (true / true, refined / drifted / drifted, refined)"]
     return "\n".join(lines) + "\n"
 
 
