@@ -136,8 +136,10 @@ cameras:                     # camera poses as variables (solve --refine-cameras
   refine: false              # solve the cameras with the objects (method fg only)
   prior_rotation_deg: 0.5    # prior at the given pose of the first frame (its pose noise) ...
   prior_translation_m: 0.01
-  drift_rotation_deg: 1.0    # ... growing by this per frame (frame k: sqrt(prior^2 + k drift^2)):
-  drift_translation_m: 0.03  #   the given trajectory drifts like a random walk from its start
+  drift_rotation_deg: 5.0    # ... growing by this per frame (frame k: sqrt(prior^2 + k drift^2)),
+  drift_translation_m: 0.15  #   so fast that past the first frames the odometry alone holds the
+                             #   trajectory (the poses and their relative motions are one
+                             #   trajectory: a tight prior on every pose counts it twice)
   odometry_rotation_deg: 0.5 # between-factor of consecutive frames at their given relative motion
   odometry_translation_m: 0.015
   rounds: 2                  # > 1: re-run association, merging and priors on the refined poses,

@@ -132,7 +132,7 @@ def test_refinement_reduces_camera_and_object_errors(drifted):
     given = np.stack([f.camera.camera_to_world for f in ds.frames])
     (t0, r0), (t1, r1) = pose_errors(given, video.poses), pose_errors(camera_poses(refined),
                                                                       video.poses)
-    assert t1.mean() < 0.95 * t0.mean() and r1.mean() < 0.8 * r0.mean()
+    assert t1.mean() < 0.85 * t0.mean() and r1.mean() < 0.9 * r0.mean()
     assert object_error(refined, video.scene) < 0.8 * object_error(plain, video.scene)
 
 

@@ -53,7 +53,7 @@ def test_online_refinement_reduces_the_camera_error(drifted):
     assert r1.mean() < 0.9 * r0.mean()
     final = refined.finish()
     t2, r2 = pose_errors(_poses(final), v.poses)
-    assert t2.mean() < 0.95 * t0.mean() and r2.mean() < 0.8 * r0.mean()
+    assert t2.mean() < 0.85 * t0.mean() and r2.mean() < 0.9 * r0.mean()
     assert _object_error(final, v.scene) < 0.9 * _object_error(plain.finish(), v.scene)
 
 
