@@ -39,6 +39,7 @@ from .solve import (
     insert_object_values,
     object_estimate,
     optimize_lm,
+    origin_jacobian,
     solve_object,
 )
 
@@ -147,18 +148,27 @@ def add_camera_factors(graph: gtsam.NonlinearFactorGraph, frames: np.ndarray,
     """Priors at the (T, 4, 4) camera -> world ``poses`` of the (T,) ``frames`` (in the
     video's order; camera ``k`` is :func:`camera_key` ``(k)``) and between-factors of
     consecutive frames, sigmas of the ``cameras`` config section."""
-    prior = _sigmas(cams["prior_rotation_deg"], cams["prior_translation_m"])
-    drift = _sigmas(cams["drift_rotation_deg"], cams["drift_translation_m"])
-    odometry = gtsam.noiseModel.Diagonal.Sigmas(
-        _sigmas(cams["odometry_rotation_deg"], cams["odometry_translation_m"]))
+    odometry = gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(cams))
     pose = [gtsam.Pose3(T) for T in poses]
     for k in range(len(frames)):
-        sigmas = np.sqrt(prior ** 2 + k * drift ** 2)
-        graph.add(gtsam.PriorFactorPose3(camera_key(k), pose[k],
-                                         gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+        graph.add(gtsam.PriorFactorPose3(camera_key(k), pose[k], gtsam.noiseModel.Diagonal.Sigmas(
+            prior_sigmas(cams, k))))
         if k:
             graph.add(gtsam.BetweenFactorPose3(camera_key(k - 1), camera_key(k),
                                                pose[k - 1].between(pose[k]), odometry))
+
+
+def prior_sigmas(cams: dict, k: int) -> np.ndarray:
+    """(6,) sigmas of the prior of the ``k``-th frame (0: the first), rotation (rad) first:
+    ``sqrt(prior^2 + k drift^2)`` of the ``cameras`` config section."""
+    prior = _sigmas(cams["prior_rotation_deg"], cams["prior_translation_m"])
+    drift = _sigmas(cams["drift_rotation_deg"], cams["drift_translation_m"])
+    return np.sqrt(prior ** 2 + k * drift ** 2)
+
+
+def odometry_sigmas(cams: dict) -> np.ndarray:
+    """(6,) sigmas of the between-factor of consecutive frames, rotation (rad) first."""
+    return _sigmas(cams["odometry_rotation_deg"], cams["odometry_translation_m"])
 
 
 def _sigmas(deg: float, metres: float) -> np.ndarray:
@@ -172,6 +182,7 @@ def add_object(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     """One object's terms, detection by detection on the camera keys of its frames
     (``position``: frame index -> the frame's position in the video), its weak priors, and
     its variables at ``result``."""
+    problem = as_solved(problem)
     for j in range(problem.n):
         add_object_factors(graph, detection_problem(problem, j), cfg, keys=keys,
                            cameras=[camera_key(position[int(problem.frames[j])])],
@@ -180,6 +191,15 @@ def add_object(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     insert_object_values(values, result.R, result.centre, result.s, keys)
     if cfg["solver"]["centre_term"] == "paper":
         insert_auxiliaries(values, problem, result.centre, cfg["solver"]["min_depth"], keys)
+
+
+def as_solved(problem: ObjectProblem) -> ObjectProblem:
+    """The problem as the batch solve solved it: without the floor / layout priors that
+    the scene-prior pass offered but did not solve it under (``priors_solved`` False: it
+    already satisfied them), so that the joint solve makes the batch's prior decisions."""
+    if problem.priors_solved:
+        return problem
+    return replace(problem, floor=None, layout=None)
 
 
 def detection_problem(problem: ObjectProblem, j: int) -> ObjectProblem:
@@ -198,12 +218,13 @@ def _objects(problems: list[ObjectProblem], results: list[ObjectResult], joint: 
     new_p = [replace(p, T_cw=np.stack([T_cw[int(f)] for f in p.frames])) for p in problems]
     new_r = list(results)
     costs = _object_costs(graph, start, out, joint)
+    added = camera_covariances(graph, out, joint) if cfg["solver"]["covariance"] else {}
     for i in range(len(problems)):
         if i in costs:
             new_r[i] = _joint_result(new_p[i], results[i], out, ObjectKeys.for_object(i),
-                                     costs[i], iterations, cfg)
+                                     costs[i], iterations, cfg, added.get(i))
         else:
-            new_r[i] = solve_object(new_p[i], cfg, start=results[i])
+            new_r[i] = solve_object(as_solved(new_p[i]), cfg, start=results[i])
     return new_p, new_r
 
 
@@ -237,10 +258,12 @@ def object_of(key: int) -> int | None:
 
 def _joint_result(problem: ObjectProblem, batch: ObjectResult, values: gtsam.Values,
                   keys: ObjectKeys, costs: tuple[float, float], iterations: int,
-                  cfg: dict) -> ObjectResult:
+                  cfg: dict, added: np.ndarray | None = None) -> ObjectResult:
     """An object at the joint solution: its batch status (``max-iterations`` if the joint
     solve hit the cap), its own terms' cost, the joint iteration count, and its covariance
-    (when asked for) with the refined cameras held fixed."""
+    (when asked for): the batch solve's with the refined cameras held fixed, plus ``added``,
+    the (9, 9) part the cameras' uncertainty adds (:func:`camera_covariances`, in the
+    solver's rotation, box centre, log s)."""
     R, centre, s = object_estimate(values, keys)
     status = batch.status
     if status == "converged" and iterations >= cfg["solver"]["max_iterations"]:
@@ -250,7 +273,50 @@ def _joint_result(problem: ObjectProblem, batch: ObjectResult, values: gtsam.Val
                        initial_cost=costs[0], iterations=iterations)
     if cfg["solver"]["covariance"]:
         res.covariance = _fixed_camera_covariance(problem, res, values, keys, cfg)
+        if res.covariance is not None and added is not None:
+            J = origin_jacobian(R, s, problem.box_centre)
+            res.covariance = res.covariance + J @ added @ J.T
     return res
+
+
+def camera_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                       joint: list[int]) -> dict[int, np.ndarray]:
+    """``{object: (9, 9)}``: what the cameras' uncertainty adds to the covariance of each
+    ``joint`` object's (rotation, box centre, log s): its marginal with the cameras free minus
+    its marginal with them held, both from the scene graph linearised at ``values`` (first
+    order: the object's sensitivity to its cameras times their marginal covariance, which the
+    camera priors and odometry, calibrated sigmas, dominate). Empty if the information matrix
+    is singular."""
+    keys = list(values.keys())
+    ordering, layout, n = gtsam.Ordering(), {}, 0
+    for key in keys:
+        ordering.push_back(key)
+        d = int(values.zeroVectors().at(key).shape[0])
+        layout[key], n = np.arange(n, n + d), n + d
+    H = graph.linearize(values).hessian(ordering)[0]
+    try:
+        C = _spd_inverse(H)
+        out = {}
+        for i in joint:
+            ks = ObjectKeys.for_object(i)
+            own = np.concatenate([layout[k] for k in keys if object_of(k) == i])
+            main = np.concatenate([layout[ks.rot], layout[ks.centre], layout[ks.logscale]])
+            fixed = _spd_inverse(H[np.ix_(own, own)])
+            at = np.searchsorted(own, main) if np.all(np.diff(own) > 0) else \
+                np.array([int(np.flatnonzero(own == m)[0]) for m in main])
+            extra = C[np.ix_(main, main)] - fixed[np.ix_(at, at)]
+            out[i] = 0.5 * (extra + extra.T)
+    except np.linalg.LinAlgError as exc:
+        log.warning("camera part of the covariances unavailable: %s", exc)
+        return {}
+    return out
+
+
+def _spd_inverse(H: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive definite matrix (LinAlgError if it is not)."""
+    L = np.linalg.cholesky(H)
+    Linv = np.linalg.inv(L)
+    return Linv.T @ Linv
 
 
 def _fixed_camera_covariance(problem: ObjectProblem, res: ObjectResult, values: gtsam.Values,
@@ -266,6 +332,7 @@ def _fixed_camera_covariance(problem: ObjectProblem, res: ObjectResult, values: 
         for j in range(problem.n):
             own.insert(DEFAULT_KEYS.kappa(j), values.atVector(keys.kappa(j)))
             own.insert(DEFAULT_KEYS.beta(j), values.atVector(keys.beta(j)))
+    problem = as_solved(problem)
     symmetry = problem.symmetry if cfg["solver"]["use_symmetry"] else "none"
     rays = centre_rays(problem.K, problem.T_cw, problem.centres)
     return _covariance(build_graph(problem, cfg, *rays, symmetry), own, problem, cfg)

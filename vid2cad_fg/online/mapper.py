@@ -63,6 +63,7 @@ from ..io.detections import parse_frame, parse_header
 from ..merge.cluster import ClusterThresholds, Estimate, same_object
 from ..pipeline import SolveResult, build_problems, final_passes, object_json
 from .association import AutoAssociation, GivenAssociation
+from .cameras import OnlineCameras
 from .covariance import object_covariance_online
 
 log = logging.getLogger(__name__)
@@ -170,9 +171,7 @@ class OnlineMapper:
         if self.config["solver"]["method"] != "fg":
             raise ConfigError("the online mapper solves with solver.method fg, not "
                               f"'{self.config['solver']['method']}'")
-        if self.config["cameras"]["refine"]:         # not silently ignored: not built yet
-            raise ConfigError("the online mapper does not refine camera poses "
-                              "(cameras.refine is the batch solve's, `solve --refine-cameras`)")
+        self._cameras = OnlineCameras(self.config) if self.config["cameras"]["refine"] else None
         online = self.config["online"]
         self._quick = merge(self.config, {"solver": {
             "covariance": False, "max_iterations": int(online["start_iterations"])}})
@@ -210,6 +209,8 @@ class OnlineMapper:
         self._last, self.frames = parsed, self.frames + 1
         self._time = parsed.time if parsed.time is not None else self._time
         batch = _Batch()
+        if self._cameras is not None:                # camera keys before any object factor
+            self._cameras.add_frame(batch.values, parsed)
         self._freeze_ended(batch, update)
         new: dict[int, list[Observation]] = {}
         for key, obs in touched:
@@ -222,6 +223,8 @@ class OnlineMapper:
         for oid, obs in new.items():
             self._extend(self._objects[oid], obs, batch, update)
         self._relinearise_due(batch)
+        if self._cameras is not None:                # after the objects' (see _commit)
+            self._cameras.add_factors(batch.graph)
         self._commit(batch)
         if self.config["online"]["merge"]:
             self._merge_new(update)
@@ -387,34 +390,47 @@ class OnlineMapper:
         obs = self._observations(obj)
         values = gtsam.Values()
         insert_object_values(values, at.R, at.centre, at.s, obj.keys)
-        linear = self._linear(obj, obs[obj.retired:], at, values)
+        linear = self._linear(obj, obs[obj.retired:], at, values,
+                              fixed_cameras=self._cameras is not None)
         priors = gtsam.NonlinearFactorGraph()
         add_weak_priors(priors, obj.keys)
         linear.push_back(priors.linearize(values))
+        mine = gtsam.Values()                       # the object's keys only
+        insert_object_values(mine, at.R, at.centre, at.s, obj.keys)
         try:
-            stepped = values.retract(linear.optimize())
+            stepped = mine.retract(linear.optimize())
         except RuntimeError:            # an indeterminate step: keep the estimate
             return at
         obj.included = len(obs)
         return self._estimate(obj, stepped)
 
     def _linear(self, obj: _Object, obs: list[Observation], at: ObjectResult,
-                values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+                values: gtsam.Values, fixed_cameras: bool = False) -> gtsam.GaussianFactorGraph:
         """The terms of ``obs`` (stacked over frames) and ``obj.history`` linearised at
-        ``values`` (= ``at``), the ``paper`` form's auxiliaries eliminated."""
-        keys = obj.keys
+        ``values`` (= ``at``), the ``paper`` form's auxiliaries eliminated. With
+        ``cameras.refine`` the current estimates of the cameras the terms touch are inserted
+        into ``values`` and their keys stay in the result, unless ``fixed_cameras``: then the
+        new terms hold the cameras at those estimates and the history's are marginalised."""
+        keys, problem = obj.keys, self._problem(obs, obj.cls, obj.cad_id)
         graph = gtsam.NonlinearFactorGraph()
-        add_object_factors(graph, self._problem(obs, obj.cls, obj.cad_id), self.config,
-                           keys=keys)
+        own = {keys.rot, keys.centre, keys.logscale}
+        if self._cameras is None or fixed_cameras:
+            if self._cameras is not None:
+                problem = self._cameras.current(problem, self._isam)
+            add_object_factors(graph, problem, self.config, keys=keys)
+        else:                                       # the cameras' keys stay in the summary
+            self._cameras.add_object_factors(graph, problem, keys, np.arange(problem.n))
         if obj.history is not None:
             graph.add(obj.history)
+        if self._cameras is not None:               # their estimates join ``values``
+            cameras = self._cameras.insert_current(values, graph, self._isam)
+            own |= set() if fixed_cameras else cameras
         point = values
         if self.config["solver"]["centre_term"] == "paper":
             point = gtsam.Values(values)
-            insert_auxiliaries(point, self._problem(obs, obj.cls, obj.cad_id), at.centre,
-                               self.config["solver"]["min_depth"], keys)
+            insert_auxiliaries(point, problem, at.centre, self.config["solver"]["min_depth"],
+                               keys)
         linear = graph.linearize(point)
-        own = {keys.rot, keys.centre, keys.logscale}
         aux = [k for k in linear.keyVector() if k not in own]
         if aux:
             _, linear = linear.eliminatePartialSequential(gtsam.Ordering(aux))
@@ -480,10 +496,14 @@ class OnlineMapper:
                 log.debug("object %d re-enters at its last solve", oid)
         self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
         batch = _Batch()
+        if self._cameras is not None:                # the cameras' values first
+            self._cameras.reinsert_values(batch.values)
         for oid in sorted(self._live):
             obj = self._objects[oid]
             problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
             self._insert(obj, problem, batch)
+        if self._cameras is not None:                # after the objects' factors
+            self._cameras.reinsert_factors(batch.graph)
         try:
             out = self._isam.update(batch.graph, batch.values)
         except RuntimeError as exc:      # a typed error, not gtsam's, reaches the caller
@@ -571,16 +591,20 @@ class OnlineMapper:
         updates, no scene priors; objects whose tracks fail the tracker's final length and
         score filters so far are left out."""
         values = self._isam.calculateEstimate()
+        poses = None if self._cameras is None else self._cameras.estimates(values)
         objects = []
         for obj in self._objects.values():
             if not any(self._assoc.kept(k) for k in obj.tracks):
                 continue
             problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
+            if poses is not None:
+                problem = self._cameras.refined(problem, poses)
             objects.append(object_json(obj.id, problem, self._reported(obj, problem, values),
                                        self.config))
         dropped = self._below_records()
         doc = SolveResult(objects=objects, config=self.config, scene=self.header.scene,
-                          seconds=sum(self.latencies), dropped=dropped).to_json()
+                          seconds=sum(self.latencies), dropped=dropped,
+                          cameras=None if poses is None else self._cameras.json(poses)).to_json()
         doc["solver"]["online"] = self.stats()
         return doc
 
@@ -616,10 +640,15 @@ class OnlineMapper:
         results = [solve_object(p, self.config) for p in problems]
         problems, results = final_passes(self.header, problems, results, self.config,
                                          solve_object, dropped, self.frames)
+        cameras = None
+        if self._cameras is not None:                # the batch's joint solve
+            problems, results, cameras = self._cameras.finish(
+                problems, results, self._cameras.estimates(self._isam.calculateEstimate()))
         objects = [object_json(i, p, r, self.config)
                    for i, (p, r) in enumerate(zip(problems, results))]
         doc = SolveResult(objects=objects, config=self.config, scene=self.header.scene,
-                          seconds=time.perf_counter() - start, dropped=dropped).to_json()
+                          seconds=time.perf_counter() - start, dropped=dropped,
+                          cameras=cameras).to_json()
         doc["solver"]["online"] = {**self.stats(), "final_ids": self._final_ids(problems)}
         return doc
 
