@@ -312,6 +312,59 @@ def test_triangulated_prediction_is_exact_on_noise_free_data():
     assert np.abs(pred.box - truth.box).max() < 2.0     # weak perspective for the box
 
 
+def noisy_track(n: int = 90, seed: int = 0) -> list:
+    """``n`` observations of one chair by :func:`sideways` cameras, centres ~2 px off."""
+    rng = np.random.default_rng(seed)
+    obj = Obj("chair", np.array([0.4, 0.1, 3.0]))
+    obs = []
+    for i, c in enumerate(sideways(n, 0.02)):
+        d = observe(c, obj)
+        d.center = d.center + rng.normal(scale=2.0, size=2)
+        obs.append((i, c, d))
+    return obs
+
+
+def test_ray_table_rows_are_the_rays_and_scales_of_each_observation():
+    obs = noisy_track(20)
+    table = motion.RayTable(obs[:5])
+    table.extend(obs[5:])                                # grown past its first capacity
+    assert len(table) == 20
+    for k, (_, cam, det) in enumerate(obs):
+        o, d = motion.centre_rays(cam.K[None], cam.world_to_camera[None], det.center[None])
+        assert np.array_equal(table.origins[k], o[0]) and np.array_equal(table.dirs[k], d[0])
+        assert np.array_equal(table.T_cw[k], cam.world_to_camera)
+        assert table.box[k] == np.linalg.norm(det.box[2:] - det.box[:2])
+    part = table.take(slice(3, 8))
+    assert len(part) == 5 and np.array_equal(part.centres, table.centres[3:8])
+    assert np.array_equal(table.take(np.array([0, 7])).dirs, table.dirs[[0, 7]])
+
+
+def test_track_centre_and_static_error_are_the_same_from_a_kept_table():
+    obs = noisy_track()
+    table = motion.RayTable(obs)
+    X = track_centre(obs, 0.02, 2.0, 0.1)
+    assert X is not None and np.array_equal(X, track_centre(obs, 0.02, 2.0, 0.1,
+                                                            table=table))
+    part = obs[10:40]
+    assert (motion.static_error(part, 0.02, 0.1)
+            == motion.static_error(part, 0.02, 0.1, table.take(slice(10, 40))))
+    assert motion.reprojection_error(obs, X) == motion._reprojection_error(table, X)
+
+
+def test_a_track_keeps_its_table_in_step_with_its_observations():
+    obs, p = noisy_track(30), TrackParams()
+    track = Track([], 0)
+    for k, o in enumerate(obs):
+        track.add(o, k, p)
+    assert len(track.rays) == 24                       # synced at the last refit (8 | 24)
+    assert np.array_equal(track.centre, track_centre(obs[:24], p.min_baseline,
+                                                     p.min_parallax_deg, p.min_depth,
+                                                     motion.MAX_CENTRE_ERROR))
+    assert len(track.table()) == 30
+    track.obs = obs[:10]                                 # changed behind its back: rebuilt
+    assert np.array_equal(track.table().centres, motion.RayTable(obs[:10]).centres)
+
+
 def test_track_centre_needs_parallax():
     obj = Obj("chair", np.array([0.4, 0.1, 3.0]))
     cams = [camera_at([0.0, 0.0, 0.0], np.radians(a)) for a in (0.0, 5.0)]   # rotation only

@@ -7,7 +7,14 @@ import pytest
 
 from tests.tolerances import NUMERIC
 from vid2cad_fg.core.geometry import rot_y
-from vid2cad_fg.core.rays import centre_rays, geometry_status, single_view_depth, triangulate
+from vid2cad_fg.core.rays import (
+    centre_rays,
+    geometry_status,
+    single_view_depth,
+    solve_normal,
+    triangulate,
+    triangulate_normal,
+)
 from vid2cad_fg.graph.factors import centre as centre_factors
 
 
@@ -62,3 +69,41 @@ def test_single_view_depth_keeps_each_callers_numbers():
             0.9 * fi * si / np.sqrt(3.0) / di
     assert single_view_depth(1000.0, np.sqrt(3.0), 100.0, 1.0, np.sqrt(3.0)) == \
         pytest.approx(10.0)
+
+
+def random_lines(rng: np.random.Generator, n: int, noise: float):
+    """(n, 3) origins and unit directions of rays towards a random point, ``noise`` off."""
+    X = rng.normal(size=3) * 3.0
+    origins = rng.normal(size=(n, 3))
+    dirs = X - origins + rng.normal(size=(n, 3)) * noise
+    return origins, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_normal_equation_triangulation_equals_the_least_squares_one(seed):
+    rng = np.random.default_rng(seed)
+    for n in (2, 3, 7, 64, 200):
+        for noise in (0.0, 0.05, 0.5):
+            origins, dirs = random_lines(rng, n, noise)
+            fast = triangulate_normal(origins, dirs)
+            assert np.allclose(fast, triangulate(origins, dirs), rtol=0, atol=1e-9)
+            assert np.allclose(triangulate_normal(origins, dirs, iterations=3, delta=0.1),
+                               triangulate(origins, dirs, iterations=3, delta=0.1),
+                               rtol=0, atol=1e-9)
+
+
+def test_normal_equation_triangulation_falls_back_on_parallel_rays():
+    """Parallel rays leave the depth free: both give the least-squares minimum-norm point."""
+    origins = np.random.default_rng(1).normal(size=(5, 3))
+    dirs = np.tile([[0.0, 0.0, 1.0]], (5, 1))
+    assert np.allclose(triangulate_normal(origins, dirs), triangulate(origins, dirs),
+                       rtol=0, atol=1e-9)
+    assert triangulate_normal(origins, dirs)[2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_solve_normal_is_a_3x3_solve():
+    rng = np.random.default_rng(2)
+    B = rng.normal(size=(3, 3))
+    M, b, W = B @ B.T, rng.normal(size=3), 7.5
+    x = solve_normal(W, M.ravel().tolist(), b.tolist())
+    assert np.allclose((W * np.eye(3) - M) @ x, b, rtol=0, atol=1e-12)

@@ -5,7 +5,7 @@ frame is the reprojection of the track's 3D centre with that frame's camera:
 
 * ``triangulated``: once the track's centre rays (:func:`centre_rays`) have enough baseline and
   parallax (the solver's degeneracy test, :func:`geometry_status`, at
-  :data:`MIN_PARALLAX_DEG`), their robust intersection (:func:`triangulate`) -- the running
+  :data:`MIN_PARALLAX_DEG`), their robust intersection (:func:`triangulate_normal`) -- the running
   3D centre of the track -- if it lies in front of the cameras and reprojects onto the
   track's centres within :data:`MAX_CENTRE_ERROR`;
 * ``ray``: before that, a point on the newest detection's centre ray at a single-view depth
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.geometry import project_points
-from ..core.rays import centre_rays, geometry_status, single_view_depth, triangulate
+from ..core.rays import centre_rays, geometry_status, single_view_depth, triangulate_normal
 from ..core.types import Camera, Detection, Observation
 from .boxes import scale_about
 
@@ -61,8 +61,70 @@ class Prediction:
     kind: str
 
 
+class RayTable:
+    """Per-observation arrays of a track, computed once per observation: the centre ray
+    (:func:`centre_rays`), the camera, the detected centre and the error scales of
+    :func:`reprojection_error`. The tracker keeps one per track and grows it as the track
+    grows, so a refit does not rebuild them from the camera objects.
+
+    Attributes (views of the first ``n`` rows): origins, dirs (N, 3); T_cw (N, 4, 4); K
+    (N, 3, 3); centres (N, 2) pixels; box (N,) box diagonals; image (N,) image diagonals.
+    """
+
+    FIELDS = (("origins", (3,)), ("dirs", (3,)), ("T_cw", (4, 4)), ("K", (3, 3)),
+              ("centres", (2,)), ("box", ()), ("image", ()))
+
+    def __init__(self, obs: list[Observation] = (), capacity: int = 8):
+        self.n = 0
+        self._a = {k: np.empty((max(capacity, len(obs)), *shape)) for k, shape in self.FIELDS}
+        self.extend(obs)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def extend(self, obs: list[Observation]) -> None:
+        """Append the rows of ``obs``."""
+        if not len(obs):
+            return
+        self._grow(self.n + len(obs))
+        cams = [c for _, c, _ in obs]
+        K, T = np.stack([c.K for c in cams]), np.stack([c.world_to_camera for c in cams])
+        centres = np.stack([d.center for _, _, d in obs])
+        origins, dirs = centre_rays(K, T, centres)
+        rows = slice(self.n, self.n + len(obs))
+        for key, value in (("origins", origins), ("dirs", dirs), ("T_cw", T), ("K", K),
+                           ("centres", centres)):
+            self._a[key][rows] = value
+        self._a["box"][rows] = [np.linalg.norm(d.box[2:] - d.box[:2]) for _, _, d in obs]
+        self._a["image"][rows] = [np.hypot(c.width, c.height) for c in cams]
+        self.n += len(obs)
+
+    def _grow(self, need: int) -> None:
+        cap = len(self._a["box"])
+        if need > cap:
+            cap = max(need, 2 * cap)
+            for k, shape in self.FIELDS:
+                new = np.empty((cap, *shape))
+                new[:self.n] = self._a[k][:self.n]
+                self._a[k] = new
+
+    def __getattr__(self, key: str) -> np.ndarray:
+        a = self.__dict__.get("_a")
+        if a is None or key not in a:
+            raise AttributeError(key)
+        return a[key][:self.n]
+
+    def take(self, rows: np.ndarray | slice) -> RayTable:
+        """A table of the rows ``rows`` (indices or a slice)."""
+        out = RayTable(capacity=0)
+        out._a = {k: self._a[k][:self.n][rows] for k, _ in self.FIELDS}
+        out.n = len(out._a["box"])
+        return out
+
+
 def track_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: float,
-                 min_depth: float, max_error: float = np.inf) -> np.ndarray | None:
+                 min_depth: float, max_error: float = np.inf,
+                 table: RayTable | None = None) -> np.ndarray | None:
     """(3,) robust intersection of the centre rays of a track, or None.
 
     None when the rays are degenerate (one frame, camera centres within ``min_baseline``, all
@@ -70,33 +132,35 @@ def track_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: 
     of every camera that saw it, or when its :func:`reprojection_error` exceeds ``max_error``
     (noisy rays of little parallax meet near the cameras, where metric ray distances are
     small but reprojection errors are not). At most :data:`MAX_RAYS` rays, evenly spaced over
-    the track, are used.
+    the track, are used. ``table``: the :class:`RayTable` of ``obs``, if the caller keeps one.
     """
     idx = np.unique(np.linspace(0, len(obs) - 1, min(len(obs), MAX_RAYS)).round().astype(int))
-    sub = [obs[i] for i in idx]
-    cams, centres = [c for _, c, _ in sub], np.stack([d.center for _, _, d in sub])
-    origins, dirs = _rays(cams, centres)
-    if geometry_status(origins, dirs, min_baseline, min_parallax_deg) is not None:
+    sub = (table if table is not None else RayTable([obs[i] for i in idx])).take(
+        idx if table is not None else slice(None))
+    if geometry_status(sub.origins, sub.dirs, min_baseline, min_parallax_deg) is not None:
         return None
-    X = triangulate(origins, dirs)
-    if not all(camera_depth(c, X) > min_depth for c in cams):
+    X = triangulate_normal(sub.origins, sub.dirs)
+    T = sub.T_cw
+    if not np.all(T[:, 2, :3] @ X + T[:, 2, 3] > min_depth):
         return None
-    return X if reprojection_error(sub, X) <= max_error else None
+    return X if _reprojection_error(sub, X) <= max_error else None
 
 
-def static_error(obs: list[Observation], min_baseline: float, min_depth: float) -> float:
+def static_error(obs: list[Observation], min_baseline: float, min_depth: float,
+                 table: RayTable | None = None) -> float:
     """How far a track is from one static 3D point: the :func:`reprojection_error` of the
     better of two candidates, the triangulated centre and a point at infinity along the mean
-    centre ray (which explains any track with too little parallax to place it).
+    centre ray (which explains any track with too little parallax to place it). ``table``:
+    the :class:`RayTable` of ``obs``, if the caller keeps one.
     """
-    cams = [c for _, c, _ in obs]
-    origins, dirs = _rays(cams, np.stack([d.center for _, _, d in obs]))
+    table = table if table is not None else RayTable(obs)
+    dirs = table.dirs
     mean_dir = dirs.sum(0) / max(np.linalg.norm(dirs.sum(0)), 1e-12)
-    candidates = [origins.mean(0) + FAR * mean_dir]
-    X = track_centre(obs, min_baseline, 0.0, min_depth)
+    candidates = [table.origins.mean(0) + FAR * mean_dir]
+    X = track_centre(obs, min_baseline, 0.0, min_depth, table=table)
     if X is not None:
         candidates.append(X)
-    return min(reprojection_error(obs, Y) for Y in candidates)
+    return min(_reprojection_error(table, Y) for Y in candidates)
 
 
 def reprojection_error(obs: list[Observation], X: np.ndarray) -> float:
@@ -105,22 +169,19 @@ def reprojection_error(obs: list[Observation], X: np.ndarray) -> float:
     of the detection's box diagonal (detector errors grow with the object's image size; at
     least :data:`MIN_BOX_DIAG` of the image diagonal); ``inf`` if ``X`` is behind a camera.
     The quantile tolerates a few wrong links in a long track, not in a short one."""
-    cams = [c for _, c, _ in obs]
-    T_cw = np.stack([c.world_to_camera for c in cams])
+    return _reprojection_error(RayTable(obs), X)
+
+
+def _reprojection_error(table: RayTable, X: np.ndarray) -> float:
+    """:func:`reprojection_error` of the observations of ``table``."""
+    T_cw = table.T_cw
     P = T_cw[:, :3, :3] @ X + T_cw[:, :3, 3]                        # (N, 3) camera frame
     if not np.all(P[:, 2] > 0):
         return float("inf")
-    q = np.einsum("nij,nj->ni", np.stack([c.K for c in cams]), P)
-    centres = np.stack([d.center for _, _, d in obs])
-    image = np.array([np.hypot(c.width, c.height) for c in cams])
-    box = np.array([np.linalg.norm(d.box[2:] - d.box[:2]) for _, _, d in obs])
-    err = np.linalg.norm(q[:, :2] / q[:, 2:] - centres, axis=1)
-    return float(np.quantile(err / np.maximum(box, MIN_BOX_DIAG * image), STATIC_QUANTILE))
-
-
-def _rays(cams: list[Camera], centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return centre_rays(np.stack([c.K for c in cams]),
-                       np.stack([c.world_to_camera for c in cams]), centres)
+    q = np.einsum("nij,nj->ni", table.K, P)
+    err = np.linalg.norm(q[:, :2] / q[:, 2:] - table.centres, axis=1)
+    scale = np.maximum(table.box, MIN_BOX_DIAG * table.image)
+    return float(np.quantile(err / scale, STATIC_QUANTILE))
 
 
 def single_view_point(camera: Camera, det: Detection) -> np.ndarray:

@@ -43,7 +43,14 @@ from ..core.config import defaults
 from ..core.types import Camera, Detection, DetectionSet, Observation
 from . import motion
 from .boxes import iou_matrix, row_iou
-from .motion import MIN_PARALLAX_DEG, Prediction, predict, static_error, track_centre
+from .motion import (
+    MIN_PARALLAX_DEG,
+    Prediction,
+    RayTable,
+    predict,
+    static_error,
+    track_centre,
+)
 from .split import split_track
 
 _TRACK = defaults("track")
@@ -112,6 +119,7 @@ class Track:
     last: int                                   # frame-list position of the newest detection
     votes: dict[str, float] = field(default_factory=lambda: defaultdict(float))
     centre: np.ndarray | None = None            # (3,) triangulated world centre
+    rays: RayTable = field(default_factory=RayTable, repr=False)   # rows of obs, for refits
 
     @property
     def cls(self) -> str:
@@ -134,7 +142,15 @@ class Track:
         refit = self.centre is None or n <= REFIT_ALL or n % REFIT_EVERY == 0
         if p.use_3d and n >= 2 and refit:
             self.centre = track_centre(self.obs, p.min_baseline, p.min_parallax_deg,
-                                       p.min_depth, motion.MAX_CENTRE_ERROR)
+                                       p.min_depth, motion.MAX_CENTRE_ERROR, self.table())
+
+    def table(self) -> RayTable:
+        """The :class:`~.motion.RayTable` of ``obs``, extended by the observations added
+        since the last call (rebuilt if ``obs`` was changed otherwise)."""
+        if len(self.rays) > len(self.obs):
+            self.rays = RayTable()
+        self.rays.extend(self.obs[len(self.rays):])
+        return self.rays
 
 
 def track_detections(detections: DetectionSet, cfg: dict,
@@ -234,8 +250,15 @@ def static_parts(track: Track, p: TrackParams,
     ``dropped`` as ``not-static``."""
     if not p.use_3d or MAX_STATIC_ERROR is None:
         return [track.obs]
-    parts = split_track(track.obs, lambda o: static_error(o, p.min_baseline, p.min_depth),
-                        MAX_STATIC_ERROR)
+    table, pos = track.table(), {id(o): k for k, o in enumerate(track.obs)}
+
+    def error(part: list[Observation]) -> float:      # parts are runs of track.obs
+        k = pos.get(id(part[0]), -1) if part else -1
+        run = k >= 0 and pos.get(id(part[-1])) == k + len(part) - 1
+        rows = table.take(slice(k, k + len(part))) if run else None
+        return static_error(part, p.min_baseline, p.min_depth, rows)
+
+    parts = split_track(track.obs, error, MAX_STATIC_ERROR)
     used = {id(o) for part in parts for o in part}
     rest = [o for o in track.obs if id(o) not in used]
     if rest:

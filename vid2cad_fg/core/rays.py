@@ -60,6 +60,59 @@ def triangulate(origins: np.ndarray, dirs: np.ndarray, iterations: int = 10,
     return t
 
 
+def triangulate_normal(origins: np.ndarray, dirs: np.ndarray, iterations: int = 10,
+                       delta: float = 0.02) -> np.ndarray:
+    """(3,) :func:`triangulate` of (N, 3) lines, from the 3 x 3 normal equations.
+
+    The same IRLS, with ``sum w P`` and ``sum w P o`` formed as ``W I - (w d)^T d`` and
+    ``w (o - d (d.o))`` in one product per iteration instead of N projector matrices (and
+    the distances from ``|t - o|^2 - (d.(t - o))^2``), solved in closed form (Cramer);
+    where the system is near-singular (where :func:`triangulate`'s least squares may
+    truncate a singular value) that iteration falls back to the same least squares. Equal to
+    :func:`triangulate` to rounding (tests: 1e-9) at a fraction of its cost, for the
+    tracker's many small triangulations. The solver's start keeps :func:`triangulate`.
+    """
+    n = len(origins)
+    do = np.einsum("ni,ni->n", dirs, origins)                       # (N,) d.o
+    po = origins - dirs * do[:, None]                              # (N, 3) P o
+    Z = np.hstack([(dirs[:, :, None] * dirs[:, None, :]).reshape(n, 9), po])  # (N, 12)
+    H = np.concatenate([origins, dirs])                            # (2N, 3)
+    oo = np.einsum("ni,ni->n", origins, origins)
+    w = np.ones(n)
+    t = origins.mean(0)
+    for _ in range(iterations):
+        v = (w @ Z).tolist()                       # sum w d d^T (9), sum w P o (3)
+        t = solve_normal(float(w.sum()), v[:9], v[9:])
+        h = H @ t                                  # o.t, d.t
+        dist2 = (float(t @ t) + oo - 2.0 * h[:n]) - (h[n:] - do) ** 2   # |P (t - o)|^2
+        w = 1.0 / np.sqrt(np.maximum(dist2, delta * delta))
+    return t
+
+
+SINGULAR_DET = 1e-13
+"""A 3 x 3 normal matrix with ``|det A| <= SINGULAR_DET * |A|_F^3`` is solved by least
+squares (this bounds ``s_min / s_max`` from below, far above the ``3 eps`` at which
+``numpy.linalg.lstsq`` truncates), else in closed form."""
+
+
+def solve_normal(W: float, M: list[float], b: list[float]) -> np.ndarray:
+    """(3,) solution of ``(W I - M) t = b``, ``M`` a symmetric 3 x 3 matrix as 9 floats (row
+    major), ``b`` 3 floats: Cramer's rule in plain floats (a 3 x 3 solve in fewer steps than
+    one numpy call), least squares where near-singular."""
+    a, d, e, _, f, g, _, _, h = M
+    a, f, h = W - a, W - f, W - h                   # A = [[a, -d, -e], [-d, f, -g], [., ., h]]
+    d, e, g = -d, -e, -g
+    c0, c1, c2 = f * h - g * g, e * g - d * h, d * g - e * f      # cofactors, first row
+    det = a * c0 + d * c1 + e * c2
+    norm2 = a * a + f * f + h * h + 2.0 * (d * d + e * e + g * g)
+    if not abs(det) > SINGULAR_DET * norm2 ** 1.5:
+        A = np.array([[a, d, e], [d, f, g], [e, g, h]])
+        return np.linalg.lstsq(A, np.array(b), rcond=None)[0]
+    x, y, z = b
+    inv = [[c0, c1, c2], [c1, a * h - e * e, d * e - a * g], [c2, d * e - a * g, a * f - d * d]]
+    return np.array([(r[0] * x + r[1] * y + r[2] * z) / det for r in inv])
+
+
 def single_view_depth(focal: np.ndarray | float, size: np.ndarray | float,
                       box_diag: np.ndarray | float, ratio: float,
                       size_per_diag: float = 1.0) -> np.ndarray | float:
