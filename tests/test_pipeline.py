@@ -147,3 +147,49 @@ def test_detections_solver_config_sits_between_defaults_and_the_callers(video):
                           file="d.json", base_dir=folder)
     weights = vid2cad_fg.solve(ds, {"weights": {"R": 0.5}}).config["weights"]
     assert weights["sb"] == 2.0 and weights["R"] == 0.5 and weights["t"] == 7.0
+
+
+def test_automatic_association_gives_the_same_bits_with_its_passes_pooled(tmp_path,
+                                                                          monkeypatch):
+    """The merging, reassignment and scene-prior batches (and verification's solves ahead)
+    go to the one process pool of the solve, and change no bit of the output."""
+    from vid2cad_fg import pipeline
+    from vid2cad_fg.kit.synth.simulate import synth_video
+
+    det, _ = synth_video(tmp_path, seed=0, n_objects=10, n_frames=30, profile="medium")
+    ds = parse_detections(det, file="d.json", base_dir=tmp_path)
+    cfg = {"association": {"mode": "auto"}, "solver": {"workers": 2}}
+    monkeypatch.setattr(pipeline, "POOL_WORTH_S", 1e9)       # never worth a pool
+    serial = vid2cad_fg.solve(ds, cfg)
+    batches, real = [], pipeline.Runner.map
+
+    def counted(self, fn, tasks, weights):
+        batches.append((fn.__name__, len(tasks), self._pool is not None))
+        return real(self, fn, tasks, weights)
+
+    monkeypatch.setattr(pipeline.Runner, "map", counted)
+    monkeypatch.setattr(pipeline, "POOL_WORTH_S", 0.0)       # any cost is worth a pool
+    monkeypatch.setattr(pipeline, "POOL_REUSE_S", 0.0)
+    pooled = vid2cad_fg.solve(ds, cfg)
+    assert {name for name, n, _ in batches if n > 1} >= {"_solve_one", "_accepted"}
+    assert all(open_ for name, n, open_ in batches if n > 1)
+    assert pooled.objects == serial.objects and pooled.dropped == serial.dropped
+
+
+def test_runner_maps_in_order_in_process_or_pooled(monkeypatch):
+    from vid2cad_fg import pipeline
+
+    tasks = [(k,) for k in range(7)]
+    with pipeline.Runner(1) as one:
+        assert one.map(_square, tasks, [1] * 7) == [k * k for k in range(7)]
+        assert one._pool is None
+    monkeypatch.setattr(pipeline, "POOL_WORTH_S", 0.0)
+    with pipeline.Runner(2) as two:
+        two.rate = 1.0                                    # measured: anything pays
+        assert two.map(_square, tasks, [1] * 7) == [k * k for k in range(7)]
+        assert two._pool is not None
+    assert two._pool is None                              # closed with the solve
+
+
+def _square(args: tuple) -> int:
+    return args[0] * args[0]

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Self
 
 import numpy as np
 from tqdm import tqdm
@@ -125,33 +126,41 @@ def _batch(detections: DetectionSet, cfg: dict, progress: bool, solver: Solver,
     """Association, the per-object solves, the merging passes and the scene priors, with the
     cameras ``detections`` give; the groups that became no object go to ``dropped``."""
     problems = build_problems(detections, cfg, associate(detections, cfg, dropped))
-    results = _solve_all(problems, cfg, progress, solver)
-    return final_passes(detections, problems, results, cfg, solver, dropped)
+    with Runner(cfg["solver"]["workers"] or os.cpu_count() or 1) as runner:
+        results = _solve_all(problems, cfg, progress, solver, runner)
+        return final_passes(detections, problems, results, cfg, solver, dropped,
+                            runner=runner)
 
 
 def final_passes(detections: DetectionSet, problems: list[ObjectProblem],
                  results: list[ObjectResult], cfg: dict, solver: Solver,
-                 dropped: list[dict] | None = None, n_frames: int | None = None
+                 dropped: list[dict] | None = None, n_frames: int | None = None,
+                 runner: Runner | None = None
                  ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """The passes after the per-object solves: with automatic association, fragment merging,
     verification, reassignment and the short-weak drop; with method fg, the scene priors.
 
     ``detections`` supplies the CAD models (its frames are not read); ``n_frames`` is the
     video's frame count (default ``len(detections.frames)``). The online mapper's ``finish``
-    runs the same passes on its tracks.
+    runs the same passes on its tracks. ``runner`` runs their independent solves (default:
+    in-process, one after another); the results are the same either way.
     """
     method = cfg["solver"]["method"]
     n_frames = len(detections.frames) if n_frames is None else n_frames
+    runner = runner or Runner(1)
+    prior_map = runner.mapper(lambda args: args[0].n)
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
         held = results                    # clustered as the priors hold them, kept free:
         if method == "fg" and cfg["merge"]["priors_first"]:     # the last pass decides
-            _, held = scene_prior_pass(problems, results, cfg)
-        problems, results = merge_steps(problems, results,
-                                        lambda obs: problem_for(detections, cfg, obs),
-                                        lambda p: solver(p, cfg), cfg, n_frames,
-                                        dropped, held)
+            _, held = scene_prior_pass(problems, results, cfg, prior_map)
+        solve_many = runner.mapper(lambda args: args[1].n)
+        problems, results = merge_steps(
+            problems, results, lambda obs: problem_for(detections, cfg, obs),
+            lambda p: solver(p, cfg), cfg, n_frames, dropped, held,
+            lambda ps: solve_many(_solve_one, [(solver, q, cfg) for q in ps]),
+            runner.width)
     if method == "fg":
-        problems, results = scene_prior_pass(problems, results, cfg)
+        problems, results = scene_prior_pass(problems, results, cfg, prior_map)
     return problems, results
 
 
@@ -279,42 +288,136 @@ and the cost per detection varies tenfold with the CADs (real ShapeNet models ma
 solves than procedural ones), so a count of detections alone misjudges it."""
 
 
+POOL_REUSE_S = 0.05
+"""Serial seconds (estimated) above which a batch of independent solves after the first
+solves (merging, reassignment, scene priors) goes to the process pool once it exists: then
+only the problems and results travel."""
+
+
 def _solve_all(problems: list[ObjectProblem], cfg: dict, progress: bool,
-               solver: Solver = solve_object) -> list[ObjectResult]:
+               solver: Solver = solve_object, runner: Runner | None = None
+               ) -> list[ObjectResult]:
     """Solve every problem: in a pool when there are at least ``parallel_min_frames``
     detections, else in-process until the measured cost predicts more than
-    :data:`POOL_WORTH_S` to go, then the rest in a pool (same results either way)."""
+    :data:`POOL_WORTH_S` to go, then the rest in a pool (same results either way).
+    ``runner`` keeps the pool (and the measured cost) for the later passes."""
     sol = cfg["solver"]
     workers = sol["workers"] or os.cpu_count() or 1
     total = sum(p.n for p in problems)
     bar = tqdm(total=len(problems), desc="solve", unit="obj", disable=not progress, leave=False)
     can_pool = workers > 1 and len(problems) >= 2
+    results, done, start = [], 0, time.perf_counter()
     if can_pool and total >= sol["parallel_min_frames"]:
-        results = _pooled(problems, cfg, solver, workers, bar)
+        results = _pooled(problems, cfg, solver, workers, bar, runner)
     else:
-        results, done, start = [], 0, time.perf_counter()
         for k, p in enumerate(problems):
             if can_pool and done and len(problems) - k >= 2 and (
                     (time.perf_counter() - start) / done * (total - done) > POOL_WORTH_S):
-                results += _pooled(problems[k:], cfg, solver, workers, bar)
+                results += _pooled(problems[k:], cfg, solver, workers, bar, runner)
                 break
             results.append(solver(p, cfg))
             done += p.n
             bar.update()
+    if runner is not None and total:
+        pooled = total - done
+        runner.measured(time.perf_counter() - start, done, pooled)
     bar.close()
     return results
 
 
 def _pooled(problems: list[ObjectProblem], cfg: dict, solver: Solver, workers: int,
-            bar) -> list[ObjectResult]:
-    """Solve ``problems`` in a process pool of at most ``workers``, in order."""
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            bar, runner: Runner | None = None) -> list[ObjectResult]:
+    """Solve ``problems`` in a process pool of at most ``workers`` (``runner``'s, which
+    stays open for the later passes, if given), in order."""
+    tasks = [(solver, p, cfg) for p in problems]
+    if runner is not None and runner.workers > 1:
+        results = []
+        for r in runner.pool().imap(_solve_one, tasks):
+            results.append(r)
+            bar.update()
+        return results
     results = []
-    with ctx.Pool(min(workers, len(problems))) as pool:
-        for r in pool.imap(_solve_one, [(solver, p, cfg) for p in problems]):
+    with _context().Pool(min(workers, len(problems))) as pool:
+        for r in pool.imap(_solve_one, tasks):
             results.append(r)
             bar.update()
     return results
+
+
+def _context():
+    return mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+
+
+class Runner:
+    """Runs a solve's batches of independent calls: in-process, or in one process pool that
+    is forked when a batch's estimated cost first pays for it and then serves every later
+    batch of the solve (the per-track solves, the merged fragments, the reassigned objects,
+    the scene priors' re-solves). The results are the same either way, in order.
+
+    The cost of a batch is estimated from the seconds per detection measured on the
+    per-track solves (:meth:`measured`), else measured on its first calls.
+    """
+
+    def __init__(self, workers: int):
+        self.workers = max(1, int(workers))
+        self._pool = None
+        self.rate: float | None = None        # seconds of one detection's solve, serial
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Shut the pool down (if one was forked)."""
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+    @property
+    def width(self) -> int:
+        """How many independent solves are worth batching: ``workers`` where the pool forks
+        (the pool of a spawn-only platform would rebuild every worker's state), else 1."""
+        return self.workers if "fork" in mp.get_all_start_methods() else 1
+
+    def pool(self):
+        """The process pool of ``workers`` processes, forked on first use."""
+        if self._pool is None:
+            self._pool = _context().Pool(self.workers)
+        return self._pool
+
+    def measured(self, seconds: float, serial: int, pooled: int) -> None:
+        """Record that ``serial`` detections were solved in-process and ``pooled`` in the
+        pool in ``seconds`` of wall time (the pool counted as ``workers`` times faster)."""
+        work = serial + pooled / self.workers
+        if work > 0:
+            self.rate = seconds / work
+
+    def mapper(self, weight: Callable[[tuple], int]) -> Callable[[Callable, list], list]:
+        """``map(fn, args_list) -> [fn(args) for args in args_list]`` for module-level
+        ``fn`` (picklable), ``weight(args)`` the detections a call solves."""
+        return lambda fn, tasks: self.map(fn, tasks, [weight(t) for t in tasks])
+
+    def map(self, fn: Callable, tasks: list, weights: list[int]) -> list:
+        """``[fn(t) for t in tasks]``; in the pool where the estimated serial cost of the
+        rest (``weights``: detections per task) exceeds :data:`POOL_REUSE_S` (pool open) or
+        :data:`POOL_WORTH_S` (pool still to fork)."""
+        out, done, start, total = [], 0, time.perf_counter(), sum(weights)
+        for k, (t, w) in enumerate(zip(tasks, weights)):
+            if self.workers > 1 and len(tasks) - k >= 2 and self._worth(
+                    total - done, done, time.perf_counter() - start):
+                return out + self.pool().map(fn, tasks[k:], chunksize=1)
+            out.append(fn(t))
+            done += w
+        return out
+
+    def _worth(self, rest: int, done: int, elapsed: float) -> bool:
+        rate = elapsed / done if done else self.rate
+        if rate is None:
+            return False
+        return rate * rest > (POOL_REUSE_S if self._pool is not None else POOL_WORTH_S)
 
 
 def _solve_one(args: tuple[Solver, ObjectProblem, dict]) -> ObjectResult:

@@ -84,6 +84,29 @@ def test_fragments_of_one_object_are_joined_when_the_gates_miss_them(one_chair):
     assert np.linalg.norm(out_r[0].centre - chair.t) < 0.02
 
 
+def test_solving_pairs_ahead_in_batches_gives_the_same_joins(one_chair):
+    """Four fragments of one chair: with ``width`` 3 the joint solves go in batches of pairs
+    with disjoint parts, ahead of their turn; the joins and their solutions are unchanged."""
+    ds, _ = one_chair
+    problems, results = fragments(ds, "chair", [range(3), range(3, 6), range(6, 9),
+                                                range(9, 12)])
+    build = lambda obs: problem_for(ds, CFG, obs)
+    solve = lambda p: solve_object(p, CFG)
+    one_p, one_r = verified_merges(problems, results, build, solve, GATES, NEAR)
+    batches = []
+
+    def solve_many(ps):
+        batches.append(len(ps))
+        return [solve(p) for p in ps]
+
+    out_p, out_r = verified_merges(problems, results, build, solve, GATES, NEAR, solve_many,
+                                   width=3)
+    assert max(batches) > 1 and len(one_p) < len(problems)
+    assert [p.frames.tolist() for p in out_p] == [p.frames.tolist() for p in one_p]
+    for a, b in zip(out_r, one_r):
+        assert np.array_equal(a.t, b.t) and np.array_equal(a.q, b.q) and a.cost == b.cost
+
+
 def test_two_objects_are_not_joined():
     """Two chairs 45 cm apart (beyond the 40 cm gate), each taken from its own half of the
     video."""

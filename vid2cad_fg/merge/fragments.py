@@ -29,32 +29,41 @@ from .verify import VerifyGates, verified_merges
 Build = Callable[[list[Observation]], ObjectProblem]
 Solve = Callable[[ObjectProblem], ObjectResult]
 Solved = tuple[list[ObjectProblem], list[ObjectResult]]
+SolveMany = Callable[[list[ObjectProblem]], list[ObjectResult]]
 
 
 def merge_steps(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
                 solve: Solve, cfg: dict, n_frames: int, dropped: list[dict] | None = None,
-                held: list[ObjectResult] | None = None) -> Solved:
+                held: list[ObjectResult] | None = None,
+                solve_many: SolveMany | None = None, width: int = 1) -> Solved:
     """Cluster, then (``merge.verify``) verify, (``merge.reassign``) reassign, and drop the
     short weak objects of a video of ``n_frames`` frames; ``held``: see
-    :func:`merge_fragments`; ``dropped`` collects the drop records."""
+    :func:`merge_fragments`; ``dropped`` collects the drop records. ``solve_many`` solves a
+    list of independent problems (e.g. in a process pool; default: ``solve`` on each);
+    ``width``: how many candidate pairs verification solves at once (see
+    :func:`~.verify.verified_merges`)."""
     problems, results = merge_fragments(problems, results, build, solve,
-                                        ClusterThresholds.from_config(cfg), held)
+                                        ClusterThresholds.from_config(cfg), held, solve_many)
     if cfg["merge"]["verify"]:
-        problems, results = verify_fragments(problems, results, build, solve, cfg)
+        problems, results = verify_fragments(problems, results, build, solve, cfg,
+                                             solve_many, width)
     if cfg["merge"]["reassign"]:
-        problems, results = reassign_detections(problems, results, build, solve, cfg)
+        problems, results = reassign_detections(problems, results, build, solve, cfg,
+                                                solve_many)
     return drop_short(problems, results, cfg["merge"], n_frames, dropped)
 
 
 def merge_fragments(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
                     solve: Solve, thr: ClusterThresholds,
-                    held: list[ObjectResult] | None = None) -> Solved:
+                    held: list[ObjectResult] | None = None,
+                    solve_many: SolveMany | None = None) -> Solved:
     """Cluster per-track results in 3D (``thr``: 40 cm / 40 deg / 40 %) and re-solve each
     cluster with all the detections of its tracks (paper Sec. 3.4). ``held``: the results to
     cluster (the per-track results under the scene priors), if not ``results``; a fragment
-    that joins no other keeps its ``results`` entry."""
+    that joins no other keeps its ``results`` entry. The clusters are solved together by
+    ``solve_many`` (default: ``solve`` on each)."""
     estimates = [Estimate.of(p, r) for p, r in zip(problems, held or results)]
-    out_p, out_r = [], []
+    out_p, out_r, merged = [], [], []
     for members in cluster_objects(estimates, thr):
         if len(members) == 1:
             out_p.append(problems[members[0]])
@@ -62,27 +71,37 @@ def merge_fragments(problems: list[ObjectProblem], results: list[ObjectResult], 
             continue
         obs = sorted((o for i in members for o in problems[i].observations),
                      key=lambda o: o[0])
-        merged = build(obs)
-        out_p.append(merged)
-        out_r.append(solve(merged))
+        merged.append(len(out_p))
+        out_p.append(build(obs))
+        out_r.append(None)
+    for k, r in zip(merged, many(solve, solve_many)([out_p[k] for k in merged])):
+        out_r[k] = r
     return out_p, out_r
 
 
+def many(solve: Solve, solve_many: SolveMany | None = None) -> SolveMany:
+    """``solve_many``, or ``solve`` applied to each problem of a list."""
+    return solve_many or (lambda problems: [solve(p) for p in problems])
+
+
 def verify_fragments(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
-                     solve: Solve, cfg: dict) -> Solved:
+                     solve: Solve, cfg: dict, solve_many: SolveMany | None = None,
+                     width: int = 1) -> Solved:
     """Join the fragments that the 3D gates kept apart when one object explains the boxes
-    of both (:mod:`.verify`; gates ``merge.verify_radius``, ``merge.verify_max_drop``)."""
+    of both (:mod:`.verify`; gates ``merge.verify_radius``, ``merge.verify_max_drop``;
+    ``width`` pairs solved at once by ``solve_many``)."""
     return verified_merges(problems, results, build, solve, VerifyGates.from_config(cfg),
-                           cfg["solver"]["near_clip"])
+                           cfg["solver"]["near_clip"], solve_many, width)
 
 
 def reassign_detections(problems: list[ObjectProblem], results: list[ObjectResult],
-                        build: Build, solve: Solve, cfg: dict) -> Solved:
+                        build: Build, solve: Solve, cfg: dict,
+                        solve_many: SolveMany | None = None) -> Solved:
     """Move detections to the solved object whose projection fits their box by
     ``merge.reassign_margin`` more IoU (:mod:`.reassign`), and re-solve the objects that
-    changed."""
+    changed (together, by ``solve_many`` if given)."""
     return reassigned(problems, results, build, solve, cfg["merge"]["reassign_margin"],
-                      cfg["solver"]["near_clip"])
+                      cfg["solver"]["near_clip"], solve_many)
 
 
 def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,

@@ -116,12 +116,15 @@ def _best_moves(i: int, p: ObjectProblem, result: ObjectResult, views: Views, ma
 
 
 def reassigned(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
-               solve: Solve, margin: float,
-               near: float) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+               solve: Solve, margin: float, near: float,
+               solve_many: Callable[[list[ObjectProblem]], list[ObjectResult]] | None = None
+               ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Apply :func:`proposed_moves` once and re-solve the objects that changed.
 
     ``build(observations)`` makes the problem of a list of ``(frame, camera, detection)``;
-    ``solve(problem)`` solves it. An object left with no detection is dropped.
+    ``solve(problem)`` solves it; ``solve_many(problems)``, if given, solves the changed
+    objects together instead (e.g. in a process pool). An object left with no detection is
+    dropped.
     """
     moves = proposed_moves(problems, results, margin, near)
     if not moves:
@@ -131,7 +134,7 @@ def reassigned(problems: list[ObjectProblem], results: list[ObjectResult], build
     for m in moves:
         obs[m.dst].append(problems[m.src].observations[m.row])
     changed = {m.src for m in moves} | {m.dst for m in moves}
-    out_p, out_r = [], []
+    out_p, out_r, new = [], [], []
     for i, p in enumerate(problems):
         if i not in changed:
             out_p.append(p)
@@ -139,7 +142,10 @@ def reassigned(problems: list[ObjectProblem], results: list[ObjectResult], build
             continue
         keep = [o for k, o in enumerate(obs[i]) if (i, k) not in gone]
         if keep:
-            new = build(sorted(keep, key=lambda o: o[0]))
-            out_p.append(new)
-            out_r.append(solve(new))
+            new.append(len(out_p))
+            out_p.append(build(sorted(keep, key=lambda o: o[0])))
+            out_r.append(None)
+    solved = (solve_many or (lambda ps: [solve(q) for q in ps]))([out_p[k] for k in new])
+    for k, r in zip(new, solved):
+        out_r[k] = r
     return out_p, out_r

@@ -194,8 +194,9 @@ Solve = Callable[[ObjectProblem], ObjectResult]
 
 
 def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
-                    build: Build, solve: Solve, gates: VerifyGates,
-                    near: float) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+                    build: Build, solve: Solve, gates: VerifyGates, near: float,
+                    solve_many: SolveMany | None = None,
+                    width: int = 1) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Join candidate pairs whose joint solution explains both, until no pair is left.
 
     ``build(observations)`` makes the problem of a list of ``(frame, camera, detection)``;
@@ -203,6 +204,11 @@ def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
     first; a joined object replaces its two parts (at the end of the lists) and may be joined
     again. The candidate pairs are found once through a spatial index and kept in a heap:
     a join only removes the pairs of its parts and adds those of the joined object.
+
+    With ``width`` > 1 and ``solve_many`` (which solves a list of problems, e.g. in a process
+    pool), the joint problems of the next ``width`` pairs in the heap with disjoint live parts
+    are solved together ahead of their turn (:class:`JointCache`); the pairs are still
+    decided one by one in heap order, so the result is the same as with ``width`` 1.
     """
     import heapq
 
@@ -211,14 +217,14 @@ def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
     index = PairIndex(problems, results, gates, tags)
     heap = index.pairs_among(tags)
     heapq.heapify(heap)
+    joints = JointCache(live, build, solve, solve_many, width)
     next_tag = len(tags)
     while heap:
         _, i, j = heapq.heappop(heap)
         if i not in live or j not in live:
             continue
         (pi, ri), (pj, rj) = live[i], live[j]
-        joint = build(sorted(pi.observations + pj.observations, key=lambda o: o[0]))
-        result = solve(joint)
+        joint, result = joints.get(i, j, heap)
         if not join_explains(joint, result, [(pi, ri), (pj, rj)], gates, near):
             continue
         for k in (i, j):
@@ -231,3 +237,58 @@ def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
         next_tag += 1
     order = sorted(live)
     return [live[t][0] for t in order], [live[t][1] for t in order]
+
+
+SolveMany = Callable[[list[ObjectProblem]], list[ObjectResult]]
+LOOKAHEAD = 4
+""":class:`JointCache` looks this many times ``width`` entries ahead in the heap."""
+
+
+class JointCache:
+    """The joint problem and solution of candidate pairs ``(i, j)`` of :func:`verified_merges`
+    (tags of ``live``, whose objects never change), solved ahead in batches of ``width``.
+
+    A pair's joint problem depends only on its two parts, so a solution computed ahead is the
+    one the pair would get in its turn; one whose part is joined to another first is wasted
+    (the batch therefore takes pairs with disjoint parts).
+    """
+
+    def __init__(self, live: dict, build: Build, solve: Solve, solve_many: SolveMany | None,
+                 width: int):
+        self.live, self.build, self.solve = live, build, solve
+        self.solve_many = solve_many
+        self.width = max(1, int(width)) if solve_many is not None else 1
+        self.done: dict[tuple[int, int], tuple[ObjectProblem, ObjectResult]] = {}
+
+    def joint(self, i: int, j: int) -> ObjectProblem:
+        """The problem of parts ``i`` and ``j`` as one object."""
+        (pi, _), (pj, _) = self.live[i], self.live[j]
+        return self.build(sorted(pi.observations + pj.observations, key=lambda o: o[0]))
+
+    def get(self, i: int, j: int, heap: list) -> tuple[ObjectProblem, ObjectResult]:
+        """The joint problem and solution of the live pair ``(i, j)``; on a miss, solved
+        with the next pairs of ``heap`` (a heap of ``(ratio, i, j)``)."""
+        if (i, j) in self.done:
+            return self.done.pop((i, j))
+        if self.width == 1:
+            joint = self.joint(i, j)
+            return joint, self.solve(joint)
+        self.done = {k: v for k, v in self.done.items() if k[0] in self.live and k[1] in self.live}
+        pairs = [(i, j)] + self._ahead(heap, {i, j})
+        problems = [self.joint(a, b) for a, b in pairs]
+        for pair, joint, result in zip(pairs, problems, self.solve_many(problems)):
+            self.done[pair] = (joint, result)
+        return self.done.pop((i, j))
+
+    def _ahead(self, heap: list, used: set[int]) -> list[tuple[int, int]]:
+        import heapq
+
+        out = []
+        for _, a, b in heapq.nsmallest(LOOKAHEAD * self.width, heap):
+            if len(out) >= self.width - 1:
+                break
+            if (a in self.live and b in self.live and (a, b) not in self.done
+                    and a not in used and b not in used):
+                out.append((a, b))
+                used |= {a, b}
+        return out

@@ -11,6 +11,7 @@ turns both off.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -29,7 +30,8 @@ COST_SLACK = 1e-9       # absolute slack of the acceptance test (a noise-free ob
 
 
 def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
-                     cfg: dict) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+                     cfg: dict, map_fn: Callable[[Callable, list], list] | None = None
+                     ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Re-solve the objects that stand on the floor or along the walls with those priors.
 
     An object is offered ``ObjectProblem.floor`` and / or ``ObjectProblem.layout`` (see
@@ -37,7 +39,9 @@ def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
     to ``floor.relative_error_tol`` unless it already satisfies them; it keeps a prior only
     when its own data accept the constrained solution (:func:`accepted_priors`;
     ``floor.max_cost_increase``, ``manhattan.max_cost_increase``). Nothing changes when
-    the objects do not agree on up (``floor.max_up_deg``).
+    the objects do not agree on up (``floor.max_up_deg``). The objects are independent:
+    ``map_fn(fn, args_list)`` runs ``fn`` on each argument tuple (e.g. in a process pool;
+    default: one after another).
     """
     fl, mh = cfg["floor"], cfg["manhattan"]
     if not problems or not (fl["enabled"] or mh["enabled"]):
@@ -51,14 +55,25 @@ def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
     problems, results = list(problems), list(results)
     quick = merge(cfg, {"solver": {"relative_error_tol": fl["relative_error_tol"]}})
     tol = (float(fl["max_cost_increase"]), float(mh["max_cost_increase"]))
-    for i in sorted(set(floors) | set(walls)):
+    todo, tasks = sorted(set(floors) | set(walls)), []
+    for i in todo:
         height, move_f = floors.get(i, (None, False))
         direction, move_w = walls.get(i, (None, False))
         floor = None if height is None else ((up, height), move_f)
         wall = None if direction is None else ((direction, up), move_w)
-        problems[i], results[i] = accepted_priors(problems[i], results[i], floor, wall,
-                                                  quick, tol)
+        tasks.append((problems[i], results[i], floor, wall, quick, tol))
+    chosen = (map_fn or (lambda fn, ts: [fn(t) for t in ts]))(_accepted, tasks)
+    for i, (f, w, res) in zip(todo, chosen):
+        problems[i] = replace(problems[i], floor=f, layout=w)
+        results[i] = results[i] if res is None else res
     return problems, results
+
+
+def _accepted(args: tuple) -> tuple[tuple | None, tuple | None, ObjectResult | None]:
+    """:func:`accepted_priors` of one argument tuple, as the floor and layout it keeps and
+    its result (None: unchanged), so that a pool ships back no problem."""
+    kept, res = accepted_priors(*args)
+    return kept.floor, kept.layout, None if res is args[1] else res
 
 
 Prior = tuple[tuple, bool] | None
