@@ -366,13 +366,17 @@ class Runner:
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, kind, *_) -> None:
+        self.close(failed=kind is not None)
 
-    def close(self) -> None:
-        """Shut the pool down (if one was forked)."""
+    def close(self, failed: bool = False) -> None:
+        """Shut the pool down (if one was forked): let it finish, or stop it at once when
+        the solve ``failed``."""
         if self._pool is not None:
-            self._pool.close()
+            if failed:
+                self._pool.terminate()
+            else:
+                self._pool.close()
             self._pool.join()
             self._pool = None
 
