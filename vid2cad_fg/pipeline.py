@@ -158,7 +158,7 @@ def final_passes(detections: DetectionSet, problems: list[ObjectProblem],
             problems, results, lambda obs: problem_for(detections, cfg, obs),
             lambda p: solver(p, cfg), cfg, n_frames, dropped, held,
             lambda ps: solve_many(_solve_one, [(solver, q, cfg) for q in ps]),
-            runner.width)
+            lambda: runner.width)
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg, prior_map)
     return problems, results
@@ -288,10 +288,11 @@ and the cost per detection varies tenfold with the CADs (real ShapeNet models ma
 solves than procedural ones), so a count of detections alone misjudges it."""
 
 
-POOL_REUSE_S = 0.05
+POOL_REUSE_S = 0.0
 """Serial seconds (estimated) above which a batch of independent solves after the first
-solves (merging, reassignment, scene priors) goes to the process pool once it exists: then
-only the problems and results travel."""
+solves (merging, reassignment, scene priors, verification's pairs) goes to the process pool
+once it exists: then only the problems and results travel (a few milliseconds a task, less
+than one solve), so any batch of two or more does."""
 
 
 def _solve_all(problems: list[ObjectProblem], cfg: dict, progress: bool,
@@ -382,9 +383,10 @@ class Runner:
 
     @property
     def width(self) -> int:
-        """How many independent solves are worth batching: ``workers`` where the pool forks
-        (the pool of a spawn-only platform would rebuild every worker's state), else 1."""
-        return self.workers if "fork" in mp.get_all_start_methods() else 1
+        """How many solves are worth making ahead of their turn (verification's pairs):
+        ``workers`` while the pool is open, else 1 (in-process, a solve ahead that is not
+        needed would only cost)."""
+        return self.workers if self._pool is not None else 1
 
     def pool(self):
         """The process pool of ``workers`` processes, forked on first use."""

@@ -35,13 +35,14 @@ SolveMany = Callable[[list[ObjectProblem]], list[ObjectResult]]
 def merge_steps(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
                 solve: Solve, cfg: dict, n_frames: int, dropped: list[dict] | None = None,
                 held: list[ObjectResult] | None = None,
-                solve_many: SolveMany | None = None, width: int = 1) -> Solved:
+                solve_many: SolveMany | None = None,
+                width: int | Callable[[], int] = 1) -> Solved:
     """Cluster, then (``merge.verify``) verify, (``merge.reassign``) reassign, and drop the
     short weak objects of a video of ``n_frames`` frames; ``held``: see
     :func:`merge_fragments`; ``dropped`` collects the drop records. ``solve_many`` solves a
     list of independent problems (e.g. in a process pool; default: ``solve`` on each);
-    ``width``: how many candidate pairs verification solves at once (see
-    :func:`~.verify.verified_merges`)."""
+    ``width``: how many candidate pairs verification solves at once, or a function that
+    says it when asked (see :func:`~.verify.verified_merges`)."""
     problems, results = merge_fragments(problems, results, build, solve,
                                         ClusterThresholds.from_config(cfg), held, solve_many)
     if cfg["merge"]["verify"]:
@@ -86,7 +87,7 @@ def many(solve: Solve, solve_many: SolveMany | None = None) -> SolveMany:
 
 def verify_fragments(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
                      solve: Solve, cfg: dict, solve_many: SolveMany | None = None,
-                     width: int = 1) -> Solved:
+                     width: int | Callable[[], int] = 1) -> Solved:
     """Join the fragments that the 3D gates kept apart when one object explains the boxes
     of both (:mod:`.verify`; gates ``merge.verify_radius``, ``merge.verify_max_drop``;
     ``width`` pairs solved at once by ``solve_many``)."""

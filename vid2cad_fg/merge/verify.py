@@ -195,8 +195,8 @@ Solve = Callable[[ObjectProblem], ObjectResult]
 
 def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
                     build: Build, solve: Solve, gates: VerifyGates, near: float,
-                    solve_many: SolveMany | None = None,
-                    width: int = 1) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+                    solve_many: SolveMany | None = None, width: int | Callable[[], int] = 1
+                    ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Join candidate pairs whose joint solution explains both, until no pair is left.
 
     ``build(observations)`` makes the problem of a list of ``(frame, camera, detection)``;
@@ -205,8 +205,8 @@ def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
     again. The candidate pairs are found once through a spatial index and kept in a heap:
     a join only removes the pairs of its parts and adds those of the joined object.
 
-    With ``width`` > 1 and ``solve_many`` (which solves a list of problems, e.g. in a process
-    pool), the joint problems of the next ``width`` pairs in the heap with disjoint live parts
+    With ``width`` > 1 (an int, or a function asked before each batch) and ``solve_many``
+    (which solves a list of problems, e.g. in a process pool), the joint problems of the next ``width`` pairs in the heap with disjoint live parts
     are solved together ahead of their turn (:class:`JointCache`); the pairs are still
     decided one by one in heap order, so the result is the same as with ``width`` 1.
     """
@@ -254,11 +254,18 @@ class JointCache:
     """
 
     def __init__(self, live: dict, build: Build, solve: Solve, solve_many: SolveMany | None,
-                 width: int):
+                 width: int | Callable[[], int]):
         self.live, self.build, self.solve = live, build, solve
         self.solve_many = solve_many
-        self.width = max(1, int(width)) if solve_many is not None else 1
+        self._width = width
         self.done: dict[tuple[int, int], tuple[ObjectProblem, ObjectResult]] = {}
+
+    @property
+    def width(self) -> int:
+        """Pairs per batch now (1 without ``solve_many``)."""
+        if self.solve_many is None:
+            return 1
+        return max(1, int(self._width() if callable(self._width) else self._width))
 
     def joint(self, i: int, j: int) -> ObjectProblem:
         """The problem of parts ``i`` and ``j`` as one object."""
@@ -270,22 +277,23 @@ class JointCache:
         with the next pairs of ``heap`` (a heap of ``(ratio, i, j)``)."""
         if (i, j) in self.done:
             return self.done.pop((i, j))
-        if self.width == 1:
+        width = self.width
+        if width == 1:
             joint = self.joint(i, j)
             return joint, self.solve(joint)
         self.done = {k: v for k, v in self.done.items() if k[0] in self.live and k[1] in self.live}
-        pairs = [(i, j)] + self._ahead(heap, {i, j})
+        pairs = [(i, j)] + self._ahead(heap, {i, j}, width)
         problems = [self.joint(a, b) for a, b in pairs]
         for pair, joint, result in zip(pairs, problems, self.solve_many(problems)):
             self.done[pair] = (joint, result)
         return self.done.pop((i, j))
 
-    def _ahead(self, heap: list, used: set[int]) -> list[tuple[int, int]]:
+    def _ahead(self, heap: list, used: set[int], width: int) -> list[tuple[int, int]]:
         import heapq
 
         out = []
-        for _, a, b in heapq.nsmallest(LOOKAHEAD * self.width, heap):
-            if len(out) >= self.width - 1:
+        for _, a, b in heapq.nsmallest(LOOKAHEAD * width, heap):
+            if len(out) >= width - 1:
                 break
             if (a in self.live and b in self.live and (a, b) not in self.done
                     and a not in used and b not in used):
