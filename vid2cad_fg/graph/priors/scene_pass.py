@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 
@@ -63,17 +63,21 @@ def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
         wall = None if direction is None else ((direction, up), move_w)
         tasks.append((problems[i], results[i], floor, wall, quick, tol))
     chosen = (map_fn or (lambda fn, ts: [fn(t) for t in ts]))(_accepted, tasks)
-    for i, (f, w, res) in zip(todo, chosen):
-        problems[i] = replace(problems[i], floor=f, layout=w)
+    for i, (changes, res) in zip(todo, chosen):
+        problems[i] = replace(problems[i], **changes)
         results[i] = results[i] if res is None else res
     return problems, results
 
 
-def _accepted(args: tuple) -> tuple[tuple | None, tuple | None, ObjectResult | None]:
-    """:func:`accepted_priors` of one argument tuple, as the floor and layout it keeps and
-    its result (None: unchanged), so that a pool ships back no problem."""
+def _accepted(args: tuple) -> tuple[dict, ObjectResult | None]:
+    """:func:`accepted_priors` of one argument tuple, as the fields of the problem it
+    changed (``floor``, ``layout``, ...: those not the very objects it was given) and its
+    result (None: unchanged), so that a pool ships back no whole problem."""
+    problem, free = args[0], args[1]
     kept, res = accepted_priors(*args)
-    return kept.floor, kept.layout, None if res is args[1] else res
+    changes = {f.name: getattr(kept, f.name) for f in fields(kept)
+               if getattr(kept, f.name) is not getattr(problem, f.name)}
+    return changes, None if res is free else res
 
 
 Prior = tuple[tuple, bool] | None
