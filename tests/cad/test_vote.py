@@ -38,3 +38,31 @@ def test_cad_id_is_used_without_codes_and_none_without_anything():
 def test_class_vote():
     dets = [det("chair", 0.3), det("chair", 0.3), det("sofa", 0.7)]
     assert vote_class(dets) == "sofa"
+
+
+def _scan(det: Detection, models: list[CadModelRef]) -> str | None:
+    """The model-by-model scan the vectorised lookup must agree with."""
+    fits = [m for m in models if len(m.code) == len(det.shape_code)]
+    if not fits:
+        return None
+    return fits[int(np.argmin([float(np.linalg.norm(m.code - det.shape_code))
+                               for m in fits]))].id
+
+
+def test_nearest_code_equals_a_model_by_model_scan_ties_and_lengths_included():
+    rng = np.random.default_rng(3)
+    codes = rng.normal(size=(30, 8))
+    codes[7] = codes[3]                                 # an exact tie: the first one wins
+    models = [CadModelRef(f"m{i}", "chair", code=c) for i, c in enumerate(codes)]
+    models += [CadModelRef("short", "chair", code=np.zeros(4))]
+    for k in range(300):
+        code = codes[3] + 1e-12 * rng.normal(size=8) if k % 10 == 0 else rng.normal(size=8)
+        det = Detection(cls="chair", score=1.0, box=np.zeros(4), center=np.zeros(2),
+                        shape_code=code)
+        assert vote_cad([det], models, "chair") == _scan(det, models)
+    det = Detection(cls="chair", score=1.0, box=np.zeros(4), center=np.zeros(2),
+                    shape_code=np.ones(4))
+    assert vote_cad([det], models, "chair") == "short"
+    det.shape_code = np.ones(5)                         # no model of that length: cad_id
+    det.cad_id = "fallback"
+    assert vote_cad([det], models, "chair") == "fallback"

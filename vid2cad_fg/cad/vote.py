@@ -19,9 +19,9 @@ def vote_cad(detections: list[Detection], cad_models: list[CadModelRef], cls: st
     """
     votes: dict[str, float] = defaultdict(float)
     coded = [m for m in cad_models if m.code is not None]
-    same = [m for m in coded if m.cls == cls] or coded
+    table = _CodeTable([m for m in coded if m.cls == cls] or coded) if use_shape_code else None
     for det in detections:
-        choice = _nearest_code(det, same) if use_shape_code else None
+        choice = table.nearest(det.shape_code) if table is not None else None
         choice = choice or det.cad_id
         if choice is not None:
             votes[choice] += det.score
@@ -38,11 +38,29 @@ def vote_class(detections: list[Detection]) -> str:
     return max(sorted(votes), key=lambda k: votes[k])
 
 
-def _nearest_code(det: Detection, models: list[CadModelRef]) -> str | None:
-    if det.shape_code is None:
-        return None
-    fits = [m for m in models if len(m.code) == len(det.shape_code)]
-    if not fits:
-        return None
-    dist = [float(np.linalg.norm(m.code - det.shape_code)) for m in fits]
-    return fits[int(np.argmin(dist))].id
+class _CodeTable:
+    """The codes of some CAD models, stacked per code length, for nearest-code lookups."""
+
+    def __init__(self, models: list[CadModelRef]):
+        by_len: dict[int, list[CadModelRef]] = defaultdict(list)
+        for m in models:
+            by_len[len(m.code)].append(m)
+        self.ids = {n: [m.id for m in ms] for n, ms in by_len.items()}
+        self.codes = {n: np.stack([m.code for m in ms])
+                      for n, ms in by_len.items()}
+
+    def nearest(self, code: np.ndarray | None) -> str | None:
+        """Id of the model whose code is nearest (Euclidean) to ``code`` (D,) among those of
+        its length (the first on a tie), or None without a code or a model of that length.
+        The distances are computed at once; near-ties are decided by the per-model norm, so
+        the choice is the one a model-by-model ``np.linalg.norm`` scan makes."""
+        if code is None or len(code) not in self.codes:
+            return None
+        C, ids = self.codes[len(code)], self.ids[len(code)]
+        diff = C - code
+        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        near = np.flatnonzero(d <= d.min() * (1.0 + 1e-9) + 1e-300)
+        if len(near) == 1:
+            return ids[int(near[0])]
+        exact = [float(np.linalg.norm(diff[i])) for i in near]
+        return ids[int(near[int(np.argmin(exact))])]
