@@ -103,8 +103,8 @@ online:                      # the online mapper (vid2cad_fg/online, docs/online
   linearize_every: 8         # a live object's terms are re-linearised at its estimate (one
                              #   Gauss-Newton step) every this many frames, objects staggered
                              #   (one with n < 2x this detections: every n / 2 frames)
-  window: 32                 # ... those of its last 32 to 64 detections; older ones stay linearised
-                             #   where they left this window (the cost is bounded in time)
+  window: 32                 # ... those of its last window to 2 x window detections; older
+                             #   ones stay linearised where they left the window (bounded cost)
   max_new_per_frame: 1       # at most this many start solves (objects entering) per frame
   start_iterations: 5        # Levenberg-Marquardt iterations of an entering object's start solve
   merge: true                # merge a new or ended object into a matching one (merge.t, r_deg, s)

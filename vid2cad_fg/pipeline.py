@@ -443,7 +443,8 @@ def object_json(i: int, p: ObjectProblem, r: ObjectResult, cfg: dict) -> dict:
         "score": float(p.scores.mean()),
         "t": r.t.tolist(), "q": r.q.tolist(), "s": r.s.tolist(),
         "n_frames": int(p.n), "frames": p.frames.tolist(), "cost": _finite_or_none(r.cost),
-        "initial_cost": _finite_or_none(r.initial_cost), "iterations": r.iterations, "status": r.status,
+        "initial_cost": _finite_or_none(r.initial_cost), "iterations": r.iterations,
+        "status": r.status,
         "box_centre": r.centre.tolist(), "track_ids": p.track_ids,
         "on_floor": p.floor is not None, "wall_aligned": p.layout is not None,
     }

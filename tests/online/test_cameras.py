@@ -80,3 +80,66 @@ def test_exact_poses_change_nothing(tmp_path):
     np.testing.assert_allclose(_poses(b), given, atol=1e-5)
     assert_close_objects(a["objects"], b["objects"], 1e-4, 1e-4)
     assert [o["status"] for o in a["objects"]] == [o["status"] for o in b["objects"]]
+
+
+def test_a_refining_mapper_without_frames_has_no_cameras(tmp_path):
+    doc = video(tmp_path, seed=2, n_objects=2, n_frames=4)
+    mapper = OnlineMapper(header(doc), REFINE, base_dir=tmp_path)
+    assert mapper.result()["objects"] == [] and mapper.result().get("cameras", []) == []
+    assert mapper.finish()["objects"] == [] and mapper.finish().get("cameras", []) == []
+
+
+def test_a_rebuilt_estimator_keeps_the_refined_cameras(drifted):
+    """A rebuild (the recovery from a failed update) re-enters the cameras at their refined
+    estimates, not at the given poses."""
+    folder, _, doc = drifted
+    mapper = OnlineMapper(header(doc), {**REFINE, "online": {"linearize_every": 1}},
+                          base_dir=folder)
+    for frame in doc["frames"][:12]:
+        mapper.add_frame(frame)
+    before = _poses(mapper.result())
+    given = np.stack([np.asarray(f["camera_to_world"]) for f in doc["frames"][:12]])
+    mapper._rebuild()
+    after = _poses(mapper.result())
+    moved, refined_by = np.abs(after - before).max(), np.abs(given - before).max()
+    assert moved < 0.25 * refined_by, (moved, refined_by)
+
+
+def test_objects_leave_with_their_history_while_the_cameras_are_refined(tmp_path, monkeypatch):
+    """One-detection windows (every older detection in the history factor, on its camera
+    keys), rare re-linearisation and no box term: objects leave the estimator with pending
+    detections and a history, and take their last step with the cameras held (the
+    history's cameras are pinned, not left free); the objects still come out nearer the
+    truth than with the drifted cameras as given."""
+    from vid2cad_fg.online import mapper as online_mapper
+
+    v = generate(tmp_path, seed=2, n_objects=8, n_frames=40, profile="low")
+    doc = drift_poses(v.detections, seed=2)
+    settled = []
+    step = online_mapper.OnlineMapper._settled
+
+    def spy(self, obj):
+        settled.append(obj.pending > 0 and obj.history is not None)
+        return step(self, obj)
+
+    monkeypatch.setattr(online_mapper.OnlineMapper, "_settled", spy)
+    hostile = {"online": {"window": 1, "linearize_every": 16}, "track": {"max_gap": 1},
+               "solver": {"workers": 1, "use_box_term": False}}
+    mapper = _fed(tmp_path, doc, {**REFINE, **hostile})
+    assert any(settled)
+    plain = _fed(tmp_path, doc, {**GIVEN, **hostile})      # the same, cameras as given
+    assert _object_error(mapper.result(), v.scene) < _object_error(plain.result(), v.scene)
+    assert _object_error(mapper.finish(), v.scene) < _object_error(plain.finish(), v.scene)
+
+
+def test_covariances_with_refined_cameras_are_finite_and_positive(drifted):
+    folder, _, doc = drifted
+    mapper = OnlineMapper(header(doc), {**REFINE, "solver": {"workers": 1, "covariance": True}},
+                          base_dir=folder)
+    for frame in doc["frames"][:10]:
+        mapper.add_frame(frame)
+    objects = mapper.result()["objects"]
+    assert objects
+    for o in objects:
+        C = np.asarray(o["covariance"])
+        assert np.isfinite(C).all() and np.linalg.eigvalsh((C + C.T) / 2).min() > 0

@@ -146,7 +146,7 @@ class Track:
 
     def table(self) -> RayTable:
         """The :class:`~.motion.RayTable` of ``obs``, extended by the observations added
-        since the last call (rebuilt if ``obs`` was changed otherwise)."""
+        since the last call (``obs`` only grows, by :meth:`add`; rebuilt if it got shorter)."""
         if len(self.rays) > len(self.obs):
             self.rays = RayTable()
         self.rays.extend(self.obs[len(self.rays):])

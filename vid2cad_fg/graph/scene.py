@@ -129,9 +129,9 @@ def scene_graph(problems: list[ObjectProblem], results: list[ObjectResult], join
                 start: np.ndarray | None = None
                 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """The scene graph and its initial values: camera priors and odometry over the (T,)
-    ``frames`` (in the video's order) at (T, 4, 4) camera -> world ``poses`` (cameras started there, or at
-    ``start``), and the terms of the objects ``joint`` (indices into ``problems``) under
-    ``ObjectKeys.for_object(index)``, started at their ``results``."""
+    ``frames`` (in the video's order) at (T, 4, 4) camera -> world ``poses`` (cameras
+    started there, or at ``start``), and the terms of the objects ``joint`` (indices into
+    ``problems``) under ``ObjectKeys.for_object(index)``, started at their ``results``."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     add_camera_factors(graph, frames, poses, cfg["cameras"])
     for k, T in enumerate(poses if start is None else start):
@@ -285,13 +285,15 @@ def camera_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     ``joint`` object's (rotation, box centre, log s): its marginal with the cameras free minus
     its marginal with them held, both from the scene graph linearised at ``values`` (first
     order: the object's sensitivity to its cameras times their marginal covariance, which the
-    camera priors and odometry, calibrated sigmas, dominate). Empty if the information matrix
-    is singular."""
+    camera priors and odometry dominate). Empty if the information matrix is singular. Dense:
+    the scene's whole information matrix is inverted, so memory grows with the square of
+    the frames (fine for videos of hundreds of frames, not for thousands)."""
     keys = list(values.keys())
+    zero = values.zeroVectors()                 # once: the tangent dimension of every key
     ordering, layout, n = gtsam.Ordering(), {}, 0
     for key in keys:
         ordering.push_back(key)
-        d = int(values.zeroVectors().at(key).shape[0])
+        d = int(zero.at(key).shape[0])
         layout[key], n = np.arange(n, n + d), n + d
     H = graph.linearize(values).hessian(ordering)[0]
     try:

@@ -206,8 +206,9 @@ def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
     a join only removes the pairs of its parts and adds those of the joined object.
 
     With ``width`` > 1 (an int, or a function asked before each batch) and ``solve_many``
-    (which solves a list of problems, e.g. in a process pool), the joint problems of the next ``width`` pairs in the heap with disjoint live parts
-    are solved together ahead of their turn (:class:`JointCache`); the pairs are still
+    (which solves a list of problems, e.g. in a process pool), the joint problems of the
+    next ``width`` pairs in the heap with disjoint live parts are solved together ahead of
+    their turn (:class:`JointCache`); the pairs are still
     decided one by one in heap order, so the result is the same as with ``width`` 1.
     """
     import heapq

@@ -47,16 +47,23 @@ class OnlineCameras:
         self.frames: list[int] = []            # frame index of each position
         self.given: list[np.ndarray] = []      # (4, 4) given camera -> world per position
         self.position: dict[int, int] = {}     # frame index -> position
+        self.start: list[gtsam.Pose3] = []     # the value each camera entered the iSAM2 at
 
-    def add_frame(self, values: gtsam.Values, frame: Frame) -> None:
-        """Register the frame's camera and put its variable, at the given pose, into the
-        next iSAM2 update's ``values``; :meth:`add_factors` adds its factors."""
+    def add_frame(self, values: gtsam.Values, frame: Frame, isam: gtsam.ISAM2) -> None:
+        """Register the frame's camera and put its variable into the next iSAM2 update's
+        ``values``: at the previous camera's current estimate moved by the given relative
+        motion (the given pose for the first frame); :meth:`add_factors` adds its factors."""
         k = len(self.frames)
         pose = np.asarray(frame.camera.camera_to_world, dtype=float)
+        start = gtsam.Pose3(pose)
+        if k:
+            step = gtsam.Pose3(self.given[k - 1]).between(start)
+            start = self.pose(k - 1, isam).compose(step)
         self.frames.append(int(frame.index))
         self.given.append(pose)
+        self.start.append(start)
         self.position[int(frame.index)] = k
-        values.insert(camera_key(k), gtsam.Pose3(pose))
+        values.insert(camera_key(k), start)
 
     def add_factors(self, graph: gtsam.NonlinearFactorGraph) -> None:
         """The latest frame's prior and odometry into the update's ``graph``, after the
@@ -75,10 +82,18 @@ class OnlineCameras:
             graph.add(gtsam.BetweenFactorPose3(camera_key(k - 1), camera_key(k),
                                                previous.between(given), odometry))
 
-    def reinsert_values(self, values: gtsam.Values) -> None:
-        """Every camera so far, at its given pose, into a rebuilt iSAM2's first ``values``."""
-        for k, pose in enumerate(self.given):
-            values.insert(camera_key(k), gtsam.Pose3(pose))
+    def reinsert_values(self, values: gtsam.Values, old: gtsam.ISAM2) -> None:
+        """Every camera so far into a rebuilt iSAM2's first ``values``, at its estimate in
+        the ``old`` iSAM2 (where it has one; else where it entered), which then stands for
+        the camera until the new iSAM2 holds it (:meth:`pose`)."""
+        for k in range(len(self.frames)):
+            key = camera_key(k)
+            try:
+                self.start[k] = old.calculateEstimatePose3(key) if old.valueExists(key) \
+                    else self.start[k]
+            except RuntimeError:            # the old estimator cannot say: where it entered
+                pass
+            values.insert(key, self.start[k])
 
     def reinsert_factors(self, graph: gtsam.NonlinearFactorGraph) -> None:
         """Every camera's prior and odometry into a rebuilt iSAM2's first ``graph``."""
@@ -86,12 +101,12 @@ class OnlineCameras:
             self._factors(graph, k)
 
     def pose(self, k: int, isam: gtsam.ISAM2) -> gtsam.Pose3:
-        """Camera ``k``'s current estimate: the iSAM2's, or the given pose for a camera the
-        iSAM2 does not hold yet (added in the update being built)."""
+        """Camera ``k``'s current estimate: the iSAM2's, or the value it enters the iSAM2 at
+        for a camera the iSAM2 does not hold yet (added in the update being built)."""
         key = camera_key(k)
         if isam.valueExists(key):
             return isam.calculateEstimatePose3(key)
-        return gtsam.Pose3(self.given[k])
+        return self.start[k]
 
     def insert_current(self, values: gtsam.Values, graph: gtsam.NonlinearFactorGraph,
                        isam: gtsam.ISAM2) -> set[int]:
@@ -119,7 +134,10 @@ class OnlineCameras:
                                aux_ids=np.asarray(aux)[j:j + 1])
 
     def estimates(self, values: gtsam.Values) -> np.ndarray:
-        """(T, 4, 4) the current camera -> world estimates from the iSAM2's ``values``."""
+        """(T, 4, 4) the current camera -> world estimates from the iSAM2's ``values``
+        ((0, 4, 4) before the first frame)."""
+        if not self.frames:
+            return np.empty((0, 4, 4))
         return np.stack([values.atPose3(camera_key(k)).matrix()
                          for k in range(len(self.frames))])
 
@@ -138,7 +156,9 @@ class OnlineCameras:
         """The batch joint solve (:func:`~vid2cad_fg.graph.scene.refine_scene`) of the
         finished objects (solved on the given poses) with every camera, started at the
         (T, 4, 4) online estimates ``start``: the refined problems, results and the
-        ``cameras`` list."""
+        ``cameras`` list (no frames: everything as it is, no cameras)."""
+        if not self.frames:
+            return problems, results, []
         out = refine_scene(problems, results, np.array(self.frames, dtype=int),
                            np.stack(self.given), self.cfg, start=start)
         return out.problems, out.results, self.json(out.poses)

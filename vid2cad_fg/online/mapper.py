@@ -73,6 +73,7 @@ YOUNG = 2
 (at least every frame, at most every ``online.linearize_every``): young objects, whose
 estimates move most, more often."""
 REVOTE_EVERY = 8
+HOLD = 1e6          # whitened weight pinning a held camera's step (its sigma: 1 / HOLD)
 """A live object's CAD is re-voted on every this many detections (and whenever its class
 vote changes); a changed vote re-creates the object with the new CAD."""
 
@@ -210,7 +211,7 @@ class OnlineMapper:
         self._time = parsed.time if parsed.time is not None else self._time
         batch = _Batch()
         if self._cameras is not None:                # camera keys before any object factor
-            self._cameras.add_frame(batch.values, parsed)
+            self._cameras.add_frame(batch.values, parsed, self._isam)
         self._freeze_ended(batch, update)
         new: dict[int, list[Observation]] = {}
         for key, obs in touched:
@@ -390,14 +391,14 @@ class OnlineMapper:
         obs = self._observations(obj)
         values = gtsam.Values()
         insert_object_values(values, at.R, at.centre, at.s, obj.keys)
-        linear = self._linear(obj, obs[obj.retired:], at, values,
-                              fixed_cameras=self._cameras is not None)
-        priors = gtsam.NonlinearFactorGraph()
-        add_weak_priors(priors, obj.keys)
-        linear.push_back(priors.linearize(values))
         mine = gtsam.Values()                       # the object's keys only
         insert_object_values(mine, at.R, at.centre, at.s, obj.keys)
+        priors = gtsam.NonlinearFactorGraph()
+        add_weak_priors(priors, obj.keys)
         try:
+            linear = self._linear(obj, obs[obj.retired:], at, values,
+                                  fixed_cameras=self._cameras is not None)
+            linear.push_back(priors.linearize(mine))
             stepped = mine.retract(linear.optimize())
         except RuntimeError:            # an indeterminate step: keep the estimate
             return at
@@ -409,8 +410,9 @@ class OnlineMapper:
         """The terms of ``obs`` (stacked over frames) and ``obj.history`` linearised at
         ``values`` (= ``at``), the ``paper`` form's auxiliaries eliminated. With
         ``cameras.refine`` the current estimates of the cameras the terms touch are inserted
-        into ``values`` and their keys stay in the result, unless ``fixed_cameras``: then the
-        new terms hold the cameras at those estimates and the history's are marginalised."""
+        into ``values`` and their keys stay in the result, unless ``fixed_cameras``: then
+        every camera is held at that estimate (the new terms are built on it, the history's
+        camera steps are pinned to zero before they are eliminated)."""
         keys, problem = obj.keys, self._problem(obs, obj.cls, obj.cad_id)
         graph = gtsam.NonlinearFactorGraph()
         own = {keys.rot, keys.centre, keys.logscale}
@@ -422,15 +424,21 @@ class OnlineMapper:
             self._cameras.add_object_factors(graph, problem, keys, np.arange(problem.n))
         if obj.history is not None:
             graph.add(obj.history)
+        cameras: set[int] = set()
         if self._cameras is not None:               # their estimates join ``values``
             cameras = self._cameras.insert_current(values, graph, self._isam)
             own |= set() if fixed_cameras else cameras
         point = values
         if self.config["solver"]["centre_term"] == "paper":
             point = gtsam.Values(values)
-            insert_auxiliaries(point, problem, at.centre, self.config["solver"]["min_depth"],
+            started = problem if self._cameras is None else \
+                self._cameras.current(problem, self._isam)
+            insert_auxiliaries(point, started, at.centre, self.config["solver"]["min_depth"],
                                keys)
         linear = graph.linearize(point)
+        if fixed_cameras:                           # the cameras' steps held at zero
+            for key in cameras:
+                linear.push_back(_held(key))
         aux = [k for k in linear.keyVector() if k not in own]
         if aux:
             _, linear = linear.eliminatePartialSequential(gtsam.Ordering(aux))
@@ -490,14 +498,16 @@ class OnlineMapper:
         """A fresh iSAM2 with every live object re-inserted at its last estimate."""
         for oid in self._live:
             obj = self._objects[oid]
+            if not self._isam.valueExists(obj.keys.rot):   # inserted by a failed update
+                continue
             try:
                 obj.result = self._estimate(obj)
             except RuntimeError:         # the old estimator cannot say: the last solve's
                 log.debug("object %d re-enters at its last solve", oid)
-        self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
+        old, self._isam = self._isam, gtsam.ISAM2(_isam_params(self.config["online"]))
         batch = _Batch()
-        if self._cameras is not None:                # the cameras' values first
-            self._cameras.reinsert_values(batch.values)
+        if self._cameras is not None:                # the cameras' values first, as they were
+            self._cameras.reinsert_values(batch.values, old)
         for oid in sorted(self._live):
             obj = self._objects[oid]
             problem = self._problem(self._observations(obj), obj.cls, obj.cad_id)
@@ -616,8 +626,12 @@ class OnlineMapper:
         cost = object_cost(problem, self.config, r.R, r.centre, r.s)
         cov = None
         if self.config["solver"]["covariance"]:     # of the detections in the estimate
-            used = problem if obj.included >= problem.n else self._problem(
-                self._observations(obj)[:obj.included], obj.cls, obj.cad_id)
+            used = problem
+            if obj.included < problem.n:
+                used = self._problem(self._observations(obj)[:obj.included], obj.cls,
+                                     obj.cad_id)
+                if self._cameras is not None:       # on the refined cameras, as ``problem``
+                    used = self._cameras.current(used, self._isam)
             cov = object_covariance_online(used, self.config, r.R, r.centre, r.s)
         return ObjectResult(R=r.R, centre=r.centre, s=r.s, t=r.t, q=r.q,
                             status="online" if live else "frozen", cost=cost,
@@ -699,6 +713,12 @@ class OnlineMapper:
     def _below_records(self) -> list[dict]:
         return [drop_record("track", "below-score-threshold", cls, self._below[cls])
                 for cls in sorted(self._below)]
+
+
+def _held(key: int) -> gtsam.JacobianFactor:
+    """A linear factor pinning the (6,) step of the camera ``key`` to zero (sigma 1e-6)."""
+    return gtsam.JacobianFactor(key, HOLD * np.eye(6), np.zeros(6),
+                                gtsam.noiseModel.Unit.Create(6))
 
 
 def _load_models(header: DetectionSet, vertex_count: int) -> dict:
