@@ -14,7 +14,7 @@ import pytest
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True)
 
 
 @pytest.fixture

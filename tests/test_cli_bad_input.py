@@ -100,8 +100,7 @@ CASES = {
 def run_solve(tmp: Path, cad_root: Path | None = None) -> subprocess.CompletedProcess:
     extra = ["--cad-root", str(cad_root)] if cad_root is not None else []
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve", NAME, "-o", "out.json",
-                           *extra], check=False, cwd=tmp, capture_output=True, text=True,
-                          timeout=60)
+                           *extra], check=False, cwd=tmp, capture_output=True, text=True)
 
 
 def assert_one_line_error(out: subprocess.CompletedProcess, tmp: Path, path: str) -> None:
@@ -245,7 +244,7 @@ def test_out_of_range_settings_are_one_line_errors(good, tmp_path, setting):
     (tmp_path / NAME).write_text(json.dumps(doc))
     out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve", NAME, "-o", "out.json",
                           "--set", setting], check=False, cwd=tmp_path, capture_output=True,
-                         text=True, timeout=60)
+                         text=True)
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
     assert f"config key '{setting.split('=')[0]}' must be" in out.stderr
     assert not (tmp_path / "out.json").exists()

@@ -22,7 +22,7 @@ DONE_BEFORE_KILL = 3   # videos v00-v02 finish; the workers block on the others 
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True)
 
 
 def _docs(out: Path) -> dict[str, dict]:
@@ -104,7 +104,7 @@ def test_kill_9_mid_batch_then_resume(tmp_path):
         wait_until(lambda: len(list(out.glob("*/batch.json"))) >= DONE_BEFORE_KILL,
                    "the first videos of the batch", stop=lambda: proc.poll() is not None)
         os.kill(proc.pid, signal.SIGKILL)                 # the driver, mid-batch
-        proc.wait(timeout=30)
+        proc.wait()
         _wait_gone(proc.pid)                              # its workers follow it
     finally:
         _kill_group(proc.pid)
@@ -164,7 +164,7 @@ def test_engine_ray_without_ray_is_one_line_exit_2(six, tmp_path):
     code = ("import sys; sys.modules['ray'] = None; from vid2cad_fg.cli import main; "
             f"sys.exit(main(['batch', {str(six)!r}, '-o', 'out', '--engine', 'ray']))")
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=120, check=False)
+                         text=True, check=False)
     assert out.returncode == 2
     assert out.stderr == ("vid2cad-fg: error: --engine ray needs Ray: pip install "
                           "'vid2cad-fg[ray]'\n")

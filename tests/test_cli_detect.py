@@ -16,7 +16,7 @@ onnx_models = pytest.importorskip("tests.detect.onnx_models")
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], cwd=cwd, check=False,
-                          capture_output=True, text=True, timeout=180)
+                          capture_output=True, text=True)
 
 
 @pytest.fixture

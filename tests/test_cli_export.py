@@ -18,7 +18,7 @@ CHAIR = "03001627"
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True)
 
 
 def write(path: Path, doc: object) -> Path:

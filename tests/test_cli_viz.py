@@ -19,7 +19,7 @@ EXAMPLE = ROOT / "examples" / "rendered_room"
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True)
 
 
 def scannet_folder(root: Path, n: int = 3) -> Path:

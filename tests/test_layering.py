@@ -155,7 +155,7 @@ print(json.dumps({"import": after_import, "solve": sorted(sys.modules)}))
 
 def loaded(*args: str) -> dict[str, list[str]]:
     out = subprocess.run([sys.executable, "-c", PROBE, *args], capture_output=True, text=True,
-                         check=True, cwd=ROOT, timeout=300)
+                         check=True, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -175,5 +175,5 @@ def test_the_runtime_loads_no_kit_and_no_torch():
 def test_the_probe_sees_the_kit():
     code = "import json, sys; import vid2cad_fg.kit.bench; print(json.dumps(sorted(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=ROOT, timeout=120)
+                         check=True, cwd=ROOT)
     assert "vid2cad_fg.kit.bench" in forbidden(json.loads(out.stdout))

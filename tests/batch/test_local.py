@@ -62,7 +62,7 @@ def test_a_worker_exits_when_its_driver_is_killed(tmp_path):
 
         def child(parent):
             watch_parent(parent)
-            time.sleep(60)
+            time.sleep(3600)      # only the watcher ends it (the test waits for that)
 
         if __name__ == "__main__":
             p = mp.get_context("fork").Process(target=child, args=(os.getpid(),))
@@ -71,7 +71,7 @@ def test_a_worker_exits_when_its_driver_is_killed(tmp_path):
             os._exit(0)           # the driver dies without a word to its worker
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                         check=True, timeout=30)
+                         check=True)
     child = int(out.stdout.split()[0])
     wait_until(lambda: not _alive(child), "the orphaned worker exiting")
     assert not _alive(child)

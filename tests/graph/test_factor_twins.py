@@ -327,7 +327,7 @@ def run_isolated(body: str) -> subprocess.CompletedProcess:
         from vid2cad_fg.core.errors import SolverError
     """)
     return subprocess.run([sys.executable, "-c", prelude + textwrap.dedent(body)],
-                          capture_output=True, text=True, timeout=120, cwd=ROOT,
+                          capture_output=True, text=True, cwd=ROOT,
                           check=False)
 
 

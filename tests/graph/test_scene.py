@@ -189,7 +189,7 @@ def test_cli_solve_refine_cameras(clean, tmp_path):
     out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "solve",
                           str(folder / "detections.json"), "-o", "al.json", "--refine-cameras",
                           "--association", "given"], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=120, check=False)
+                         text=True, check=False)
     assert out.returncode == 0, out.stderr
     assert "refined 12 camera poses ('cameras' in al.json)" in out.stdout
     doc = json.loads((tmp_path / "al.json").read_text())

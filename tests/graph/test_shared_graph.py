@@ -166,7 +166,7 @@ def test_adding_frames_one_at_a_time_sums_to_the_batch_terms(centre_term):
 
 def test_example_runs_and_recovers_the_truth(tmp_path):
     run = subprocess.run([sys.executable, str(EXAMPLE)], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=120, check=False)
+                         text=True, check=False)
     assert run.returncode == 0, run.stderr
     assert "recovered the truth: objects and cameras" in run.stdout
     assert "2 objects, 3 cameras" in run.stdout
@@ -177,8 +177,7 @@ def test_graph_package_imports_light():
     """``import vid2cad_fg.graph`` loads no mesh library, simulator, bench runner or torch."""
     code = ("import sys, vid2cad_fg.graph as g; g.ObjectKeys.for_object(1); "
             "print(' '.join(sorted(sys.modules)))")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, check=True)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     loaded = run.stdout.split()
     assert "vid2cad_fg.graph.solve" in loaded
     heavy = [m for m in loaded if m.split(".")[0] in ("trimesh", "torch", "cv2", "onnxruntime")

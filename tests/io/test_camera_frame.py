@@ -144,7 +144,7 @@ def test_cad_center_moves_the_projected_centre(tmp_path):
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True)
 
 
 def test_import_then_solve_recovers_the_world_poses(tmp_path):

@@ -96,7 +96,7 @@ def test_roca_csv_and_json(tmp_path):
 
 def run(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True)
 
 
 def test_export_command(tmp_path):

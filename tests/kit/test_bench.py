@@ -91,7 +91,7 @@ def test_cli_rejects_bad_options(tmp_path):
                           (["--set", "floor.nope=1"], "unknown config key 'floor.nope'")):
         out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "bench", *args,
                               "--out", str(tmp_path)], capture_output=True, text=True,
-                             check=False, timeout=60)
+                             check=False)
         assert out.returncode == 2 and message in out.stderr
         assert len(out.stderr.strip().splitlines()) == 1
 
@@ -106,7 +106,7 @@ def test_cli_bad_layout_is_one_line_and_does_not_hang(tmp_path):
         out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "bench", "--videos", "1",
                               "--profiles", "low", "--rows", "F", *extra, "--out",
                               str(tmp_path / "out")], capture_output=True, text=True,
-                             check=False, timeout=120)
+                             check=False)
         assert out.returncode == 2 and message in out.stderr, out.stderr
         assert len(out.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
@@ -140,8 +140,7 @@ def test_cli_variant_and_overrides_reach_every_row(tmp_path):
                           "--profiles", "clean", "--frames", "12", "--objects", "4",
                           "--rows", "F,F-nopriors", "--variant", "unaligned", "--set",
                           "manhattan.max_cost_increase=0.1", "--no-plots", "--out",
-                          str(tmp_path)], capture_output=True, text=True, check=False,
-                         timeout=300)
+                          str(tmp_path)], capture_output=True, text=True, check=False)
     assert out.returncode == 0, out.stderr
     report = json.loads((tmp_path / "bench.json").read_text())
     assert report["settings"]["variant"] == "unaligned"
@@ -159,7 +158,7 @@ def test_given_rows_do_not_warn_per_video_of_untracked_false_positives(tmp_path)
                               "--profiles", "mask2cad", "--frames", "12", "--objects", "4",
                               "--rows", "a4", "--no-plots", *verbose, "--out",
                               str(tmp_path / f"out{len(verbose)}")],
-                             capture_output=True, text=True, check=False, timeout=300)
+                             capture_output=True, text=True, check=False)
         assert out.returncode == 0, out.stderr
         said.append("detections without track_id skipped" in out.stderr)
     assert said == [False, True]

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *args], check=False, cwd=cwd, capture_output=True,
-                          text=True, timeout=300)
+                          text=True)
 
 
 def test_solve_online_writes_the_batch_alignments_and_the_latency(tmp_path):

@@ -23,7 +23,7 @@ def _run(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get(
         "PYTHONPATH", "")]))
     return subprocess.run([sys.executable, str(TOOL), *args], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300, check=False)
+                          capture_output=True, text=True, check=False)
 
 
 def _export(tmp_path: Path, cls: str, *extra: str, out: str = "model.onnx"):

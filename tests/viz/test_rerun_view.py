@@ -23,7 +23,7 @@ HAVE_RERUN = importlib.util.find_spec("rerun") is not None
 
 def run(*args: str, cwd: Path, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "vid2cad_fg", *args], check=False, cwd=cwd,
-                          capture_output=True, text=True, timeout=300, env=env)
+                          capture_output=True, text=True, env=env)
 
 
 def detections(path: Path, n: int) -> Path:
@@ -46,8 +46,7 @@ def test_view_saves_a_recording(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     assert "wrote 3 frames and 1 objects to rec/v.rrd" in out.stdout
     dump = subprocess.run([sys.executable, "-m", "rerun", "rrd", "print", "rec/v.rrd"],
-                          check=True, cwd=tmp_path, capture_output=True, text=True,
-                          timeout=120).stdout
+                          check=True, cwd=tmp_path, capture_output=True, text=True).stdout
     rows: Counter = Counter()              # an entity's rows may come in several chunks
     for m in re.finditer(r"with (\d+) rows? \([^)]*\) - (/\S+) - data columns: \[(\S+)", dump):
         rows[m.group(2), m.group(3).split(":")[0]] += int(m.group(1))

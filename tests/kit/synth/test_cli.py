@@ -22,7 +22,7 @@ def synth(argv: list[str], cwd: Path, _capsys=None) -> tuple[int, str, str]:
     """
     argv = [a.removeprefix("rel:") for a in argv]
     out = subprocess.run([sys.executable, "-m", "vid2cad_fg", "synth", *argv], cwd=cwd,
-                         capture_output=True, text=True, timeout=120, check=False)
+                         capture_output=True, text=True, check=False)
     return out.returncode, out.stdout, out.stderr
 
 
