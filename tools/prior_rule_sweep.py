@@ -34,6 +34,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from prior_tolerance_sweep import sweep_video  # beside this file (run as a script)
 
 from vid2cad_fg import pipeline
 from vid2cad_fg.core.rays import centre_rays
@@ -42,10 +43,7 @@ from vid2cad_fg.eval.scan2cad import benchmark_class, object_errors
 from vid2cad_fg.graph.factors.base import DEFAULT_KEYS
 from vid2cad_fg.graph.priors import scene_pass
 from vid2cad_fg.graph.solve import build_graph, solve_object, warm_values
-from vid2cad_fg.io import parse_detections, parse_scene
-from vid2cad_fg.kit.synth.simulate import synth_video
 
-CADS = Path(__file__).resolve().parents[1] / "../shared/data/cads/cads.json"
 THR = (0.2, 20.0, 0.2)
 Rule = Callable[[dict, dict, bool, bool], bool]
 
@@ -86,21 +84,16 @@ def record(profile: str, variant: str, first: int, end: int, out: str,
             recs.append(_candidates(problem, free, floor, wall, cfg, pose_errors))
         return keep(problem, free, floor, wall, cfg, tol)
 
-    def counted(problems, results, cfg):
+    def counted(problems, results, cfg, *args, **kwargs):   # (map_fn: the solve's pool)
         state["pass"] += 1
-        return prior_pass(problems, results, cfg)
+        return prior_pass(problems, results, cfg, *args, **kwargs)
 
     scene_pass.accepted_priors, pipeline.scene_prior_pass = spy, counted
     with open(out, "w") as fh:
         for k, seed in enumerate(range(first, end)):
             with tempfile.TemporaryDirectory() as t:
-                lay = Path(layouts[k % len(layouts)]).resolve() if layouts else None
-                kw = {} if lay else {"n_objects": 8, "variant": variant}
-                d, s = synth_video(Path(t), seed=seed, n_frames=40, profile=profile, layout=lay,
-                                   cad_index=CADS.resolve() if lay else None, **kw)
-                det = parse_detections(d, file="x", base_dir=Path(t),
-                                       cad_roots=[CADS.resolve().parent] if lay else [])
-                gt[:] = list(parse_scene(s, file="gt").objects)
+                det, truth = sweep_video(Path(t), seed, k, profile, variant, layouts)
+                gt[:] = list(truth.objects)
                 for mode, last in (("given", 1), ("auto", 2)):   # auto: 2nd pass (merged)
                     state.update({"pass": 0, "last": last})
                     recs.clear()

@@ -24,9 +24,9 @@ from collections import defaultdict
 from dataclasses import replace
 from pathlib import Path
 
-from vid2cad_fg.core.types import ObjectPose
+from vid2cad_fg.core.types import DetectionSet, ObjectPose, Scene
 from vid2cad_fg.eval.scan2cad import benchmark_class, object_errors
-from vid2cad_fg.graph import priors
+from vid2cad_fg.graph.priors import scene_pass
 from vid2cad_fg.graph.solve import data_cost, solve_object
 from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.kit.synth.simulate import synth_video
@@ -41,7 +41,7 @@ def record(profile: str, variant: str, first: int, end: int, out: str,
     """Write the candidates of every object offered a prior, video by video."""
     gt: dict = {}
     recs: list[dict] = []
-    keep = priors.accepted_priors
+    keep = scene_pass.accepted_priors
 
     def err(problem, res):
         pose = ObjectPose(problem.cls, res.t, res.q, res.s, problem.symmetry)
@@ -67,16 +67,11 @@ def record(profile: str, variant: str, first: int, end: int, out: str,
         recs.append(rec)
         return keep(problem, free, floor, wall, cfg, (math.inf, math.inf))
 
-    priors.accepted_priors = spy
+    scene_pass.accepted_priors = spy             # the scene pass looks it up there
     with open(out, "w") as fh:
         for k, seed in enumerate(range(first, end)):
             with tempfile.TemporaryDirectory() as t:
-                lay = Path(layouts[k % len(layouts)]).resolve() if layouts else None
-                kw = {} if lay else {"n_objects": 8, "variant": variant}
-                d, s = synth_video(Path(t), seed=seed, n_frames=40, profile=profile, layout=lay,
-                                   cad_index=CADS.resolve() if lay else None, **kw)
-                det = parse_detections(d, file="x", base_dir=Path(t))
-                truth = parse_scene(s, file="gt")
+                det, truth = sweep_video(Path(t), seed, k, profile, variant, layouts)
                 gt.clear()
                 gt.update({o.id: o for o in truth.objects})
                 recs.clear()
@@ -89,6 +84,20 @@ def record(profile: str, variant: str, first: int, end: int, out: str,
                 fh.writelines(json.dumps(r) + "\n" for r in recs)
                 fh.write(json.dumps({"seed": seed, "classes": [o.cls for o in truth.objects],
                                      "others": others}) + "\n")
+
+
+def sweep_video(folder: Path, seed: int, k: int, profile: str, variant: str,
+                layouts: list[str]) -> tuple[DetectionSet, Scene]:
+    """The ``k``-th video of a sweep, written to ``folder``: 40 frames of ``profile``, in
+    the ``k``-th of the real ``layouts`` (cycled; their CADs under :data:`CADS`) or else a
+    procedural room of 8 objects (``variant``); its detections and ground truth."""
+    lay = Path(layouts[k % len(layouts)]).resolve() if layouts else None
+    kw = {} if lay else {"n_objects": 8, "variant": variant}
+    d, s = synth_video(folder, seed=seed, n_frames=40, profile=profile, layout=lay,
+                       cad_index=CADS.resolve() if lay else None, **kw)
+    det = parse_detections(d, file="x", base_dir=folder,
+                           cad_roots=[CADS.resolve().parent] if lay else [])
+    return det, parse_scene(s, file="gt")
 
 
 def _ok(e) -> bool:

@@ -427,7 +427,8 @@ class OnlineMapper:
         cameras: set[int] = set()
         if self._cameras is not None:               # their estimates join ``values``
             cameras = self._cameras.insert_current(values, graph, self._isam)
-            own |= set() if fixed_cameras else cameras
+            if not fixed_cameras:
+                own |= cameras
         point = values
         if self.config["solver"]["centre_term"] == "paper":
             point = gtsam.Values(values)
