@@ -15,6 +15,7 @@ from vid2cad_fg.kit.synth.room import (
     overlaps,
     place_objects,
 )
+from vid2cad_fg.kit.synth.simulate import STREAMS
 
 SEEDS = range(8)
 
@@ -123,6 +124,30 @@ def _off_grid(o) -> float:
     return float(min(yaw, 90.0 - yaw))
 
 
+def _assert_physical(room, objects) -> None:
+    """Floor footprints disjoint, every object on the floor or inside its support's top."""
+    floor = [o.footprint() for o in objects if o.support is None]
+    assert not any(overlaps(floor[i], floor[j]) for i in range(len(floor)) for j in range(i))
+    for o in objects:
+        base = room.floor if o.support is None else objects[o.support].top()
+        assert o.world_vertices()[:, 2].min() == pytest.approx(base, abs=NUMERIC)
+        assert room.contains(o.footprint().corners(), -1e-9).all()
+        if o.support is not None:
+            assert objects[o.support].footprint().contains(o.footprint().corners(),
+                                                           1e-6).all()
+
+
+@pytest.mark.parametrize("seed", [94, 9825])
+def test_unaligned_room_with_no_support_for_a_turned_display_still_places(library, seed):
+    """These seeds' draws put a display or bin on furniture where no support has room for it
+    at its yaw in all twelve growths (the bench's room for seed 9825 raised "could not place 8
+    objects"); the last attempt stands it on the floor instead."""
+    rng = np.random.default_rng([seed, STREAMS["layout"]])
+    room, objects = place_objects(rng, library, 8, variant=VARIANTS["unaligned"])
+    assert len(objects) == 8
+    _assert_physical(room, objects)
+
+
 def test_unaligned_variant_breaks_the_priors_and_stays_physical(library):
     """Wall-class furniture free at any yaw, displays and bins on furniture at any yaw; still
     upright, disjoint, on their supports and inside them."""
@@ -130,15 +155,9 @@ def test_unaligned_variant_breaks_the_priors_and_stays_physical(library):
     for seed in range(12):
         room, objects = place_objects(np.random.default_rng(seed), library, 10,
                                       variant=VARIANTS["unaligned"])
-        floor = [o.footprint() for o in objects if o.support is None]
-        assert not any(overlaps(floor[i], floor[j]) for i in range(len(floor))
-                       for j in range(i))
+        _assert_physical(room, objects)
         for o in objects:
-            base = room.floor if o.support is None else objects[o.support].top()
-            assert o.world_vertices()[:, 2].min() == pytest.approx(base, abs=NUMERIC)
             if o.support is not None:
-                assert objects[o.support].footprint().contains(o.footprint().corners(),
-                                                               1e-6).all()
                 stacked += o.cls in STACKABLE and _off_grid(o) > 10.0
             elif o.cls in ALIGNED and not o.wall:
                 free += _off_grid(o) > 10.0

@@ -54,6 +54,7 @@ STACKABLE = {"display", "trashbin"}
 CHAIR_AT_TABLE = 0.6
 CLEARANCE = 0.03      # metres between footprints
 TRIES = 80            # placements per object before the room grows
+RESTARTS = 12         # room growths before the last, lenient attempt
 GROWTH = 1.12         # room side factor per restart
 
 
@@ -283,8 +284,10 @@ def place_objects(rng: np.random.Generator, library: ModelLibrary, n: int,
     scales = [sample_scale(rng, m) for m in models]
     area = sum(float(np.prod((s * m.extent)[[0, 2]])) for m, s in zip(models, scales))
     room = room_for(rng, area, kind)
-    for _ in range(12):
-        objects = _place_all(rng, room, models, scales, variant)
+    for attempt in range(RESTARTS + 1):
+        # the last attempt lets an object drawn onto furniture stand on the floor when no
+        # support has room for it at its yaw (the earlier ones keep every seed's room as it was)
+        objects = _place_all(rng, room, models, scales, variant, attempt == RESTARTS)
         if objects is not None:
             return room, objects
         room = Room(room.origin, room.size * [GROWTH, GROWTH, 1.0], kind)
@@ -303,10 +306,11 @@ def _order(models: list[SynthModel], scales: list[np.ndarray],
     return sorted(range(len(models)), key=key)
 
 
-def _place_all(rng, room, models, scales, variant) -> list[SynthObject] | None:
+def _place_all(rng, room, models, scales, variant,
+               fallback: bool = False) -> list[SynthObject] | None:
     placed: dict[int, SynthObject] = {}
     for i in _order(models, scales, variant):
-        obj = _place_one(rng, room, models[i], scales[i], placed, variant)
+        obj = _place_one(rng, room, models[i], scales[i], placed, variant, fallback)
         if obj is None:
             return None
         placed[i] = obj
@@ -314,9 +318,13 @@ def _place_all(rng, room, models, scales, variant) -> list[SynthObject] | None:
 
 
 def _place_one(rng, room, model, s, placed: dict[int, SynthObject],
-               variant: RoomVariant = STANDARD) -> SynthObject | None:
+               variant: RoomVariant = STANDARD, fallback: bool = False) -> SynthObject | None:
+    """One object placed in up to TRIES draws (``fallback``: an object drawn onto furniture
+    at any yaw takes the ordinary placement for the second half of them); None if none fits."""
     stack, free = _breaks(rng, model, s, placed, variant)
-    for _ in range(TRIES):
+    for k in range(TRIES):
+        if fallback and k == TRIES // 2:
+            stack = False
         if stack:
             obj = _on_support(rng, model, s, placed, any_yaw=True)
             if obj is not None and _fits(obj, room, placed):
