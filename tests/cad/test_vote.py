@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vid2cad_fg.cad.vote import vote_cad, vote_class
+from vid2cad_fg.cad.vote import CadVoter, vote_cad, vote_class
 from vid2cad_fg.core.types import CadModelRef, Detection
 
 
@@ -66,3 +66,23 @@ def test_nearest_code_equals_a_model_by_model_scan_ties_and_lengths_included():
     det.shape_code = np.ones(5)                         # no model of that length: cad_id
     det.cad_id = "fallback"
     assert vote_cad([det], models, "chair") == "fallback"
+
+
+def test_the_voter_of_growing_lists_votes_as_vote_cad():
+    rng = np.random.default_rng(3)
+    models = [CadModelRef(f"m{i}", ["chair", "table"][i % 2], code=rng.normal(size=2))
+              for i in range(6)] + [CadModelRef("long", "chair", code=rng.normal(size=3))]
+    dets = [det(["chair", "table"][int(rng.integers(2))], float(rng.uniform(0.1, 1)),
+                code=rng.normal(size=int(rng.choice([2, 3]))) if rng.uniform() < 0.8 else None,
+                cad_id=str(rng.choice(["x", "y"])) if rng.uniform() < 0.5 else None)
+            for _ in range(60)]
+    for shape in (True, False):
+        voter = CadVoter(models, shape)
+        seen = set()
+        for n in range(1, len(dets) + 1):          # the list grows; classes alternate
+            for cls in ("chair", "table", "sofa"):
+                got = voter.vote(dets[:n], cls)
+                assert got == vote_cad(dets[:n], models, cls, shape)
+                seen.add(got)
+        assert len(seen) >= 3                       # the votes did change along the way
+    assert CadVoter([], True).vote([det()], "chair") is None

@@ -17,12 +17,58 @@ def vote_cad(detections: list[Detection], cad_models: list[CadModelRef], cls: st
     to its ``shape_code`` (among models of class ``cls`` when there are any), else through its
     ``cad_id``.
     """
-    votes: dict[str, float] = defaultdict(float)
+    table = _table(cad_models, cls, use_shape_code)
+    return _tally(detections, lambda det: _choice(table, det))
+
+
+class CadVoter:
+    """:func:`vote_cad` over detection lists that grow (an online track's): each
+    detection's choice (its nearest code, else its ``cad_id``) is looked up once per class
+    and kept, so a vote costs a sum over the detections. Holds a reference to every
+    detection it has seen.
+
+    Args:
+        cad_models: the header's CAD models. use_shape_code: as in :func:`vote_cad`.
+    """
+
+    def __init__(self, cad_models: list[CadModelRef], use_shape_code: bool = True):
+        self.cad_models, self.use_shape_code = cad_models, use_shape_code
+        self._tables: dict[str, _CodeTable | None] = {}
+        self._choices: dict[tuple[str, int], tuple[Detection, str | None]] = {}
+
+    def vote(self, detections: list[Detection], cls: str) -> str | None:
+        """``vote_cad(detections, cad_models, cls, use_shape_code)``."""
+        if cls not in self._tables:
+            self._tables[cls] = _table(self.cad_models, cls, self.use_shape_code)
+        return _tally(detections, lambda det: self._choice(det, cls))
+
+    def _choice(self, det: Detection, cls: str) -> str | None:
+        key = (cls, id(det))
+        known = self._choices.get(key)
+        if known is None or known[0] is not det:
+            known = self._choices[key] = (det, _choice(self._tables[cls], det))
+        return known[1]
+
+
+def _table(cad_models: list[CadModelRef], cls: str, use_shape_code: bool) -> _CodeTable | None:
+    """The codes a detection of class ``cls`` is matched against (None: no shape codes)."""
+    if not use_shape_code:
+        return None
     coded = [m for m in cad_models if m.code is not None]
-    table = _CodeTable([m for m in coded if m.cls == cls] or coded) if use_shape_code else None
+    return _CodeTable([m for m in coded if m.cls == cls] or coded)
+
+
+def _choice(table: _CodeTable | None, det: Detection) -> str | None:
+    """The CAD ``det`` votes for: its nearest code's model, else its ``cad_id``."""
+    choice = table.nearest(det.shape_code) if table is not None else None
+    return choice or det.cad_id
+
+
+def _tally(detections: list[Detection], choose) -> str | None:
+    """The choice with the largest summed score (ties: alphabetical), None without any."""
+    votes: dict[str, float] = defaultdict(float)
     for det in detections:
-        choice = table.nearest(det.shape_code) if table is not None else None
-        choice = choice or det.cad_id
+        choice = choose(det)
         if choice is not None:
             votes[choice] += det.score
     if not votes:

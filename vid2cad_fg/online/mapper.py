@@ -41,7 +41,7 @@ import gtsam
 import numpy as np
 
 from ..associate.tracker import Observation, TrackParams, drop_record
-from ..cad.vote import vote_cad, vote_class
+from ..cad.vote import CadVoter, vote_class
 from ..core.config import check_recommendation, default_config, merge
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.geometry import matrix_to_quat
@@ -177,6 +177,7 @@ class OnlineMapper:
         self._quick = merge(self.config, {"solver": {
             "covariance": False, "max_iterations": int(online["start_iterations"])}})
         self._models = _load_models(self.header, self.config["cad"]["vertex_count"])
+        self._voter = CadVoter(self.header.cad_models, self.config["cad_vote"]["use_shape_code"])
         self._assoc = _association(self.config, source)
         self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
         self._objects: dict[int, _Object] = {}
@@ -698,8 +699,7 @@ class OnlineMapper:
     def _vote(self, obs: list[Observation]) -> tuple[str, str | None]:
         dets = [d for _, _, d in obs]
         cls = vote_class(dets)
-        return cls, vote_cad(dets, self.header.cad_models, cls,
-                             self.config["cad_vote"]["use_shape_code"])
+        return cls, self._voter.vote(dets, cls)
 
     def _model(self, cad_id: str | None):
         return self._models.get(cad_id) or self._models[None]
