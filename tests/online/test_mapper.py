@@ -251,3 +251,22 @@ def test_ended_objects_are_frozen_and_leave_the_estimator(clean):
     assert mapper.stats()["live"] == live
     assert mapper._isam.getFactorsUnsafe().nrFactors() == sum(
         len(o.factors) for o in mapper._objects.values())
+
+
+def test_the_numpy_summaries_equal_the_factor_graphs_linearisation(tmp_path):
+    # a noisy video (Huber kinks active), a short window (histories retire), both paths
+    doc = video(tmp_path, seed=3, n_objects=3, n_frames=24, profile="medium")
+    cfg = {**ONE, "online": {"window": 4, "linearize_every": 3}}
+    fast = OnlineMapper(header(doc), cfg, base_dir=tmp_path)
+    slow = OnlineMapper(header(doc), cfg, base_dir=tmp_path)
+    assert fast._stacked
+    slow._stacked = False                      # the graph of add_object_factors, linearised
+    for frame in doc["frames"]:
+        fast.add_frame(frame)
+        slow.add_frame(frame)
+    assert any(o.history is not None for o in fast._objects.values())
+    assert fast._cache and not slow._cache
+    a, b = fast.result()["objects"], slow.result()["objects"]
+    assert len(a) >= 2
+    assert_close_objects(a, b, 1e-7, 1e-7)
+    np.testing.assert_allclose([o["cost"] for o in a], [o["cost"] for o in b], rtol=1e-7)

@@ -34,7 +34,7 @@ import logging
 import statistics
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import gtsam
@@ -57,8 +57,11 @@ from ..graph import (
     insert_object_values,
     object_estimate,
 )
+from ..graph.frame_terms import SPLIT_CENTRE_TERMS
 from ..graph.problem import build_problem
+from ..graph.scene import PER_FRAME
 from ..graph.solve import object_cost, solve_object
+from ..graph.stacked import StackedTerms
 from ..io.detections import parse_frame, parse_header
 from ..merge.cluster import ClusterThresholds, Estimate, same_object
 from ..pipeline import SolveResult, build_problems, final_passes, object_json
@@ -178,6 +181,8 @@ class OnlineMapper:
             "covariance": False, "max_iterations": int(online["start_iterations"])}})
         self._models = _load_models(self.header, self.config["cad"]["vertex_count"])
         self._voter = CadVoter(self.header.cad_models, self.config["cad_vote"]["use_shape_code"])
+        self._stacked = self.config["solver"]["centre_term"] in SPLIT_CENTRE_TERMS
+        self._cache: dict[int, tuple] = {}   # object id -> (observations, problem, rays)
         self._assoc = _association(self.config, source)
         self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
         self._objects: dict[int, _Object] = {}
@@ -340,6 +345,7 @@ class OnlineMapper:
         batch.remove += obj.factors
         obj.keys, obj.factors, obj.summary, obj.pending = None, [], None, 0
         self._live.discard(obj.id)
+        self._cache.pop(obj.id, None)
 
     # --- the iSAM2 ------------------------------------------------------------------------
 
@@ -371,11 +377,11 @@ class OnlineMapper:
         insert_object_values(values, at.R, at.centre, at.s, obj.keys)
         window = max(int(self.config["online"]["window"]), 1)
         if len(obs) - obj.retired > 2 * window:
-            old = obs[obj.retired:len(obs) - window]
+            old = (obj.retired, len(obs) - window)
             obj.history = gtsam.LinearContainerFactor(
-                gtsam.HessianFactor(self._linear(obj, old, at, values)), values)
+                gtsam.HessianFactor(self._linear(obj, obs, old, at, values)), values)
             obj.retired = len(obs) - window
-        linear = self._linear(obj, obs[obj.retired:], at, values)
+        linear = self._linear(obj, obs, (obj.retired, len(obs)), at, values)
         if obj.summary is not None:
             batch.remove.append(obj.summary)
             obj.factors.remove(obj.summary)
@@ -397,7 +403,7 @@ class OnlineMapper:
         priors = gtsam.NonlinearFactorGraph()
         add_weak_priors(priors, obj.keys)
         try:
-            linear = self._linear(obj, obs[obj.retired:], at, values,
+            linear = self._linear(obj, obs, (obj.retired, len(obs)), at, values,
                                   fixed_cameras=self._cameras is not None)
             linear.push_back(priors.linearize(mine))
             stepped = mine.retract(linear.optimize())
@@ -406,15 +412,21 @@ class OnlineMapper:
         obj.included = len(obs)
         return self._estimate(obj, stepped)
 
-    def _linear(self, obj: _Object, obs: list[Observation], at: ObjectResult,
-                values: gtsam.Values, fixed_cameras: bool = False) -> gtsam.GaussianFactorGraph:
-        """The terms of ``obs`` (stacked over frames) and ``obj.history`` linearised at
-        ``values`` (= ``at``), the ``paper`` form's auxiliaries eliminated. With
-        ``cameras.refine`` the current estimates of the cameras the terms touch are inserted
-        into ``values`` and their keys stay in the result, unless ``fixed_cameras``: then
-        every camera is held at that estimate (the new terms are built on it, the history's
-        camera steps are pinned to zero before they are eliminated)."""
-        keys, problem = obj.keys, self._problem(obs, obj.cls, obj.cad_id)
+    def _linear(self, obj: _Object, obs: list[Observation], rows: tuple[int, int],
+                at: ObjectResult, values: gtsam.Values,
+                fixed_cameras: bool = False) -> gtsam.GaussianFactorGraph:
+        """The terms of ``obs[lo:hi]`` (``rows``; ``obs``: all the object's observations;
+        stacked over frames) and ``obj.history`` linearised at ``values`` (= ``at``), the
+        ``paper`` form's auxiliaries eliminated. With ``cameras.refine`` the current
+        estimates of the cameras the terms touch are inserted into ``values`` and their keys
+        stay in the result, unless ``fixed_cameras``: then every camera is held at that
+        estimate (the new terms are built on it, the history's camera steps are pinned to
+        zero before they are eliminated). Without ``cameras.refine``, for the split centre
+        terms: one numpy evaluation of the stacked terms (:class:`StackedTerms`, on the
+        object's cached arrays), the same linearisation."""
+        if self._cameras is None and self._stacked:
+            return self._stacked_linear(obj, obs, rows, at, values)
+        keys, problem = obj.keys, self._problem(obs[rows[0]:rows[1]], obj.cls, obj.cad_id)
         graph = gtsam.NonlinearFactorGraph()
         own = {keys.rot, keys.centre, keys.logscale}
         if self._cameras is None or fixed_cameras:
@@ -445,6 +457,42 @@ class OnlineMapper:
         if aux:
             _, linear = linear.eliminatePartialSequential(gtsam.Ordering(aux))
         return linear
+
+    def _stacked_linear(self, obj: _Object, obs: list[Observation], rows: tuple[int, int],
+                        at: ObjectResult, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """:meth:`_linear` of constant cameras and a split centre term: the rows' terms as
+        one ``HessianFactor`` from a numpy evaluation (:class:`StackedTerms`), and the
+        history linearised at ``values``."""
+        problem, rays = self._arrays(obj, obs)
+        lo, hi = rows
+        part = _rows(problem, lo, hi)
+        terms = StackedTerms(part, self.config, (rays[0][lo:hi], rays[1][lo:hi]))
+        linear = gtsam.GaussianFactorGraph()
+        linear.push_back(terms.hessian_factor(obj.keys, at.R, at.centre, np.log(at.s)))
+        if obj.history is not None:
+            linear.push_back(obj.history.linearize(values))
+        return linear
+
+    def _arrays(self, obj: _Object, obs: list[Observation]
+                ) -> tuple[ObjectProblem, tuple[np.ndarray, np.ndarray]]:
+        """The object's problem of all its observations ``obs`` and their (N, 3) centre
+        rays, kept per object and extended by the new observations only (rebuilt when the
+        earlier ones, the class or the CAD changed)."""
+        cached = self._cache.get(obj.id)
+        if cached is not None:
+            seen, problem, rays = cached
+            if (problem.cls, problem.cad_id) == (obj.cls, obj.cad_id) and \
+                    len(seen) <= len(obs) and all(a is b for a, b in zip(seen, obs)):
+                if len(seen) == len(obs):
+                    return problem, rays
+                new = self._problem(obs[len(seen):], obj.cls, obj.cad_id)
+                problem, rays = _joined(problem, new), _joined_rays(rays, _rays(new))
+                self._cache[obj.id] = (list(obs), problem, rays)
+                return problem, rays
+        problem = self._problem(obs, obj.cls, obj.cad_id)
+        rays = _rays(problem)
+        self._cache[obj.id] = (list(obs), problem, rays)
+        return problem, rays
 
     def _relinearise_due(self, batch: _Batch) -> None:
         """Re-linearise the summary of each live object with new detections whose turn it
@@ -714,6 +762,30 @@ class OnlineMapper:
     def _below_records(self) -> list[dict]:
         return [drop_record("track", "below-score-threshold", cls, self._below[cls])
                 for cls in sorted(self._below)]
+
+
+def _rows(problem: ObjectProblem, lo: int, hi: int) -> ObjectProblem:
+    """``problem`` of its detections ``lo:hi``."""
+    if (lo, hi) == (0, problem.n):
+        return problem
+    return replace(problem, observations=problem.observations[lo:hi],
+                   **{name: getattr(problem, name)[lo:hi] for name in PER_FRAME})
+
+
+def _joined(first: ObjectProblem, then: ObjectProblem) -> ObjectProblem:
+    """The detections of ``first`` followed by those of ``then`` (same object and CAD)."""
+    return replace(first, observations=first.observations + then.observations,
+                   track_ids=sorted(set(first.track_ids) | set(then.track_ids), key=str),
+                   **{name: np.concatenate([getattr(first, name), getattr(then, name)])
+                      for name in PER_FRAME})
+
+
+def _rays(problem: ObjectProblem) -> tuple[np.ndarray, np.ndarray]:
+    return centre_rays(problem.K, problem.T_cw, problem.centres)
+
+
+def _joined_rays(first: tuple, then: tuple) -> tuple[np.ndarray, np.ndarray]:
+    return np.concatenate([first[0], then[0]]), np.concatenate([first[1], then[1]])
 
 
 def _held(key: int) -> gtsam.JacobianFactor:

@@ -1,0 +1,163 @@
+"""The numpy evaluation of one object's stacked terms (graph/stacked.py) against the graph
+of add_object_factors (its twin: error, linearisation, information), numerical Jacobians,
+and a synthetic solve that recovers the truth."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gtsam
+import numpy as np
+import pytest
+
+from tests.graph.scenes import config, errors, video_problem
+from vid2cad_fg.core.geometry import matrix_to_quat
+from vid2cad_fg.graph import ObjectKeys, add_object_factors, insert_object_values
+from vid2cad_fg.graph.solve import ObjectResult
+from vid2cad_fg.graph.stacked import DIM, StackedTerms, supported
+
+KEYS = ObjectKeys.for_object(3)
+CASES = [("none", "angular", "pixels"), ("rot2", "ray", "pixels"),
+         ("rot4", "angular", "normalized"), ("inf", "angular", "pixels")]
+
+
+@pytest.fixture(scope="module", params=CASES, ids=lambda c: "-".join(c))
+def case(request, tmp_path_factory):
+    symmetry, centre, units = request.param
+    problem, gt, _ = video_problem(tmp_path_factory.mktemp(symmetry), symmetry, n_frames=12,
+                                   seed=2, profile="high")
+    cfg = config(centre_term=centre, image_units=units)
+    return problem, gt, cfg
+
+
+def _states(problem, n: int = 4):
+    """Perturbed states (R, centre, log s) around a rough estimate of the object."""
+    rng = np.random.default_rng(7)
+    T = problem.T_cw[problem.n // 2]
+    centre0 = T[:3, :3].T @ (np.array([0.0, 0.0, 3.0]) - T[:3, 3])
+    out = []
+    for _ in range(n):
+        R = gtsam.Rot3.Expmap(rng.normal(0.0, 0.8, 3)).matrix()
+        out.append((R, centre0 + rng.normal(0.0, 0.5, 3), rng.normal(0.0, 0.3, 3)))
+    return out
+
+
+def _graph(problem, cfg, R, centre, log_s):
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    add_object_factors(graph, problem, cfg, keys=KEYS)
+    insert_object_values(values, R, centre, np.exp(log_s), KEYS)
+    return graph, values
+
+
+def _columns(factor, A: np.ndarray) -> np.ndarray:
+    """A linear factor's (m, d) Jacobian spread onto the 9 columns rot, centre, log s."""
+    offset = {KEYS.rot: 0, KEYS.centre: 3, KEYS.logscale: 6}
+    out, col = np.zeros((len(A), DIM)), 0
+    for key in list(factor.keys()):
+        out[:, offset[key]:offset[key] + 3] = A[:, col:col + 3]
+        col += 3
+    return out
+
+
+def _ordered(problem_info: np.ndarray, keys) -> np.ndarray:
+    """A (10, 10) augmented information in the factor's key order -> rot, centre, log s."""
+    offset = {KEYS.rot: 0, KEYS.centre: 3, KEYS.logscale: 6}
+    idx = np.concatenate([np.arange(offset[k], offset[k] + 3) for k in keys] + [[9]])
+    out = np.empty_like(problem_info)
+    out[np.ix_(idx, idx)] = problem_info
+    return out
+
+
+def test_error_and_linearisation_equal_the_factor_graphs(case):
+    problem, _, cfg = case
+    terms = StackedTerms(problem, cfg)
+    assert terms.names == ["t", "R", "sb", "s"]
+    kinked = 0
+    for R, centre, log_s in _states(problem):
+        graph, values = _graph(problem, cfg, R, centre, log_s)
+        assert terms.error(R, centre, log_s) == pytest.approx(graph.error(values), rel=1e-9)
+        A, b = terms.whitened(R, centre, log_s)
+        linear = graph.linearize(values)
+        rows = [linear.at(i).jacobian() for i in range(linear.size())]
+        A_ref = np.concatenate([_columns(linear.at(i), a) for i, (a, _) in enumerate(rows)])
+        b_ref = np.concatenate([bb for _, bb in rows])
+        scale = np.abs(A_ref).max()
+        np.testing.assert_allclose(A, A_ref, rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(b, b_ref, rtol=0, atol=1e-9 * np.abs(b_ref).max())
+        hessian = gtsam.HessianFactor(linear)
+        G, g, f = terms.information(R, centre, log_s)
+        mine = np.block([[G, g[:, None]], [g[None, :], np.array([[f]])]])
+        ref = _ordered(hessian.augmentedInformation(), list(hessian.keys()))
+        np.testing.assert_allclose(mine, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+        factor = terms.hessian_factor(KEYS, R, centre, log_s)
+        delta = gtsam.VectorValues()
+        for key, d in zip((KEYS.rot, KEYS.centre, KEYS.logscale), np.split(np.arange(9.0), 3)):
+            delta.insert(key, 0.01 * d)
+        assert factor.error(delta) == pytest.approx(hessian.error(delta), rel=1e-9)
+        unweighted = np.abs(b) < np.abs(terms_residuals(terms, R, centre, log_s)) - 1e-12
+        kinked += int(unweighted.sum())
+    assert kinked > 0                   # the Huber kernels were active somewhere
+
+
+def terms_residuals(terms: StackedTerms, R, centre, log_s) -> np.ndarray:
+    """The whitened residuals ``r / sigma`` of all terms, before the Huber weights."""
+    return np.concatenate([t.evaluate(R, centre, log_s, False)[0] / t.sigmas
+                           for t in terms.terms])
+
+
+def test_jacobians_are_the_numerical_ones(case):
+    problem, _, cfg = case
+    terms = StackedTerms(problem, cfg)
+    eps = 1e-6
+    for R, centre, log_s in _states(problem, 2):
+        for term in terms.terms:
+            _, J = term.evaluate(R, centre, log_s, True)
+            numeric = np.zeros_like(J)
+            for j in range(DIM):
+                d = np.zeros(DIM)
+                d[j] = eps
+                plus = _moved(term, R, centre, log_s, d)
+                minus = _moved(term, R, centre, log_s, -d)
+                numeric[:, j] = (plus - minus) / (2 * eps)
+            scale = max(np.abs(J).max(), 1e-12)
+            np.testing.assert_allclose(J, numeric, rtol=0, atol=1e-5 * scale,
+                                       err_msg=term.name)
+
+
+def _moved(term, R, centre, log_s, d):
+    R2 = R @ gtsam.Rot3.Expmap(d[:3]).matrix()
+    return term.evaluate(R2, centre + d[3:6], log_s + d[6:], False)[0]
+
+
+def test_gauss_newton_on_the_information_recovers_the_truth(tmp_path):
+    problem, gt, _ = video_problem(tmp_path, "none", n_frames=15, seed=4, profile="clean")
+    cfg = config()
+    terms = StackedTerms(problem, cfg)
+    R = np.asarray(gtsam.Rot3.Quaternion(*gt["q"]).matrix())
+    s = np.asarray(gt["s"])
+    box = R @ (s * problem.box_centre) + np.asarray(gt["t"])
+    rng = np.random.default_rng(0)
+    R = R @ gtsam.Rot3.Expmap(rng.normal(0, 0.15, 3)).matrix()
+    centre, log_s = box + rng.normal(0, 0.1, 3), np.log(s) + rng.normal(0, 0.1, 3)
+    start = terms.error(R, centre, log_s)
+    for _ in range(15):
+        G, g, _ = terms.information(R, centre, log_s)
+        d = np.linalg.solve(G + 1e-9 * np.eye(DIM), g)
+        R, centre, log_s = R @ gtsam.Rot3.Expmap(d[:3]).matrix(), centre + d[3:6], log_s + d[6:]
+    assert terms.error(R, centre, log_s) < 1e-3 * start
+    t = centre - R @ (np.exp(log_s) * problem.box_centre)
+    result = ObjectResult(R=R, centre=centre, s=np.exp(log_s), t=t, q=matrix_to_quat(R),
+                          status="converged", cost=0.0, initial_cost=0.0, iterations=0)
+    t_err, r_err, s_err = errors(result, gt)
+    assert t_err < 0.01 and r_err < 1.0 and s_err < 0.01
+
+
+def test_unsupported_terms_are_refused(case):
+    problem, _, cfg = case
+    paper = config(centre_term="paper")
+    assert not supported(problem, paper)
+    floor = dataclasses.replace(problem, floor=(np.array([0.0, 0.0, 1.0]), 0.0))
+    assert not supported(floor, cfg)
+    with pytest.raises(ValueError, match="split centre term"):
+        StackedTerms(floor, cfg)
+    assert supported(problem, cfg)
