@@ -10,11 +10,13 @@ import gtsam
 import numpy as np
 import pytest
 
+from tests.graph.helpers import box_state
 from tests.graph.scenes import config, errors, video_problem
 from vid2cad_fg.core.geometry import matrix_to_quat
 from vid2cad_fg.graph import ObjectKeys, add_object_factors, insert_object_values
+from vid2cad_fg.graph.factors.box import box_residual
 from vid2cad_fg.graph.solve import ObjectResult
-from vid2cad_fg.graph.stacked import DIM, StackedTerms, supported
+from vid2cad_fg.graph.stacked import DIM, StackedTerms, box_rows, supported
 
 KEYS = ObjectKeys.for_object(3)
 CASES = [("none", "angular", "pixels"), ("rot2", "ray", "pixels"),
@@ -94,15 +96,9 @@ def test_error_and_linearisation_equal_the_factor_graphs(case):
         for key, d in zip((KEYS.rot, KEYS.centre, KEYS.logscale), np.split(np.arange(9.0), 3)):
             delta.insert(key, 0.01 * d)
         assert factor.error(delta) == pytest.approx(hessian.error(delta), rel=1e-9)
-        unweighted = np.abs(b) < np.abs(terms_residuals(terms, R, centre, log_s)) - 1e-12
+        unweighted = np.abs(b) < np.abs(terms.whitened_residuals(R, centre, log_s)) - 1e-12
         kinked += int(unweighted.sum())
     assert kinked > 0                   # the Huber kernels were active somewhere
-
-
-def terms_residuals(terms: StackedTerms, R, centre, log_s) -> np.ndarray:
-    """The whitened residuals ``r / sigma`` of all terms, before the Huber weights."""
-    return np.concatenate([t.evaluate(R, centre, log_s, False)[0] / t.sigmas
-                           for t in terms.terms])
 
 
 def test_jacobians_are_the_numerical_ones(case):
@@ -113,12 +109,16 @@ def test_jacobians_are_the_numerical_ones(case):
         for term in terms.terms:
             _, J = term.evaluate(R, centre, log_s, True)
             numeric = np.zeros_like(J)
-            for j in range(DIM):
+            for j in range(J.shape[1]):         # the term's own columns
                 d = np.zeros(DIM)
-                d[j] = eps
+                d[term.col + j] = eps
                 plus = _moved(term, R, centre, log_s, d)
                 minus = _moved(term, R, centre, log_s, -d)
                 numeric[:, j] = (plus - minus) / (2 * eps)
+            others = np.zeros(DIM)
+            others[[c for c in range(DIM) if not term.col <= c < term.col + J.shape[1]]] = 0.1
+            np.testing.assert_array_equal(_moved(term, R, centre, log_s, others),
+                                          term.evaluate(R, centre, log_s, False)[0])
             scale = max(np.abs(J).max(), 1e-12)
             np.testing.assert_allclose(J, numeric, rtol=0, atol=1e-5 * scale,
                                        err_msg=term.name)
@@ -161,3 +161,20 @@ def test_unsupported_terms_are_refused(case):
     with pytest.raises(ValueError, match="split centre term"):
         StackedTerms(floor, cfg)
     assert supported(problem, cfg)
+
+
+@pytest.mark.parametrize("kind,near_case", [("amodal", False), ("modal", False),
+                                            ("amodal", True)])
+@pytest.mark.parametrize("seed", range(3))
+def test_box_rows_equal_box_residual(seed, kind, near_case):
+    st = box_state(seed, kind, near_case, n=6)
+    args = (st["R"], st["t"], st["log_s"], st["verts"], st["K"], st["T"], st["boxes"],
+            st["mask"], st["near"])
+    r, J = box_rows(*args)
+    r_ref, J_ref = box_residual(*args)
+    np.testing.assert_array_equal(r, r_ref)            # the same expressions
+    J_ref = np.hstack(J_ref)
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-9 * np.abs(J_ref).max())
+    assert box_rows(*args, jacobians=False)[1] is None
+    if near_case:                                      # a clamped extreme vertex
+        assert st["clamped_extreme"].any()

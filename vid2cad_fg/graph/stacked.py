@@ -26,9 +26,10 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from ..core.errors import SolverError
 from ..core.rays import centre_rays
 from .factors.base import MIN_WEIGHT, ObjectKeys
-from .factors.box import box_mask, box_residual
+from .factors.box import box_mask
 from .factors.centre import angular_ray_residual, ray_residual
 from .factors.rotation import rotation_residual
 from .factors.scale import scale_residual
@@ -38,20 +39,25 @@ from .problem import ObjectProblem
 DIM = 9
 """Tangent dimension of one object: rotation (3, CAD axes), box centre (3), log s (3)."""
 
-# (R (3, 3), centre (3,), log s (3,), jacobians) -> r (m,), J (m, 9) (None without jacobians)
+# (R (3, 3), centre (3,), log s (3,), jacobians) -> r (m,), J (m, d) of the term's columns
+# (None without jacobians)
 Evaluate = Callable[[np.ndarray, np.ndarray, np.ndarray, bool],
                     tuple[np.ndarray, np.ndarray | None]]
 
 
 @dataclass(frozen=True)
 class _Term:
-    """One stacked term: its name, per-row sigmas (m,), Huber kink ``k`` (whitened units)
-    and its evaluation."""
+    """One stacked term: its name, rows, sigma (scalar, times ``unit`` (rows,) per row when
+    given), Huber kink ``k`` (whitened units), its evaluation and the first of the state's
+    columns its Jacobian covers."""
 
     name: str
-    sigmas: np.ndarray
+    rows: int
+    sigma: float
+    unit: np.ndarray | None
     k: float
     evaluate: Evaluate
+    col: int
 
 
 def supported(problem: ObjectProblem, cfg: dict) -> bool:
@@ -76,7 +82,8 @@ class StackedTerms:
     """
 
     def __init__(self, problem: ObjectProblem, cfg: dict,
-                 rays: tuple[np.ndarray, np.ndarray] | None = None):
+                 rays: tuple[np.ndarray, np.ndarray] | None = None,
+                 mask: np.ndarray | None = None):
         if not supported(problem, cfg):
             raise ValueError("stacked terms need a split centre term (angular, ray) and no "
                              "floor or layout prior")
@@ -86,44 +93,79 @@ class StackedTerms:
         if problem.has_rotation.any():
             self.terms.append(_rotation_term(problem, cfg))
         if cfg["solver"]["use_box_term"]:
-            self.terms.append(_box_term(problem, cfg))
-        if cfg["solver"]["use_scale_prior"] and problem.has_scale.any():
-            self.terms.append(_scale_term(problem, cfg))
+            self.terms.append(_box_term(problem, cfg, mask))
+        has_scale = problem.has_scale
+        if cfg["solver"]["use_scale_prior"] and has_scale.any():
+            self.terms.append(_scale_term(problem, cfg, has_scale))
+        rows = [t.rows for t in self.terms]
+        ends = np.cumsum(rows).tolist()
+        self._spans = list(zip([0] + ends[:-1], ends))
+        self._inv_sigma = np.repeat([1.0 / t.sigma for t in self.terms], rows)
+        for t, (lo, hi) in zip(self.terms, self._spans):
+            if t.unit is not None:
+                self._inv_sigma[lo:hi] /= t.unit
+        self._inv_var = self._inv_sigma**2
+        self._kink = np.repeat([t.k for t in self.terms], rows)
 
     @property
     def names(self) -> list[str]:
         """The terms' names (``t``, ``R``, ``sb``, ``s``), in order."""
         return [t.name for t in self.terms]
 
+    def rows(self, R: np.ndarray, centre: np.ndarray, log_s: np.ndarray,
+             jacobians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """All terms' residuals ``r`` (m,) at (3, 3) ``R``, (3,) ``centre``, (3,) ``log_s``,
+        and (with ``jacobians``) their (m, 9) Jacobian (rotation, centre, log s).
+
+        Raises:
+            SolverError: a non-finite residual or Jacobian (as the factors' guard does).
+        """
+        m = len(self._kink)
+        r, J = np.empty(m), (np.zeros((m, DIM)) if jacobians else None)
+        for term, (lo, hi) in zip(self.terms, self._spans):
+            r[lo:hi], Jt = term.evaluate(R, centre, log_s, jacobians)
+            if jacobians:
+                J[lo:hi, term.col:term.col + Jt.shape[1]] = Jt
+        if not np.isfinite(r).all() or (jacobians and not np.isfinite(J).all()):
+            raise SolverError("stacked terms: non-finite residual or Jacobian")
+        return r, J
+
+    def whitened_residuals(self, R: np.ndarray, centre: np.ndarray,
+                           log_s: np.ndarray) -> np.ndarray:
+        """(m,) the residuals over their sigmas, before the Huber weights."""
+        return self.rows(R, centre, log_s, False)[0] * self._inv_sigma
+
     def error(self, R: np.ndarray, centre: np.ndarray, log_s: np.ndarray) -> float:
-        """The terms' summed robust cost at (3, 3) ``R``, (3,) ``centre``, (3,) ``log_s``
-        (what ``graph.error`` gives for their factors)."""
-        total = 0.0
-        for term in self.terms:
-            r, _ = term.evaluate(R, centre, log_s, False)
-            total += _huber_cost(np.abs(r / term.sigmas), term.k)
-        return total
+        """The terms' summed robust cost at the state (what ``graph.error`` gives for their
+        factors)."""
+        a = np.abs(self.rows(R, centre, log_s, False)[0]) * self._inv_sigma
+        k = self._kink
+        return float(np.sum(np.where(a <= k, 0.5 * a * a, k * a - 0.5 * k * k)))
 
     def whitened(self, R: np.ndarray, centre: np.ndarray,
                  log_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The whitened, Huber-reweighted system ``(A (m, 9), b (m,))`` of all terms at the
         state, columns (rotation, centre, log s): the rows gtsam's linearisation of the
         terms' factors holds (its linear cost is ``|A x - b|^2 / 2``)."""
-        As, bs = [], []
-        for term in self.terms:
-            r, J = term.evaluate(R, centre, log_s, True)
-            e = r / term.sigmas
-            w = np.sqrt(_huber_weight(np.abs(e), term.k))
-            As.append((w / term.sigmas)[:, None] * J)
-            bs.append(-w * e)
-        return np.concatenate(As), np.concatenate(bs)
+        r, J = self.rows(R, centre, log_s)
+        e = r * self._inv_sigma
+        w = np.sqrt(self._weights(np.abs(e)))
+        return J * (w * self._inv_sigma)[:, None], -w * e
 
     def information(self, R: np.ndarray, centre: np.ndarray,
                     log_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """``G = A^T A`` (9, 9), ``g = A^T b`` (9,) and ``f = b^T b`` of :meth:`whitened`:
-        the information form of the terms linearised at the state."""
-        A, b = self.whitened(R, centre, log_s)
-        return A.T @ A, A.T @ b, float(b @ b)
+        the information form of the terms linearised at the state, as ``J^T W J``,
+        ``-J^T W r``, ``r^T W r`` (``W``: the rows' Huber weights over their variances)."""
+        r, J = self.rows(R, centre, log_s)
+        c = self._weights(np.abs(r) * self._inv_sigma) * self._inv_var
+        cJ = J * c[:, None]
+        return J.T @ cJ, -(cJ.T @ r), float(c @ (r * r))
+
+    def _weights(self, a: np.ndarray) -> np.ndarray:
+        """gtsam's Huber weights of whitened residual magnitudes ``a`` (m,): 1 within the
+        row's kink ``k``, else ``k / a``."""
+        return np.minimum(1.0, self._kink / np.maximum(a, 1e-300))
 
     def hessian_factor(self, keys: ObjectKeys, R: np.ndarray, centre: np.ndarray,
                        log_s: np.ndarray) -> gtsam.HessianFactor:
@@ -144,30 +186,11 @@ def information_factor(keys: ObjectKeys, G: np.ndarray, g: np.ndarray,
                                G[b[2], b[2]], g[b[2]], float(f))
 
 
-def _huber_weight(a: np.ndarray, k: float) -> np.ndarray:
-    """gtsam's Huber weight of whitened residual magnitudes ``a``: 1 within ``k``, else
-    ``k / a``."""
-    return np.where(a <= k, 1.0, k / np.maximum(a, k))
-
-
-def _huber_cost(a: np.ndarray, k: float) -> float:
-    """gtsam's Huber loss summed over whitened residual magnitudes ``a``."""
-    return float(np.sum(np.where(a <= k, 0.5 * a * a, k * a - 0.5 * k * k)))
-
-
-def _noise(weight: float, threshold: float, unit_scale: np.ndarray) -> tuple[np.ndarray, float]:
-    """Per-row sigmas and the kink of :func:`~.factors.base.robust_noise`."""
+def _noise(weight: float, threshold: float) -> tuple[float, float]:
+    """The sigma (before any per-row unit scale) and the kink of
+    :func:`~.factors.base.robust_noise`."""
     weight = max(float(weight), MIN_WEIGHT)
-    sigmas = np.sqrt(threshold / weight) * np.asarray(unit_scale, dtype=float)
-    return sigmas, float(np.sqrt(weight * threshold))
-
-
-def _columns(m: int, blocks: dict[int, np.ndarray]) -> np.ndarray:
-    """(m, 9) Jacobian from (m, 3) blocks at column offsets 0 (rot), 3 (centre), 6 (log s)."""
-    J = np.zeros((m, DIM))
-    for col, block in blocks.items():
-        J[:, col:col + 3] = block
-    return J
+    return float(np.sqrt(threshold / weight)), float(np.sqrt(weight * threshold))
 
 
 def _centre_term(problem: ObjectProblem, cfg: dict,
@@ -182,10 +205,9 @@ def _centre_term(problem: ObjectProblem, cfg: dict,
             r, J = angular_ray_residual(centre, origins, dirs, min_depth, ref)
         else:
             r, J = ray_residual(centre, origins, dirs, min_depth)
-        return r, (_columns(len(r), {3: J}) if jac else None)
+        return r, J
 
-    sigmas, k = _noise(w["t"], rb["t"], np.ones(3 * problem.n))
-    return _Term("t", sigmas, k, evaluate)
+    return _Term("t", 3 * problem.n, *_unit(_noise(w["t"], rb["t"])), evaluate, 3)
 
 
 def _rotation_term(problem: ObjectProblem, cfg: dict) -> _Term:
@@ -195,35 +217,84 @@ def _rotation_term(problem: ObjectProblem, cfg: dict) -> _Term:
 
     def evaluate(R, centre, log_s, jac):
         r, J = rotation_residual(R, E_R, R_pred, symmetry)
-        return r, (_columns(len(r), {0: J}) if jac else None)
+        return r, J
 
     rows = (3 if symmetry == "inf" else 9) * len(R_pred)
-    sigmas, k = _noise(cfg["weights"]["R"], cfg["robust"]["R"], np.ones(rows))
-    return _Term("R", sigmas, k, evaluate)
+    noise = _unit(_noise(cfg["weights"]["R"], cfg["robust"]["R"]))
+    return _Term("R", rows, *noise, evaluate, 0)
 
 
-def _box_term(problem: ObjectProblem, cfg: dict) -> _Term:
+def _box_term(problem: ObjectProblem, cfg: dict, mask: np.ndarray | None) -> _Term:
     sol = cfg["solver"]
-    mask = box_mask(problem.boxes, problem.size[:, 0], problem.size[:, 1], problem.box_kind,
-                    cfg["modal"]["border_margin"])
+    if mask is None:
+        mask = box_mask(problem.boxes, problem.size[:, 0], problem.size[:, 1],
+                        problem.box_kind, cfg["modal"]["border_margin"])
     verts, K, T_cw, boxes = problem.verts, problem.K, problem.T_cw, problem.boxes
     near = float(sol["near_clip"])
 
     def evaluate(R, centre, log_s, jac):
-        r, J = box_residual(R, centre, log_s, verts, K, T_cw, boxes, mask, near, jac)
-        return r, (np.hstack(J) if jac else None)
+        return box_rows(R, centre, log_s, verts, K, T_cw, boxes, mask, near, jac)
 
-    units = np.tile(units_of(problem, cfg), (1, 2)).reshape(-1)
-    sigmas, k = _noise(cfg["weights"]["sb"], cfg["robust"]["sb"], units)
-    return _Term("sb", sigmas, k, evaluate)
+    sigma, k = _noise(cfg["weights"]["sb"], cfg["robust"]["sb"])
+    units = None
+    if cfg["solver"]["image_units"] != "pixels":
+        units = np.tile(units_of(problem, cfg), (1, 2)).reshape(-1)
+    return _Term("sb", 4 * problem.n, sigma, units, k, evaluate, 0)
 
 
-def _scale_term(problem: ObjectProblem, cfg: dict) -> _Term:
-    s_pred = problem.scales[problem.has_scale]
+def box_rows(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
+             K: np.ndarray, T_cw: np.ndarray, boxes: np.ndarray, mask: np.ndarray,
+             near: float, jacobians: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`~.factors.box.box_residual` (same arguments) with its three Jacobians as one
+    (4N, 9) array (rotation, centre, log s), in fewer numpy calls: the sides' derivative
+    ``D`` (N, 4, 3) once, ``J_t = D E_R``, ``J_rot = -(D E_R R) [sv]x = sv x (D E_R R)``,
+    ``J_s = (D E_R R) * sv`` (``sv`` the extreme vertices, scaled). The residual and the
+    extreme vertices are computed as there (the same expressions: ties break alike)."""
+    n = len(K)
+    sv = verts * np.exp(log_s)                                  # (M, 3)
+    P = (t + sv @ R.T) @ T_cw[:, :3, :3].transpose(0, 2, 1) + T_cw[:, None, :3, 3]  # (N, M, 3)
+    z = np.maximum(P[..., 2], near)
+    u = (K[:, None, 0, 0] * P[..., 0] + K[:, None, 0, 1] * P[..., 1]) / z + K[:, None, 0, 2]
+    v = (K[:, None, 1, 1] * P[..., 1]) / z + K[:, None, 1, 2]
+    idx = np.stack([u.argmin(1), v.argmin(1), u.argmax(1), v.argmax(1)], axis=1)  # (N, 4)
+    rows = np.arange(n)[:, None]
+    side = np.where(_EVEN, u[rows, idx], v[rows, idx])
+    r = ((side - boxes) * mask).reshape(-1)
+    if not jacobians:
+        return r, None
+    Pe = P[rows, idx]                                           # (N, 4, 3) extreme points
+    zc = np.maximum(Pe[..., 2], near)
+    a = np.where(_EVEN, K[:, None, 0, 0], 0.0)
+    b = np.where(_EVEN, K[:, None, 0, 1], K[:, None, 1, 1])
+    D = np.empty((n, 4, 3))
+    D[..., 0], D[..., 1] = a / zc, b / zc
+    D[..., 2] = np.where(Pe[..., 2] > near, -(a * Pe[..., 0] + b * Pe[..., 1]) / zc**2, 0.0)
+    D *= mask[..., None]
+    J_t = D @ T_cw[:, :3, :3]                                   # (N, 4, 3)
+    Q = J_t @ R
+    svi = sv[idx]                                               # (N, 4, 3)
+    J = np.empty((n, 4, DIM))
+    J[..., 0] = svi[..., 1] * Q[..., 2] - svi[..., 2] * Q[..., 1]     # sv x Q
+    J[..., 1] = svi[..., 2] * Q[..., 0] - svi[..., 0] * Q[..., 2]
+    J[..., 2] = svi[..., 0] * Q[..., 1] - svi[..., 1] * Q[..., 0]
+    J[..., 3:6], J[..., 6:9] = J_t, Q * svi
+    return r, J.reshape(4 * n, DIM)
+
+
+_EVEN = np.arange(4) % 2 == 0       # the sides x0, x1 (u); y0, y1 are v
+
+
+def _scale_term(problem: ObjectProblem, cfg: dict, has_scale: np.ndarray) -> _Term:
+    s_pred = problem.scales[has_scale]
 
     def evaluate(R, centre, log_s, jac):
         r, J = scale_residual(log_s, s_pred)
-        return r, (_columns(len(r), {6: J}) if jac else None)
+        return r, J
 
-    sigmas, k = _noise(cfg["weights"]["s"], cfg["robust"]["s"], np.ones(3 * len(s_pred)))
-    return _Term("s", sigmas, k, evaluate)
+    noise = _unit(_noise(cfg["weights"]["s"], cfg["robust"]["s"]))
+    return _Term("s", 3 * len(s_pred), *noise, evaluate, 6)
+
+
+def _unit(noise: tuple[float, float]) -> tuple[float, None, float]:
+    """(sigma, no per-row unit scale, kink)."""
+    return noise[0], None, noise[1]

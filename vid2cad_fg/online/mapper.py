@@ -53,6 +53,7 @@ from ..graph import (
     ObjectResult,
     add_object_factors,
     add_weak_priors,
+    box_mask,
     insert_auxiliaries,
     insert_object_values,
     object_estimate,
@@ -182,7 +183,7 @@ class OnlineMapper:
         self._models = _load_models(self.header, self.config["cad"]["vertex_count"])
         self._voter = CadVoter(self.header.cad_models, self.config["cad_vote"]["use_shape_code"])
         self._stacked = self.config["solver"]["centre_term"] in SPLIT_CENTRE_TERMS
-        self._cache: dict[int, tuple] = {}   # object id -> (observations, problem, rays)
+        self._cache: dict[int, tuple] = {}   # object id -> (observations, problem, rays, mask)
         self._assoc = _association(self.config, source)
         self._isam = gtsam.ISAM2(_isam_params(self.config["online"]))
         self._objects: dict[int, _Object] = {}
@@ -463,10 +464,10 @@ class OnlineMapper:
         """:meth:`_linear` of constant cameras and a split centre term: the rows' terms as
         one ``HessianFactor`` from a numpy evaluation (:class:`StackedTerms`), and the
         history linearised at ``values``."""
-        problem, rays = self._arrays(obj, obs)
+        problem, rays, mask = self._arrays(obj, obs)
         lo, hi = rows
-        part = _rows(problem, lo, hi)
-        terms = StackedTerms(part, self.config, (rays[0][lo:hi], rays[1][lo:hi]))
+        terms = StackedTerms(_rows(problem, lo, hi), self.config,
+                             (rays[0][lo:hi], rays[1][lo:hi]), mask[lo:hi])
         linear = gtsam.GaussianFactorGraph()
         linear.push_back(terms.hessian_factor(obj.keys, at.R, at.centre, np.log(at.s)))
         if obj.history is not None:
@@ -474,25 +475,30 @@ class OnlineMapper:
         return linear
 
     def _arrays(self, obj: _Object, obs: list[Observation]
-                ) -> tuple[ObjectProblem, tuple[np.ndarray, np.ndarray]]:
-        """The object's problem of all its observations ``obs`` and their (N, 3) centre
-        rays, kept per object and extended by the new observations only (rebuilt when the
-        earlier ones, the class or the CAD changed)."""
+                ) -> tuple[ObjectProblem, tuple[np.ndarray, np.ndarray], np.ndarray]:
+        """The object's problem of all its observations ``obs``, their (N, 3) centre rays
+        and (N, 4) box masks, kept per object and extended by the new observations only
+        (rebuilt when the earlier ones, the class or the CAD changed)."""
         cached = self._cache.get(obj.id)
         if cached is not None:
-            seen, problem, rays = cached
+            seen, problem, rays, mask = cached
             if (problem.cls, problem.cad_id) == (obj.cls, obj.cad_id) and \
                     len(seen) <= len(obs) and all(a is b for a, b in zip(seen, obs)):
                 if len(seen) == len(obs):
-                    return problem, rays
+                    return problem, rays, mask
                 new = self._problem(obs[len(seen):], obj.cls, obj.cad_id)
-                problem, rays = _joined(problem, new), _joined_rays(rays, _rays(new))
-                self._cache[obj.id] = (list(obs), problem, rays)
-                return problem, rays
+                rays = tuple(np.concatenate(pair) for pair in zip(rays, _rays(new)))
+                mask = np.concatenate([mask, self._mask(new)])
+                self._cache[obj.id] = (list(obs), _joined(problem, new), rays, mask)
+                return self._cache[obj.id][1:]
         problem = self._problem(obs, obj.cls, obj.cad_id)
-        rays = _rays(problem)
-        self._cache[obj.id] = (list(obs), problem, rays)
-        return problem, rays
+        self._cache[obj.id] = (list(obs), problem, _rays(problem), self._mask(problem))
+        return self._cache[obj.id][1:]
+
+    def _mask(self, problem: ObjectProblem) -> np.ndarray:
+        """(N, 4) the box sides that count (:func:`~vid2cad_fg.graph.box_mask`)."""
+        return box_mask(problem.boxes, problem.size[:, 0], problem.size[:, 1],
+                        problem.box_kind, self.config["modal"]["border_margin"])
 
     def _relinearise_due(self, batch: _Batch) -> None:
         """Re-linearise the summary of each live object with new detections whose turn it
@@ -782,10 +788,6 @@ def _joined(first: ObjectProblem, then: ObjectProblem) -> ObjectProblem:
 
 def _rays(problem: ObjectProblem) -> tuple[np.ndarray, np.ndarray]:
     return centre_rays(problem.K, problem.T_cw, problem.centres)
-
-
-def _joined_rays(first: tuple, then: tuple) -> tuple[np.ndarray, np.ndarray]:
-    return np.concatenate([first[0], then[0]]), np.concatenate([first[1], then[1]])
 
 
 def _held(key: int) -> gtsam.JacobianFactor:
