@@ -156,11 +156,27 @@ class StackedTerms:
                     log_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """``G = A^T A`` (9, 9), ``g = A^T b`` (9,) and ``f = b^T b`` of :meth:`whitened`:
         the information form of the terms linearised at the state, as ``J^T W J``,
-        ``-J^T W r``, ``r^T W r`` (``W``: the rows' Huber weights over their variances)."""
-        r, J = self.rows(R, centre, log_s)
+        ``-J^T W r``, ``r^T W r`` (``W``: the rows' Huber weights over their variances),
+        term by term over each term's own columns.
+
+        Raises:
+            SolverError: a non-finite residual or Jacobian.
+        """
+        m = len(self._kink)
+        r, blocks = np.empty(m), []
+        for term, (lo, hi) in zip(self.terms, self._spans):
+            r[lo:hi], J = term.evaluate(R, centre, log_s, True)
+            blocks.append(J)
         c = self._weights(np.abs(r) * self._inv_sigma) * self._inv_var
-        cJ = J * c[:, None]
-        return J.T @ cJ, -(cJ.T @ r), float(c @ (r * r))
+        G, g = np.zeros((DIM, DIM)), np.zeros(DIM)
+        for term, (lo, hi), J in zip(self.terms, self._spans, blocks):
+            cJ = J * c[lo:hi, None]
+            cols = slice(term.col, term.col + J.shape[1])
+            G[cols, cols] += J.T @ cJ
+            g[cols] -= cJ.T @ r[lo:hi]
+        if not (np.isfinite(r).all() and np.isfinite(G).all()):
+            raise SolverError("stacked terms: non-finite residual or Jacobian")
+        return G, g, float(c @ (r * r))
 
     def _weights(self, a: np.ndarray) -> np.ndarray:
         """gtsam's Huber weights of whitened residual magnitudes ``a`` (m,): 1 within the
