@@ -34,20 +34,24 @@ class CadVoter:
     def __init__(self, cad_models: list[CadModelRef], use_shape_code: bool = True):
         self.cad_models, self.use_shape_code = cad_models, use_shape_code
         self._tables: dict[str, _CodeTable | None] = {}
-        self._choices: dict[tuple[str, int], tuple[Detection, str | None]] = {}
+        self._choices: dict[str, dict[int, tuple[Detection, str | None]]] = {}
 
     def vote(self, detections: list[Detection], cls: str) -> str | None:
         """``vote_cad(detections, cad_models, cls, use_shape_code)``."""
         if cls not in self._tables:
             self._tables[cls] = _table(self.cad_models, cls, self.use_shape_code)
-        return _tally(detections, lambda det: self._choice(det, cls))
-
-    def _choice(self, det: Detection, cls: str) -> str | None:
-        key = (cls, id(det))
-        known = self._choices.get(key)
-        if known is None or known[0] is not det:
-            known = self._choices[key] = (det, _choice(self._tables[cls], det))
-        return known[1]
+            self._choices[cls] = {}
+        table, known = self._tables[cls], self._choices[cls]
+        votes: dict[str, float] = defaultdict(float)
+        for det in detections:                  # _tally's sums, in the same order
+            entry = known.get(id(det))
+            if entry is None or entry[0] is not det:
+                entry = known[id(det)] = (det, _choice(table, det))
+            if entry[1] is not None:
+                votes[entry[1]] += det.score
+        if not votes:
+            return None
+        return max(sorted(votes), key=lambda k: votes[k])
 
 
 def _table(cad_models: list[CadModelRef], cls: str, use_shape_code: bool) -> _CodeTable | None:
