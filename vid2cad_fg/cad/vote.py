@@ -17,12 +17,62 @@ def vote_cad(detections: list[Detection], cad_models: list[CadModelRef], cls: st
     to its ``shape_code`` (among models of class ``cls`` when there are any), else through its
     ``cad_id``.
     """
-    votes: dict[str, float] = defaultdict(float)
+    table = _table(cad_models, cls, use_shape_code)
+    return _tally(detections, lambda det: _choice(table, det))
+
+
+class CadVoter:
+    """:func:`vote_cad` over detection lists that grow (an online track's): each
+    detection's choice (its nearest code, else its ``cad_id``) is looked up once per class
+    and kept, so a vote costs a sum over the detections. Holds a reference to every
+    detection it has seen.
+
+    Args:
+        cad_models: the header's CAD models. use_shape_code: as in :func:`vote_cad`.
+    """
+
+    def __init__(self, cad_models: list[CadModelRef], use_shape_code: bool = True):
+        self.cad_models, self.use_shape_code = cad_models, use_shape_code
+        self._tables: dict[str, _CodeTable | None] = {}
+        self._choices: dict[str, dict[int, tuple[Detection, str | None]]] = {}
+
+    def vote(self, detections: list[Detection], cls: str) -> str | None:
+        """``vote_cad(detections, cad_models, cls, use_shape_code)``."""
+        if cls not in self._tables:
+            self._tables[cls] = _table(self.cad_models, cls, self.use_shape_code)
+            self._choices[cls] = {}
+        table, known = self._tables[cls], self._choices[cls]
+        votes: dict[str, float] = defaultdict(float)
+        for det in detections:                  # _tally's sums, in the same order
+            entry = known.get(id(det))
+            if entry is None or entry[0] is not det:
+                entry = known[id(det)] = (det, _choice(table, det))
+            if entry[1] is not None:
+                votes[entry[1]] += det.score
+        if not votes:
+            return None
+        return max(sorted(votes), key=lambda k: votes[k])
+
+
+def _table(cad_models: list[CadModelRef], cls: str, use_shape_code: bool) -> _CodeTable | None:
+    """The codes a detection of class ``cls`` is matched against (None: no shape codes)."""
+    if not use_shape_code:
+        return None
     coded = [m for m in cad_models if m.code is not None]
-    table = _CodeTable([m for m in coded if m.cls == cls] or coded) if use_shape_code else None
+    return _CodeTable([m for m in coded if m.cls == cls] or coded)
+
+
+def _choice(table: _CodeTable | None, det: Detection) -> str | None:
+    """The CAD ``det`` votes for: its nearest code's model, else its ``cad_id``."""
+    choice = table.nearest(det.shape_code) if table is not None else None
+    return choice or det.cad_id
+
+
+def _tally(detections: list[Detection], choose) -> str | None:
+    """The choice with the largest summed score (ties: alphabetical), None without any."""
+    votes: dict[str, float] = defaultdict(float)
     for det in detections:
-        choice = table.nearest(det.shape_code) if table is not None else None
-        choice = choice or det.cad_id
+        choice = choose(det)
         if choice is not None:
             votes[choice] += det.score
     if not votes:
