@@ -22,6 +22,7 @@ The box is the newest box moved to the predicted centre and scaled by the depth 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,8 @@ MAX_CENTRE_ERROR = 0.15   # a triangulated centre is used for prediction only if
                           #   reprojection error (box diagonals) is at most this
 MIN_BOX_DIAG = 0.05       # reprojection errors are over box diagonals of at least this
                           #   fraction of the image diagonal
+COS_MARGIN = 1e-9         # RayTable.min_cos must exceed cos(min_parallax) by this to skip the
+                          #   degeneracy test (rounding moves a cosine by ~1e-16)
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,7 @@ class RayTable:
 
     Attributes (views of the first ``n`` rows): origins, dirs (N, 3); T_cw (N, 4, 4); K
     (N, 3, 3); centres (N, 2) pixels; box (N,) box diagonals; image (N,) image diagonals.
+    :meth:`all_within` keeps the smallest cosine between two rows' ``dirs`` as rows come.
     """
 
     FIELDS = (("origins", (3,)), ("dirs", (3,)), ("T_cw", (4, 4)), ("K", (3, 3)),
@@ -76,6 +80,8 @@ class RayTable:
 
     def __init__(self, obs: list[Observation] = (), capacity: int = 8):
         self.n = 0
+        self._cos: float | None = 1.0        # min cosine of two of the first _cos_rows rows
+        self._cos_rows = 0
         self._a = {k: np.empty((max(capacity, len(obs)), *shape)) for k, shape in self.FIELDS}
         self.extend(obs)
 
@@ -88,16 +94,34 @@ class RayTable:
             return
         self._grow(self.n + len(obs))
         cams = [c for _, c, _ in obs]
-        K, T = np.stack([c.K for c in cams]), np.stack([c.world_to_camera for c in cams])
+        if all(c is cams[0] for c in cams):          # one frame's detections
+            K = np.repeat(cams[0].K[None], len(cams), axis=0)
+            T = np.repeat(cams[0].world_to_camera[None], len(cams), axis=0)
+            image = np.hypot(cams[0].width, cams[0].height)
+        else:
+            K, T = np.stack([c.K for c in cams]), np.stack([c.world_to_camera for c in cams])
+            image = [np.hypot(c.width, c.height) for c in cams]
         centres = np.stack([d.center for _, _, d in obs])
         origins, dirs = centre_rays(K, T, centres)
         rows = slice(self.n, self.n + len(obs))
         for key, value in (("origins", origins), ("dirs", dirs), ("T_cw", T), ("K", K),
                            ("centres", centres)):
             self._a[key][rows] = value
-        self._a["box"][rows] = [np.linalg.norm(d.box[2:] - d.box[:2]) for _, _, d in obs]
-        self._a["image"][rows] = [np.hypot(c.width, c.height) for c in cams]
+        boxes = np.stack([d.box for _, _, d in obs])
+        side = boxes[:, 2:] - boxes[:, :2]
+        # |side| summed as np.linalg.norm sums a 2-vector (the tests hold it bit for bit)
+        self._a["box"][rows] = np.sqrt(side[:, 0] * side[:, 0] + side[:, 1] * side[:, 1])
+        self._a["image"][rows] = image
         self.n += len(obs)
+
+    def all_within(self, cos_bound: float) -> bool:
+        """Whether the cosine between every two rows' ``dirs`` exceeds ``cos_bound`` (False
+        for a :meth:`take`); see :func:`lower_cos`."""
+        if self._cos is None or self._cos <= cos_bound:
+            return False
+        self._cos = lower_cos(self._a["dirs"][:self.n], self._cos, self._cos_rows)
+        self._cos_rows = self.n
+        return self._cos > cos_bound
 
     def _grow(self, need: int) -> None:
         cap = len(self._a["box"])
@@ -119,7 +143,46 @@ class RayTable:
         out = RayTable(capacity=0)
         out._a = {k: self._a[k][:self.n][rows] for k, _ in self.FIELDS}
         out.n = len(out._a["box"])
+        out._cos = None
         return out
+
+
+class RaySpread:
+    """The unit directions of a track's centre rays, added one at a time (the tracker computes
+    a frame's at once), for :meth:`all_within` without a :class:`RayTable`.
+
+    Attributes: n, the number of directions.
+    """
+
+    def __init__(self):
+        self.n = 0
+        self._dirs = np.empty((8, 3))
+        self._cos, self._done = 1.0, 0
+
+    def add(self, direction: np.ndarray) -> None:
+        """Append a (3,) unit direction."""
+        if self.n == len(self._dirs):
+            self._dirs = np.concatenate([self._dirs, np.empty_like(self._dirs)])
+        self._dirs[self.n] = direction
+        self.n += 1
+
+    def all_within(self, cos_bound: float) -> bool:
+        """Whether the cosine between every two directions exceeds ``cos_bound``; see
+        :func:`lower_cos`."""
+        if self._cos <= cos_bound:
+            return False
+        self._cos, self._done = lower_cos(self._dirs[:self.n], self._cos, self._done), self.n
+        return self._cos > cos_bound
+
+
+def lower_cos(dirs: np.ndarray, cos: float, done: int) -> float:
+    """``cos`` (the smallest cosine between two of the first ``done`` rows of (N, 3) unit
+    ``dirs``) lowered by the cosines of the later rows with every row: the smallest cosine
+    of any two rows, kept as rows come. The products are rounded, so a caller compares it
+    with a margin (:data:`COS_MARGIN`); once it fails a bound, it can only fail it again."""
+    if done >= len(dirs) or len(dirs) < 2:
+        return cos
+    return min(cos, float(np.min(dirs @ dirs[done:].T)))
 
 
 def track_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: float,
@@ -132,11 +195,18 @@ def track_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: 
     of every camera that saw it, or when its :func:`reprojection_error` exceeds ``max_error``
     (noisy rays of little parallax meet near the cameras, where metric ray distances are
     small but reprojection errors are not). At most :data:`MAX_RAYS` rays, evenly spaced over
-    the track, are used. ``table``: the :class:`RayTable` of ``obs``, if the caller keeps one.
+    the track, are used. ``table``: the :class:`RayTable` of ``obs``, if the caller keeps one;
+    when every two of its rays are within ``min_parallax_deg`` (:func:`collinear`, by
+    :data:`COS_MARGIN`), so are those of any subset: None at once, as the test would say.
     """
-    idx = np.unique(np.linspace(0, len(obs) - 1, min(len(obs), MAX_RAYS)).round().astype(int))
-    sub = (table if table is not None else RayTable([obs[i] for i in idx])).take(
-        idx if table is not None else slice(None))
+    if table is not None and collinear(table, min_parallax_deg):
+        return None
+    n = len(obs)
+    idx = (np.unique(np.linspace(0, n - 1, MAX_RAYS).round().astype(int)) if n > MAX_RAYS
+           else slice(None))                   # every row (what the spacing gives then)
+    if table is None:
+        table, idx = RayTable(obs[idx] if n <= MAX_RAYS else [obs[i] for i in idx]), slice(None)
+    sub = table.take(idx)
     if geometry_status(sub.origins, sub.dirs, min_baseline, min_parallax_deg) is not None:
         return None
     X = triangulate_normal(sub.origins, sub.dirs)
@@ -144,6 +214,14 @@ def track_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: 
     if not np.all(T[:, 2, :3] @ X + T[:, 2, 3] > min_depth):
         return None
     return X if _reprojection_error(sub, X) <= max_error else None
+
+
+def collinear(rays: RayTable | RaySpread, min_parallax_deg: float) -> bool:
+    """Whether every two rays of ``rays`` (so of any subset of its rows) are surely within
+    ``min_parallax_deg`` of each other: their cosines above the angle's by
+    :data:`COS_MARGIN`, where rounding cannot move :func:`geometry_status`'s own test (which
+    then finds them degenerate)."""
+    return rays.all_within(math.cos(math.radians(min_parallax_deg)) + COS_MARGIN)
 
 
 def static_error(obs: list[Observation], min_baseline: float, min_depth: float,
@@ -181,7 +259,24 @@ def _reprojection_error(table: RayTable, X: np.ndarray) -> float:
     q = np.einsum("nij,nj->ni", table.K, P)
     err = np.linalg.norm(q[:, :2] / q[:, 2:] - table.centres, axis=1)
     scale = np.maximum(table.box, MIN_BOX_DIAG * table.image)
-    return float(np.quantile(err / scale, STATIC_QUANTILE))
+    return quantile(err / scale, STATIC_QUANTILE)
+
+
+def quantile(values: np.ndarray, q: float) -> float:
+    """``float(np.quantile(values, q))`` of (N,) finite values (N >= 1; the default
+    ``linear`` method, the same operations, so the same rounding) from one sort, without
+    numpy's general machinery (most of a refit's cost); non-finite values go to numpy."""
+    n = len(values)
+    if not np.isfinite(values).all():
+        return float(np.quantile(values, q))
+    v = np.sort(values)
+    at = (n - 1) * q                                  # the virtual index
+    if at >= n - 1:
+        return float(v[-1])
+    i = math.floor(at)
+    a, b, t = float(v[i]), float(v[i + 1]), at - i
+    d = b - a
+    return b - d * (1 - t) if t >= 0.5 else a + d * t
 
 
 def single_view_point(camera: Camera, det: Detection) -> np.ndarray:

@@ -40,14 +40,17 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ..core.config import defaults
+from ..core.rays import centre_rays
 from ..core.types import Camera, Detection, DetectionSet, Observation
 from . import motion
+from .anchors import Anchor, Predictions, anchors, predict_anchors
 from .boxes import iou_matrix, row_iou
 from .motion import (
     MIN_PARALLAX_DEG,
     Prediction,
+    RaySpread,
     RayTable,
-    predict,
+    collinear,
     static_error,
     track_centre,
 )
@@ -113,34 +116,68 @@ TRACK_KEYS = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "min_l
 
 @dataclass(eq=False)
 class Track:
-    """A growing track: its observations, class votes and running 3D centre."""
+    """A growing track: its observations, class votes and running 3D centre.
+
+    ``obs`` and ``votes`` change through :meth:`add` only (it resets the cached class); the
+    cached :class:`~.anchors.Anchor` is checked against the newest observation and the
+    centre, so a caller that changes those is predicted afresh.
+    """
 
     obs: list[Observation]
     last: int                                   # frame-list position of the newest detection
     votes: dict[str, float] = field(default_factory=lambda: defaultdict(float))
     centre: np.ndarray | None = None            # (3,) triangulated world centre
     rays: RayTable = field(default_factory=RayTable, repr=False)   # rows of obs, for refits
+    spread: RaySpread = field(default_factory=RaySpread, repr=False)  # obs' ray directions
+    _cls: str | None = field(default=None, init=False, repr=False)
+    _anchor: tuple | None = field(default=None, init=False, repr=False)  # (obs, centre, A)
 
     @property
     def cls(self) -> str:
-        """Score-weighted majority class so far (ties: alphabetical)."""
-        return max(sorted(self.votes), key=lambda k: self.votes[k])
+        """Score-weighted majority class so far (ties: alphabetical); cached until the
+        next :meth:`add`."""
+        if self._cls is None:
+            self._cls = max(sorted(self.votes), key=lambda k: self.votes[k])
+        return self._cls
+
+    def anchor(self) -> Anchor | None:
+        """The cached :class:`~.anchors.Anchor` of the newest observation and the current
+        centre, or None when either changed since :meth:`set_anchor`."""
+        a = self._anchor
+        if a is None or a[0] is not self.obs[-1] or a[1] is not self.centre:
+            return None
+        return a[2]
+
+    def set_anchor(self, anchor: Anchor) -> None:
+        """Cache ``anchor`` (of the newest observation and the current centre)."""
+        self._anchor = (self.obs[-1], self.centre, anchor)
 
     @property
     def mean_score(self) -> float:
         """Mean detection score."""
         return float(np.mean([d.score for _, _, d in self.obs]))
 
-    def add(self, obs: Observation, pos: int, p: TrackParams) -> None:
+    def add(self, obs: Observation, pos: int, p: TrackParams,
+            direction: np.ndarray | None = None) -> None:
         """Append an observation seen at frame-list position ``pos``; update the 3D centre
         (on each of the first :data:`REFIT_ALL` detections, then on every
-        :data:`REFIT_EVERY`-th once it has one)."""
+        :data:`REFIT_EVERY`-th once it has one). ``direction``: the (3,) direction of
+        ``obs``'s centre ray, when the caller has it: while every two of the track's rays are
+        within ``min_parallax_deg`` (:func:`~.motion.collinear`), the centre is None without
+        a refit (the refit would find them degenerate)."""
+        if direction is not None and self.spread.n == len(self.obs):
+            self.spread.add(direction)
         self.obs.append(obs)
         self.last = pos
         self.votes[obs[2].cls] += obs[2].score
+        self._cls = None
         n = len(self.obs)
         refit = self.centre is None or n <= REFIT_ALL or n % REFIT_EVERY == 0
-        if p.use_3d and n >= 2 and refit:
+        if not (p.use_3d and n >= 2 and refit):
+            return
+        if self.spread.n == n and collinear(self.spread, p.min_parallax_deg):
+            self.centre = None
+        else:
             self.centre = track_centre(self.obs, p.min_baseline, p.min_parallax_deg,
                                        p.min_depth, motion.MAX_CENTRE_ERROR, self.table())
 
@@ -213,16 +250,17 @@ class Tracker:
         p, pos = self.params, self.frames
         dets = [d for d in detections if d.score >= p.score_threshold]
         links = link(self.live(pos), dets, camera, p)
+        dirs = frame_directions(camera, dets) if p.use_3d else [None] * len(dets)
         touched = []
         for j, det in enumerate(dets):
-            obs = (index, camera, det)
             track = links.get(j)
             if track is None:
                 track = Track([], pos)
                 self.tracks.append(track)
                 self._live.append(track)
-            track.add(obs, pos, p)
+            track.add((index, camera, det), pos, p, dirs[j])
             touched.append(track)
+        anchor_tracks(touched, p)
         self.frames += 1
         return touched
 
@@ -232,6 +270,16 @@ class Tracker:
         p = replace(self.params, min_length=min(self.params.min_length, self.frames))
         return [part for t in self.tracks for part in static_parts(t, p, dropped)
                 if keep(part, p, t.cls, dropped)]
+
+
+def frame_directions(camera: Camera, dets: list[Detection]) -> np.ndarray:
+    """(D, 3) directions of the centre rays of one frame's detections (D may be 0)."""
+    if not dets:
+        return np.empty((0, 3))
+    n = len(dets)
+    return centre_rays(np.repeat(camera.K[None], n, axis=0),
+                       np.repeat(camera.world_to_camera[None], n, axis=0),
+                       np.stack([d.center for d in dets]))[1]
 
 
 def below_threshold(detections: DetectionSet, threshold: float,
@@ -302,16 +350,30 @@ def _drop(dropped: list[dict] | None, reason: str, cls: str, obs: list[Observati
     return False
 
 
+def anchor_tracks(tracks: list[Track], p: TrackParams) -> list[Anchor]:
+    """The :class:`~.anchors.Anchor` of each track: its cached one, else computed (those of
+    all such tracks at once) and cached."""
+    out = [t.anchor() for t in tracks]
+    stale = [i for i, a in enumerate(out) if a is None]
+    if stale:
+        fresh = anchors([tracks[i].obs[-1] for i in stale], [tracks[i].centre for i in stale],
+                        p.use_3d, p.min_depth)
+        for i, a in zip(stale, fresh):
+            tracks[i].set_anchor(a)
+            out[i] = a
+    return out
+
+
 def link(tracks: list[Track], dets: list[Detection], camera: Camera,
          p: TrackParams) -> dict[int, Track]:
     """One-to-one links of a frame's detections to live tracks: detection index -> track."""
     if not tracks or not dets:
         return {}
-    preds = [predict(t.obs[-1], t.centre, camera, p.use_3d, p.min_depth) for t in tracks]
+    preds = predict_anchors(anchor_tracks(tracks, p), camera, p.min_depth)
     if len(tracks) + len(dets) > DENSE_MAX and p.min_iou > 0:
-        return sparse_link(tracks, dets, preds, camera, p)
-    cost, ok = link_cost(preds, dets, camera, p.min_iou, p.max_centre_dist)
-    cost, ok = class_gate(cost, ok, tracks, dets, preds, p)
+        return sparse_link(tracks, dets, preds.as_list(), camera, p)
+    cost, ok, iou = link_terms(preds, dets, camera, p.min_iou, p.max_centre_dist)
+    cost, ok = class_gate(cost, ok, tracks, dets, preds, p, iou)
     rows, cols = assign(np.where(ok, cost, GATED))
     return {int(c): tracks[r] for r, c in zip(rows, cols) if ok[r, c]}
 
@@ -419,20 +481,32 @@ def assign_sparse(T: int, D: int, rows: np.ndarray, cols: np.ndarray,
     return row_ind[real], col_ind[real]
 
 
+def same_class(track_classes: list[str], det_classes: list[str]) -> np.ndarray:
+    """(T, D) bool: track ``i``'s class is detection ``j``'s."""
+    code: dict[str, int] = {}
+    t = np.array([code.setdefault(c, len(code)) for c in track_classes])
+    d = np.array([code.setdefault(c, len(code)) for c in det_classes])
+    return t[:, None] == d[None, :]
+
+
 def class_gate(cost: np.ndarray, ok: np.ndarray, tracks: list[Track], dets: list[Detection],
-               preds: list[Prediction | None], p: TrackParams) -> tuple[np.ndarray, np.ndarray]:
+               preds: list[Prediction | None] | Predictions, p: TrackParams,
+               iou: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Apply the class gate to the (T, D) link costs and gate of :func:`link_cost`.
 
     A detection of the track's class links as before. One of another class links only with
     ``class_switch``, at ``class_switch_cost`` more, and only when its box overlaps the
     track's predicted box by ``class_switch_iou`` or more: a per-frame network's class
     confusions then stay on their object instead of starting tracks of their own.
+    ``iou``: the (T, D) IoU of the predicted and detected boxes, if the caller has it.
     """
-    same = np.array([[t.cls == d.cls for d in dets] for t in tracks])
+    same = same_class([t.cls for t in tracks], [d.cls for d in dets])
     if not p.class_switch:
         return cost, ok & same
-    boxes = np.stack([q.box if q is not None else np.zeros(4) for q in preds])
-    overlap = iou_matrix(boxes, np.stack([d.box for d in dets])) >= p.class_switch_iou
+    if iou is None:
+        boxes = (preds if isinstance(preds, Predictions) else Predictions.of(preds)).box
+        iou = iou_matrix(boxes, np.stack([d.box for d in dets]))
+    overlap = iou >= p.class_switch_iou
     return (np.where(same, cost, cost + float(p.class_switch_cost)),
             ok & (same | overlap))
 
@@ -455,13 +529,15 @@ def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rows[real], cols[real]
 
 
-def link_cost(preds: list[Prediction | None], dets: list[Detection], camera: Camera,
-              min_iou: float, max_centre_dist: float) -> tuple[np.ndarray, np.ndarray]:
+def link_cost(preds: list[Prediction | None] | Predictions, dets: list[Detection],
+              camera: Camera, min_iou: float,
+              max_centre_dist: float) -> tuple[np.ndarray, np.ndarray]:
     """Geometric cost and gate of linking each prediction to each detection.
 
     Parameters
     ----------
-    preds : T predictions (None: the track cannot be seen in this frame).
+    preds : T predictions (None: the track cannot be seen in this frame), or their
+        :class:`~.anchors.Predictions`.
     dets : D detections. camera : the frame's camera (for the image diagonal).
 
     Returns
@@ -471,15 +547,20 @@ def link_cost(preds: list[Prediction | None], dets: list[Detection], camera: Cam
         with ``reach = max_centre_dist``, times :data:`TRIANGULATED_REACH` for a
         triangulated prediction.
     """
-    seen = np.array([q is not None for q in preds])
-    boxes = np.stack([q.box if q is not None else np.zeros(4) for q in preds])
-    centres = np.stack([q.centre if q is not None else np.zeros(2) for q in preds])
+    return link_terms(preds, dets, camera, min_iou, max_centre_dist)[:2]
+
+
+def link_terms(preds: list[Prediction | None] | Predictions, dets: list[Detection],
+               camera: Camera, min_iou: float,
+               max_centre_dist: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`link_cost`'s cost and gate, and the (T, D) IoU they came from."""
+    q = preds if isinstance(preds, Predictions) else Predictions.of(preds)
+    seen, boxes, centres = q.seen, q.box, q.centre
     iou = iou_matrix(boxes, np.stack([d.box for d in dets]))
     diag = float(np.hypot(camera.width, camera.height))
     dist = np.linalg.norm(centres[:, None] - np.stack([d.center for d in dets])[None], axis=2)
     dist = dist / diag
-    reach = np.array([max_centre_dist * (TRIANGULATED_REACH if q is not None
-                                         and q.kind == "triangulated" else 1.0)
-                      for q in preds])
+    reach = np.where(q.triangulated, max_centre_dist * TRIANGULATED_REACH,
+                     max_centre_dist * 1.0)
     ok = ((iou >= min_iou) | (dist <= reach[:, None])) & seen[:, None]
-    return (1.0 - iou) + np.minimum(dist / max(max_centre_dist, 1e-9), 1.0), ok
+    return (1.0 - iou) + np.minimum(dist / max(max_centre_dist, 1e-9), 1.0), ok, iou
