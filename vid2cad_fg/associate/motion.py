@@ -149,29 +149,44 @@ class RayTable:
 
 class RaySpread:
     """The unit directions of a track's centre rays, added one at a time (the tracker computes
-    a frame's at once), for :meth:`all_within` without a :class:`RayTable`.
+    a frame's at once), for :meth:`all_within` without a :class:`RayTable`; their per-axis
+    bounds answer most calls without numpy.
 
     Attributes: n, the number of directions.
     """
 
     def __init__(self):
         self.n = 0
-        self._dirs = np.empty((8, 3))
+        self._rows: list[np.ndarray] = []
+        self._dirs = np.empty((0, 3))                 # the rows stacked so far
+        self._lo: list[float] = []
+        self._hi: list[float] = []
         self._cos, self._done = 1.0, 0
 
     def add(self, direction: np.ndarray) -> None:
         """Append a (3,) unit direction."""
-        if self.n == len(self._dirs):
-            self._dirs = np.concatenate([self._dirs, np.empty_like(self._dirs)])
-        self._dirs[self.n] = direction
+        self._rows.append(direction)
+        x = direction.tolist()
+        if self.n:
+            self._lo = [min(a, b) for a, b in zip(self._lo, x)]
+            self._hi = [max(a, b) for a, b in zip(self._hi, x)]
+        else:
+            self._lo, self._hi = x, list(x)
         self.n += 1
 
     def all_within(self, cos_bound: float) -> bool:
-        """Whether the cosine between every two directions exceeds ``cos_bound``; see
-        :func:`lower_cos`."""
+        """Whether the cosine between every two directions exceeds ``cos_bound``: at once
+        when the bounding box of the directions is small enough (every chord is at most its
+        diagonal, and ``|a - b|^2 = 2 - 2 a.b`` for unit vectors; with a relative margin of
+        1e-6), else exactly (:func:`lower_cos`)."""
         if self._cos <= cos_bound:
             return False
-        self._cos, self._done = lower_cos(self._dirs[:self.n], self._cos, self._done), self.n
+        diag2 = sum((b - a) ** 2 for a, b in zip(self._lo, self._hi))
+        if diag2 < (2.0 - 2.0 * cos_bound) * (1.0 - 1e-6):
+            return True
+        if len(self._dirs) < self.n:
+            self._dirs = np.concatenate([self._dirs, np.stack(self._rows[len(self._dirs):])])
+        self._cos, self._done = lower_cos(self._dirs, self._cos, self._done), self.n
         return self._cos > cos_bound
 
 

@@ -20,6 +20,7 @@ from ..core.errors import InputError
 from ..core.geometry import is_rotation, quat_to_matrix, rigid_inverse
 from ..core.types import BOX_KINDS, CadModelRef, Camera, Detection, DetectionSet, Frame
 from .json_io import MISSING, Checker, key_path, read_json
+from .plain_detections import plain_detections
 
 __all__ = ["load_detections", "parse_detections", "parse_frame", "parse_header"]
 
@@ -62,6 +63,9 @@ FRAME_KEYS = frozenset({"index", "time", "image", "width", "height", "K", "camer
                         "world_to_camera", "detections"})
 DETECTION_KEYS = frozenset({"class", "score", "box", "center", "rotation", "scale",
                             "shape_code", "cad_id", "track_id", "mask"})
+PLAIN_LIMITS = {"BOX_REACH": BOX_REACH, "MIN_BOX_PX": MIN_BOX_PX,
+                "MODAL_SLACK_PX": MODAL_SLACK_PX, "SCALE_RANGE": SCALE_RANGE}
+"""The rules :func:`.plain_detections.plain_detections` checks a frame's detections by."""
 
 
 def load_detections(path: str | Path, cad_roots: Sequence[str | Path] = ()) -> DetectionSet:
@@ -351,7 +355,7 @@ def _camera(ck: Checker, d: dict, path: str) -> Camera:
 def _intrinsics(ck: Checker, value: object, path: str) -> np.ndarray:
     """(3, 3) finite K with last row [0, 0, 1] and positive focal lengths."""
     K = ck.matrix(value, path, 3, 3, "a 3x3 intrinsics matrix of finite numbers")
-    if not np.array_equal(K[2], [0.0, 0.0, 1.0]):
+    if K[2].tolist() != [0.0, 0.0, 1.0]:                  # np.array_equal, for 3 floats
         ck.fail(path, "a 3x3 intrinsics matrix with last row [0, 0, 1]", value)
     if not (K[0, 0] > 0 and K[1, 1] > 0):
         ck.fail(path, "positive focal lengths K[0][0] and K[1][1]", value)
@@ -381,15 +385,28 @@ def _check_intrinsics_range(ck: Checker, K: np.ndarray, path: str, width: int,
 def _rigid(ck: Checker, value: object, path: str) -> np.ndarray:
     """(4, 4) finite rigid transform: rotation block proper, last row [0, 0, 0, 1]."""
     T = ck.matrix(value, path, 4, 4, "a rigid 4x4 transform of finite numbers")
-    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], rtol=0.0, atol=1e-9):
+    if not np.abs(T[3] - (0.0, 0.0, 0.0, 1.0)).max() <= 1e-9:      # allclose, atol only
         ck.fail(path, "a rigid 4x4 transform with last row [0, 0, 0, 1]", value)
-    if not is_rotation(T[:3, :3], POSE_TOL):
+    if not _is_rotation(T[:3, :3], POSE_TOL):
         ck.fail(path, f"a rigid 4x4 transform (R R^T = I and det R = +1 within {POSE_TOL:g})",
                 value)
     T[3] = (0.0, 0.0, 0.0, 1.0)
     if np.abs(T[:3, 3]).max() > MAX_COORD_M:
         ck.fail(path, f"a translation within +-{MAX_COORD_M:g} m", T[:3, 3].tolist())
     return T
+
+
+def _is_rotation(R: np.ndarray, tol: float) -> bool:
+    """:func:`~vid2cad_fg.core.geometry.is_rotation` of a finite (3, 3) ``R``, its
+    determinant by cofactors in plain floats where that is further than 1e-9 from the
+    tolerance's edge (LAPACK's and this one differ by rounding, ~1e-16), else LAPACK's."""
+    if not np.abs(R @ R.T - np.eye(3)).max() < tol:
+        return False
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    off = abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) - 1)
+    if abs(off - tol) > 1e-9:
+        return off < tol
+    return is_rotation(R, tol)
 
 
 # --- detections ------------------------------------------------------------------------------
@@ -400,6 +417,9 @@ def _detections(ck: Checker, value: object, path: str, camera: Camera,
     if value is None:
         return []
     items = ck.array(value, path, "a list of detections")
+    plain = plain_detections(items, camera, boxes, DETECTION_KEYS, PLAIN_LIMITS)
+    if plain is not None:                  # the usual frame, checked at once (same result)
+        return plain
     return [_detection(ck, item, key_path(path, j), camera, boxes) for j, item in enumerate(items)]
 
 

@@ -374,6 +374,17 @@ def _as_list(value: object) -> list | None:
     return list(value) if isinstance(value, (list, tuple)) else None
 
 
+def _plain_matrix(value: object, rows: int, cols: int) -> np.ndarray | None:
+    """:meth:`Checker.matrix` of the usual case, a list of ``rows`` lists of ``cols`` finite
+    JSON floats, at once; None for anything else (the general check decides)."""
+    if not (type(value) is list and len(value) == rows
+            and all(type(r) is list and len(r) == cols for r in value)
+            and all(type(x) is float for r in value for x in r)):
+        return None
+    out = np.array(value, dtype=float)
+    return out if np.isfinite(out).all() else None
+
+
 class Checker:
     """Typed access to a parsed JSON document that raises :class:`InputError` on bad values.
 
@@ -449,6 +460,9 @@ class Checker:
     def matrix(self, value: object, path: str, rows: int, cols: int,
                what: str | None = None) -> np.ndarray:
         """(rows, cols) finite numbers given as a list of row lists."""
+        out = _plain_matrix(value, rows, cols)
+        if out is not None:
+            return out
         items = _as_list(value)
         ok = items is not None and len(items) == rows
         ok = ok and all((r := _as_list(row)) is not None and len(r) == cols
