@@ -63,8 +63,8 @@ class Predictions:
     @classmethod
     def of(cls, preds: list[motion.Prediction | None]) -> Predictions:
         """The arrays of a list of predictions (None: not seen)."""
-        return cls(np.stack([q.box if q is not None else np.zeros(4) for q in preds]),
-                   np.stack([q.centre if q is not None else np.zeros(2) for q in preds]),
+        return cls(np.array([q.box if q is not None else np.zeros(4) for q in preds]),
+                   np.array([q.centre if q is not None else np.zeros(2) for q in preds]),
                    np.array([q is not None for q in preds], dtype=bool),
                    [q.kind if q is not None else "" for q in preds])
 
@@ -85,24 +85,24 @@ def _cameras(cams: list[Camera]) -> tuple[np.ndarray, np.ndarray]:
     and (N, 4, 4)."""
     if all(c is cams[0] for c in cams):
         return cams[0].K, cams[0].world_to_camera
-    return np.stack([c.K for c in cams]), np.stack([c.world_to_camera for c in cams])
+    return np.array([c.K for c in cams]), np.array([c.world_to_camera for c in cams])
 
 
 def single_view_points(cams: list[Camera], dets: list[Detection]) -> np.ndarray:
     """(N, 3) :func:`~.motion.single_view_point` of each ``(cams[i], dets[i])``."""
     K, T = _cameras(cams)
-    boxes = np.stack([d.box for d in dets])
+    boxes = np.array([d.box for d in dets])
     diff = boxes[:, 2:] - boxes[:, :2]
     d2 = np.sqrt(diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1])
     depth = np.full(len(dets), motion.DEFAULT_DEPTH)
     use = np.array([d.scale is not None for d in dets]) & (d2 > 1.0)
     if use.any():
-        scale = np.stack([d.scale for d, u in zip(dets, use) if u])
+        scale = np.array([d.scale for d, u in zip(dets, use) if u])
         size = np.sqrt(dot3(scale, scale))
         f = 0.5 * (K[..., 0, 0] + K[..., 1, 1])
         f = f[use] if f.ndim else f
         depth[use] = single_view_depth(f, size, d2[use], motion.BOX_DIAG_RATIO, np.sqrt(3.0))
-    pix = np.concatenate([np.stack([d.center for d in dets]), np.ones((len(dets), 1))], axis=1)
+    pix = np.concatenate([np.array([d.center for d in dets]), np.ones((len(dets), 1))], axis=1)
     cam = np.linalg.solve(K, pix[..., None])[..., 0]
     v = cam * depth[:, None] - T[..., :3, 3]
     return (np.swapaxes(T[..., :3, :3], -1, -2) @ v[..., None])[..., 0]
@@ -127,7 +127,7 @@ def anchors(last: list[Observation], centres: list[np.ndarray | None], use_3d: b
     z = np.zeros(len(last))
     if has:
         _, T = _cameras([last[i][1] for i in has])
-        z[has] = np.maximum(dot3(T[..., 2, :3], np.stack([X[i] for i in has])) + T[..., 2, 3],
+        z[has] = np.maximum(dot3(T[..., 2, :3], np.array([X[i] for i in has])) + T[..., 2, 3],
                             min_depth)
     return [Anchor(b, c, k if x is not None else "2d", x, zl)
             for b, c, k, x, zl in zip(boxes, mids, kinds, X, z.tolist())]
@@ -135,15 +135,15 @@ def anchors(last: list[Observation], centres: list[np.ndarray | None], use_3d: b
 
 def predict_anchors(anchors: list[Anchor], camera: Camera, min_depth: float) -> Predictions:
     """:func:`~.motion.predict` in ``camera`` of the tracks of ``anchors`` (T of them)."""
-    box = np.stack([a.box for a in anchors])
-    centre = np.stack([a.centre for a in anchors])
+    box = np.array([a.box for a in anchors])
+    centre = np.array([a.centre for a in anchors])
     seen = np.ones(len(anchors), dtype=bool)
     kinds = [a.kind for a in anchors]
     has = np.array([a.X is not None for a in anchors], dtype=bool)
     if not has.any():
         return Predictions(box, centre, seen, kinds)
     rows = np.flatnonzero(has)
-    X = np.stack([anchors[i].X for i in rows])
+    X = np.array([anchors[i].X for i in rows])
     T = camera.world_to_camera
     z_new = dot3(T[2, :3], X) + T[2, 3]
     seen[rows] = ~(z_new <= min_depth)

@@ -99,15 +99,15 @@ class RayTable:
             T = np.repeat(cams[0].world_to_camera[None], len(cams), axis=0)
             image = np.hypot(cams[0].width, cams[0].height)
         else:
-            K, T = np.stack([c.K for c in cams]), np.stack([c.world_to_camera for c in cams])
+            K, T = np.array([c.K for c in cams]), np.array([c.world_to_camera for c in cams])
             image = [np.hypot(c.width, c.height) for c in cams]
-        centres = np.stack([d.center for _, _, d in obs])
+        centres = np.array([d.center for _, _, d in obs])
         origins, dirs = centre_rays(K, T, centres)
         rows = slice(self.n, self.n + len(obs))
         for key, value in (("origins", origins), ("dirs", dirs), ("T_cw", T), ("K", K),
                            ("centres", centres)):
             self._a[key][rows] = value
-        boxes = np.stack([d.box for _, _, d in obs])
+        boxes = np.array([d.box for _, _, d in obs])
         side = boxes[:, 2:] - boxes[:, :2]
         # |side| summed as np.linalg.norm sums a 2-vector (the tests hold it bit for bit)
         self._a["box"][rows] = np.sqrt(side[:, 0] * side[:, 0] + side[:, 1] * side[:, 1])

@@ -279,7 +279,7 @@ def frame_directions(camera: Camera, dets: list[Detection]) -> np.ndarray:
     n = len(dets)
     return centre_rays(np.repeat(camera.K[None], n, axis=0),
                        np.repeat(camera.world_to_camera[None], n, axis=0),
-                       np.stack([d.center for d in dets]))[1]
+                       np.array([d.center for d in dets]))[1]
 
 
 def below_threshold(detections: DetectionSet, threshold: float,
@@ -505,7 +505,7 @@ def class_gate(cost: np.ndarray, ok: np.ndarray, tracks: list[Track], dets: list
         return cost, ok & same
     if iou is None:
         boxes = (preds if isinstance(preds, Predictions) else Predictions.of(preds)).box
-        iou = iou_matrix(boxes, np.stack([d.box for d in dets]))
+        iou = iou_matrix(boxes, np.array([d.box for d in dets]))
     overlap = iou >= p.class_switch_iou
     return (np.where(same, cost, cost + float(p.class_switch_cost)),
             ok & (same | overlap))
@@ -556,9 +556,9 @@ def link_terms(preds: list[Prediction | None] | Predictions, dets: list[Detectio
     """:func:`link_cost`'s cost and gate, and the (T, D) IoU they came from."""
     q = preds if isinstance(preds, Predictions) else Predictions.of(preds)
     seen, boxes, centres = q.seen, q.box, q.centre
-    iou = iou_matrix(boxes, np.stack([d.box for d in dets]))
+    iou = iou_matrix(boxes, np.array([d.box for d in dets]))
     diag = float(np.hypot(camera.width, camera.height))
-    dist = np.linalg.norm(centres[:, None] - np.stack([d.center for d in dets])[None], axis=2)
+    dist = np.linalg.norm(centres[:, None] - np.array([d.center for d in dets])[None], axis=2)
     dist = dist / diag
     reach = np.where(q.triangulated, max_centre_dist * TRIANGULATED_REACH,
                      max_centre_dist * 1.0)
