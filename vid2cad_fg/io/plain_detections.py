@@ -22,7 +22,8 @@ NAMES = ("class", "score", "box", "center", "rotation", "scale", "shape_code", "
          "track_id")
 """The detection keys read (``mask`` is only checked, by the parser)."""
 INT64 = (-(2 ** 63), 2 ** 63 - 1)
-FIRST, SECOND = [10, 6, 7, 6, 5, 11, 7, 11, 5], [15, 3, 2, 3, 15, 1, 2, 1, 10]
+FIRST = np.array([10, 6, 7, 6, 5, 11, 7, 11, 5])
+SECOND = np.array([15, 3, 2, 3, 15, 1, 2, 1, 10])
 SIGNS = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
 """quat_to_matrix's nine entries, row-major, from the products ``q_i q_j`` (index ``4 i + j``,
 ``q = (w, x, y, z)``): ``2 (FIRST + SIGNS * SECOND)``, the diagonal ``1 -`` that."""
@@ -88,16 +89,19 @@ def _floats(rows: list[list], n: int, bound: float = 1e6) -> np.ndarray | None:
 def _boxes_ok(box: np.ndarray, camera: Camera, boxes: str, limits: dict) -> bool:
     """Every (N, 4) box ordered, at least ``MIN_BOX_PX`` wide and high, near the image and,
     for modal boxes, inside it."""
-    w, h = box[:, 2] - box[:, 0], box[:, 3] - box[:, 1]
-    ok = (box[:, 0] < box[:, 2]) & (box[:, 1] < box[:, 3])
-    ok &= (w >= limits["MIN_BOX_PX"]) & (h >= limits["MIN_BOX_PX"])
+    # a width of at least MIN_BOX_PX (> 0) also orders the corners: a float difference has
+    # the sign of the difference
+    if not (box[:, 2:] - box[:, :2] >= limits["MIN_BOX_PX"]).all():
+        return False
+    size = np.array([camera.width, camera.height] * 2, dtype=float)
     reach = limits["BOX_REACH"]
-    ok &= _near_image(box[:, :2], camera, reach) & _near_image(box[:, 2:], camera, reach)
+    if not ((box >= -reach * size) & (box <= (1 + reach) * size)).all():    # _near_image
+        return False
     if boxes == "modal":
         s = limits["MODAL_SLACK_PX"]
-        ok &= ((box[:, 0] >= -s) & (box[:, 1] >= -s) & (box[:, 2] <= camera.width + s)
-               & (box[:, 3] <= camera.height + s))
-    return bool(ok.all())
+        lo, hi = -s, np.array([camera.width + s, camera.height + s])
+        return bool((box[:, :2] >= lo).all() and (box[:, 2:] <= hi).all())
+    return True
 
 
 def _near_image(points: np.ndarray, camera: Camera, reach: float) -> np.ndarray:
@@ -142,9 +146,9 @@ def _rotations(rows: list[list], limits: dict) -> list[np.ndarray] | None:
     p = (q[:, :, None] * q[:, None, :]).reshape(-1, 16)     # every product q_i q_j
     # quat_to_matrix's entries, row-major: 1 - 2 (yy + zz), 2 (xy - wz), 2 (xz + wy), ...
     # (w, x, y, z = q0..q3; a - b is a + (-b) exactly)
-    R = 2 * (p[:, FIRST] + p[:, SECOND] * SIGNS)
-    R[:, [0, 4, 8]] = 1 - R[:, [0, 4, 8]]
-    return list(np.ascontiguousarray(R).reshape(-1, 3, 3))
+    R = 2 * (p.take(FIRST, axis=1) + p.take(SECOND, axis=1) * SIGNS)
+    R[:, ::4] = 1 - R[:, ::4]                                # the diagonal
+    return list(R.reshape(-1, 3, 3))
 
 
 def _norm4(q: np.ndarray) -> np.ndarray:
@@ -157,7 +161,7 @@ def _scales(rows: list[list], limits: dict) -> list[np.ndarray] | None:
     """(3,) positive scales within ``SCALE_RANGE``."""
     s = _floats(rows, 3)
     lo, hi = limits["SCALE_RANGE"]
-    if s is None or not ((s > 0) & (s >= lo) & (s <= hi)).all():
+    if s is None or not (lo > 0 and ((s >= lo) & (s <= hi)).all()):     # so s > 0
         return None
     return list(s)
 
