@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -167,11 +168,14 @@ class RaySpread:
         """Append a (3,) unit direction."""
         self._rows.append(direction)
         x = direction.tolist()
-        if self.n:
-            self._lo = [min(a, b) for a, b in zip(self._lo, x)]
-            self._hi = [max(a, b) for a, b in zip(self._hi, x)]
-        else:
+        if not self.n:
             self._lo, self._hi = x, list(x)
+        lo, hi = self._lo, self._hi
+        for k in range(3):
+            if x[k] < lo[k]:
+                lo[k] = x[k]
+            elif x[k] > hi[k]:
+                hi[k] = x[k]
         self.n += 1
 
     def all_within(self, cos_bound: float) -> bool:
@@ -181,7 +185,8 @@ class RaySpread:
         1e-6), else exactly (:func:`lower_cos`)."""
         if self._cos <= cos_bound:
             return False
-        diag2 = sum((b - a) ** 2 for a, b in zip(self._lo, self._hi))
+        (a, b, c), (d, e, f) = self._lo, self._hi
+        diag2 = (d - a) * (d - a) + (e - b) * (e - b) + (f - c) * (f - c)
         if diag2 < (2.0 - 2.0 * cos_bound) * (1.0 - 1e-6):
             return True
         if len(self._dirs) < self.n:
@@ -236,7 +241,12 @@ def collinear(rays: RayTable | RaySpread, min_parallax_deg: float) -> bool:
     ``min_parallax_deg`` of each other: their cosines above the angle's by
     :data:`COS_MARGIN`, where rounding cannot move :func:`geometry_status`'s own test (which
     then finds them degenerate)."""
-    return rays.all_within(math.cos(math.radians(min_parallax_deg)) + COS_MARGIN)
+    return rays.all_within(_cos_bound(min_parallax_deg))
+
+
+@lru_cache(maxsize=16)
+def _cos_bound(min_parallax_deg: float) -> float:
+    return math.cos(math.radians(min_parallax_deg)) + COS_MARGIN
 
 
 def static_error(obs: list[Observation], min_baseline: float, min_depth: float,
