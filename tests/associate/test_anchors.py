@@ -91,17 +91,20 @@ def test_cached_class_and_anchor_follow_the_track(video):
     t = Track([], 0)
     d0 = frame.detections[0]
     t.add((0, frame.camera, d0), 0, p)
-    assert t.cls == d0.cls and t.anchor() is None
+    assert t.cls == d0.cls and t.anchor(p) is None
     first = tracker.anchor_tracks([t], p)[0]
-    assert t.anchor() is first                                # cached
+    assert t.anchor(p) is first                                # cached
     other = type(d0)(cls="zzz", score=1.0, box=d0.box + 1.0, center=d0.center + 1.0)
     t.add((1, frame.camera, other), 1, p)
     assert t.cls == "zzz"                                     # the add reset the class
-    assert t.anchor() is None                                 # a new newest observation
+    assert t.anchor(p) is None                                 # a new newest observation
     assert np.array_equal(tracker.anchor_tracks([t], p)[0].box, other.box)
     t.centre = np.array([0.0, 0.0, 3.0])                      # changed behind its back
-    assert t.anchor() is None
+    assert t.anchor(p) is None
     assert tracker.anchor_tracks([t], p)[0].kind == "triangulated"
+    flat = TrackParams(use_3d=False)
+    assert t.anchor(flat) is None                             # other parameters
+    assert tracker.anchor_tracks([t], flat)[0].kind == "2d"
 
 
 def test_collinear_shortcut_gives_the_refit_centres(video):

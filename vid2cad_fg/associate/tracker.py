@@ -130,7 +130,7 @@ class Track:
     rays: RayTable = field(default_factory=RayTable, repr=False)   # rows of obs, for refits
     spread: RaySpread = field(default_factory=RaySpread, repr=False)  # obs' ray directions
     _cls: str | None = field(default=None, init=False, repr=False)
-    _anchor: tuple | None = field(default=None, init=False, repr=False)  # (obs, centre, A)
+    _anchor: tuple | None = field(default=None, init=False, repr=False)
 
     @property
     def cls(self) -> str:
@@ -140,17 +140,19 @@ class Track:
             self._cls = max(sorted(self.votes), key=lambda k: self.votes[k])
         return self._cls
 
-    def anchor(self) -> Anchor | None:
-        """The cached :class:`~.anchors.Anchor` of the newest observation and the current
-        centre, or None when either changed since :meth:`set_anchor`."""
-        a = self._anchor
-        if a is None or a[0] is not self.obs[-1] or a[1] is not self.centre:
+    def anchor(self, p: TrackParams) -> Anchor | None:
+        """The cached :class:`~.anchors.Anchor` of the newest observation, the current
+        centre and ``p``'s ``use_3d`` and ``min_depth``, or None when any changed since
+        :meth:`set_anchor`."""
+        a = self._anchor                       # (newest obs, centre, use_3d, min_depth, A)
+        if (a is None or not self.obs or a[0] is not self.obs[-1] or a[1] is not self.centre
+                or a[2:4] != (p.use_3d, p.min_depth)):
             return None
-        return a[2]
+        return a[4]
 
-    def set_anchor(self, anchor: Anchor) -> None:
-        """Cache ``anchor`` (of the newest observation and the current centre)."""
-        self._anchor = (self.obs[-1], self.centre, anchor)
+    def set_anchor(self, anchor: Anchor, p: TrackParams) -> None:
+        """Cache ``anchor`` (of the newest observation, the current centre and ``p``)."""
+        self._anchor = (self.obs[-1], self.centre, p.use_3d, p.min_depth, anchor)
 
     @property
     def mean_score(self) -> float:
@@ -353,13 +355,13 @@ def _drop(dropped: list[dict] | None, reason: str, cls: str, obs: list[Observati
 def anchor_tracks(tracks: list[Track], p: TrackParams) -> list[Anchor]:
     """The :class:`~.anchors.Anchor` of each track: its cached one, else computed (those of
     all such tracks at once) and cached."""
-    out = [t.anchor() for t in tracks]
+    out = [t.anchor(p) for t in tracks]
     stale = [i for i, a in enumerate(out) if a is None]
     if stale:
         fresh = anchors([tracks[i].obs[-1] for i in stale], [tracks[i].centre for i in stale],
                         p.use_3d, p.min_depth)
         for i, a in zip(stale, fresh):
-            tracks[i].set_anchor(a)
+            tracks[i].set_anchor(a, p)
             out[i] = a
     return out
 
