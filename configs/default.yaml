@@ -149,6 +149,8 @@ cameras:                     # camera poses as variables (solve --refine-cameras
                              #   trajectory: a tight prior on every pose counts it twice)
   odometry_rotation_deg: 0.5 # between-factor of consecutive frames at their given relative motion
   odometry_translation_m: 0.015
+  check_objects: true        # an object whose own terms' cost falls by less than min_improvement
+  min_improvement: 0.1       #   in the joint solve keeps its batch pose, moved with its cameras
   rounds: 2                  # > 1: re-run association, merging and priors on the refined poses,
                              #   then solve jointly again, this many solves in all
 

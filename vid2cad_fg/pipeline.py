@@ -186,7 +186,8 @@ def refine_cameras(detections: DetectionSet, problems: list[ObjectProblem],
         moved = with_poses(detections, out.frames, out.poses)
         again: list[dict] = []
         problems, results = _batch(moved, cfg, progress, object_solver("fg"), again)
-        out = refine_scene(problems, results, frames, given, cfg, start=out.poses)
+        out = refine_scene(problems, results, frames, given, cfg, start=out.poses,
+                           reference=out.reference)
         if dropped is not None:
             dropped[:] = again
     log.info("cameras refined: %s, %d iterations, cost %.4g -> %.4g", out.status,

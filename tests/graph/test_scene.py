@@ -19,6 +19,8 @@ from vid2cad_fg.graph.scene import (
     add_camera_factors,
     camera_covariances,
     camera_key,
+    keep_unimproved,
+    moved_with_cameras,
     object_of,
     refine_scene,
     scene_graph,
@@ -126,6 +128,31 @@ def test_exact_poses_keep_the_accuracy_on_noisy_data(tmp_path):
         assert np.linalg.norm(np.subtract(a["t"], b["t"])) < 0.1
 
 
+def test_exact_poses_refined_equal_the_plain_solve(tmp_path):
+    """Exact poses, noisy detections (a video where the joint solve's cameras fit the noise
+    and move objects by up to 9 cm): an object whose frames the refined cameras do not make
+    agree better keeps its plain pose moved with its cameras, so every object stays within
+    2 cm of the plain solve, at its accuracy; without the check (cameras.check_objects
+    false) some object moves by more than 5 cm."""
+    video = generate(tmp_path, seed=11, n_objects=5, n_frames=20, profile="medium")
+    ds = parse_detections(video.detections, base_dir=tmp_path)
+    plain = solve(ds, GIVEN)
+
+    def moved(result) -> np.ndarray:
+        assert len(result.objects) == len(plain.objects)
+        return np.array([np.linalg.norm(np.subtract(a["t"], b["t"]))
+                         for a, b in zip(plain.objects, result.objects)])
+
+    refined, unchecked = solve(ds, refine()), solve(ds, refine(check_objects=False))
+    assert moved(refined).max() < 0.02 and moved(unchecked).max() > 0.05
+    for a, b in zip(plain.objects, refined.objects):
+        assert a["on_floor"] == b["on_floor"]
+        np.testing.assert_allclose(b["s"], a["s"], rtol=0.02)
+    gt = parse_scene(video.scene)
+    assert evaluate(gt, parse_scene(refined.to_json())).global_average() == \
+        evaluate(gt, parse_scene(plain.to_json())).global_average()
+
+
 def test_refinement_reduces_camera_and_object_errors(drifted):
     video, ds = drifted
     plain, refined = solve(ds, GIVEN), solve(ds, refine())
@@ -154,6 +181,61 @@ def test_camera_factors_priors_and_odometry():
     prior_sigma = np.sqrt(cams["prior_translation_m"] ** 2 + 2 * cams["drift_translation_m"] ** 2)
     want = 0.5 * (0.01 / prior_sigma) ** 2 + 0.5 * (0.01 / cams["odometry_translation_m"]) ** 2
     assert graph.error(moved) == pytest.approx(want, rel=1e-6)
+
+
+def test_an_object_moves_rigidly_with_its_cameras():
+    """One world-frame motion of every camera moves the object by it exactly; two motions
+    average (centre: the mean of the moved centres; rotation: the chordal mean)."""
+    R = gtsam.Rot3.Ypr(0.3, -0.2, 0.1).matrix()
+    centre = np.array([2.0, 1.0, 0.5])
+    M = gtsam.Pose3(gtsam.Rot3.Yaw(0.05), np.array([0.1, -0.02, 0.03])).matrix()
+    R1, c1 = moved_with_cameras(np.stack([M, M, M]), R, centre)
+    np.testing.assert_allclose(R1, M[:3, :3] @ R, atol=1e-12)
+    np.testing.assert_allclose(c1, M[:3, :3] @ centre + M[:3, 3], atol=1e-12)
+    R0, c0 = moved_with_cameras(np.stack([np.eye(4), np.eye(4)]), R, centre)
+    np.testing.assert_allclose(R0, R, atol=1e-12)
+    np.testing.assert_allclose(c0, centre, atol=1e-12)
+    A = gtsam.Pose3(gtsam.Rot3.Yaw(0.04), np.array([0.02, 0.0, 0.0])).matrix()
+    B = gtsam.Pose3(gtsam.Rot3.Yaw(-0.04), np.array([-0.02, 0.0, 0.0])).matrix()
+    R2, c2 = moved_with_cameras(np.stack([A, B]), R, centre)
+    np.testing.assert_allclose(R2, R, atol=1e-12)            # opposite turns cancel
+    want = 0.5 * (A[:3, :3] @ centre + B[:3, :3] @ centre)
+    np.testing.assert_allclose(c2, want, atol=1e-12)
+
+
+def test_objects_whose_terms_do_not_improve_keep_their_pose_to_their_cameras(drifted):
+    """keep_unimproved puts back exactly the objects whose own terms' cost fell by less
+    than min_improvement, at their batch pose moved with their cameras (so with unmoved
+    cameras at the batch pose); the others keep the joint solution; off: nothing."""
+    _, ds = drifted
+    cfg = merge(default_config(), GIVEN)
+    problems, results = _batch(ds, cfg, False, object_solver("fg"), [])
+    frames = np.array([f.index for f in ds.frames])
+    poses = np.stack([f.camera.camera_to_world for f in ds.frames])
+    joint = list(range(len(problems)))
+    graph, values = scene_graph(problems, results, joint, frames, poses, cfg)
+    out = gtsam.Values(values)                       # a fake "joint solution": object 0 and
+    k0, k1 = ObjectKeys.for_object(0), ObjectKeys.for_object(1)      # 1 moved, cameras not
+    out.update(k0.centre, values.atPoint3(k0.centre) + np.array([0.3, 0.0, 0.0]))
+    out.update(k1.centre, values.atPoint3(k1.centre) + np.array([0.0, 0.2, 0.0]))
+    cams = {**cfg["cameras"], "check_objects": True, "min_improvement": 0.1}
+    kept_values, kept = keep_unimproved(graph, values, out, joint, problems, frames, cams)
+    assert kept == joint                              # moving away only costs, none improved
+    for i in joint:
+        keys = ObjectKeys.for_object(i)
+        np.testing.assert_allclose(kept_values.atPoint3(keys.centre),
+                                   values.atPoint3(keys.centre), atol=1e-12)
+    off, none = keep_unimproved(graph, values, out, joint, problems, frames,
+                                {**cams, "check_objects": False})
+    assert none == [] and np.allclose(off.atPoint3(k0.centre), out.atPoint3(k0.centre))
+    better = gtsam.Values(out)                        # the batch solutions themselves improved
+    for i in joint:                                  # ... from a start moved off them
+        keys = ObjectKeys.for_object(i)
+        better.update(keys.centre, values.atPoint3(keys.centre))
+    moved = gtsam.Values(values)
+    moved.update(k0.centre, values.atPoint3(k0.centre) + np.array([0.3, 0.0, 0.0]))
+    _, kept = keep_unimproved(graph, moved, better, joint, problems, frames, cams)
+    assert 0 not in kept and kept == joint[1:]
 
 
 def test_object_of_keys():

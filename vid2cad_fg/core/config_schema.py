@@ -218,6 +218,8 @@ SCHEMA: dict[str, Spec] = {
     "cameras.drift_rotation_deg": Num(0.0, 180.0),     # 0: the prior does not grow
     "cameras.drift_translation_m": Num(0.0, 1e4),
     "cameras.rounds": Num(1, 10, integer=True),
+    "cameras.check_objects": Flag(),
+    "cameras.min_improvement": Num(-1.0, 1.0),
     "paper_gd.iterations": Num(1, 20_000, integer=True),   # ~5 s per object at the cap
     "paper_gd.learning_rate": Num(1e-9, 10.0),
     "single_frame.score_threshold": PROBABILITY,

@@ -73,6 +73,8 @@ class SceneRefinement:
         cost, initial_cost: of the scene graph. iterations: of the joint LM.
         status: ``converged``, ``max-iterations``, or ``failed`` (then the given poses and
             the batch results are returned unchanged).
+        reference: the objects solved on the given poses (problem, result pairs) that
+            :func:`keep_unimproved` compared with (None: given none).
     """
 
     problems: list[ObjectProblem]
@@ -83,11 +85,14 @@ class SceneRefinement:
     initial_cost: float
     iterations: int
     status: str
+    reference: list[tuple[ObjectProblem, ObjectResult]] | None = None
 
 
 def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
                  frames: np.ndarray, poses: np.ndarray, cfg: dict,
-                 start: np.ndarray | None = None) -> SceneRefinement:
+                 start: np.ndarray | None = None,
+                 reference: list[tuple[ObjectProblem, ObjectResult]] | None = None
+                 ) -> SceneRefinement:
     """Solve the objects and the cameras of a video together.
 
     Args:
@@ -98,6 +103,10 @@ def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
         cfg: resolved configuration (``cameras``, ``solver``, ``weights``, ``robust``, ...).
         start: (T, 4, 4) camera -> world poses to start the cameras from, in the order of
             ``poses`` (default: ``poses``); the priors and odometry stay at ``poses``.
+        reference: the objects solved on the given ``poses`` (problem, result pairs), which
+            :func:`keep_unimproved` compares with; default: ``problems`` and ``results``
+            (solved on them). A later round, whose batch ran on refined poses, passes the
+            first round's :attr:`SceneRefinement.reference`.
 
     Never raises for a numerical failure of the joint solve: it is logged and the given
     poses and batch results come back (status ``failed``).
@@ -115,13 +124,103 @@ def refine_scene(problems: list[ObjectProblem], results: list[ObjectResult],
     except FAILURES as exc:
         log.warning("camera refinement failed, given poses kept: %s", exc)
         return SceneRefinement(list(problems), list(results), frames, poses, float("nan"),
-                               float(initial_cost), 0, "failed")
+                               float(initial_cost), 0, "failed", reference)
+    kept: list[int] = []
+    reference = list(zip(problems, results)) if reference is None else reference
+    if cfg["cameras"]["check_objects"]:
+        given = given_pose_values(problems, results, joint, values, frames, poses,
+                                  reference, cfg)
+        out, kept = keep_unimproved(graph, given, out, joint, problems, frames,
+                                    cfg["cameras"])
+    if kept:
+        log.info("camera refinement: objects %s keep their batch pose (moved with their "
+                 "cameras): their own terms improved too little", kept)
     refined = np.stack([out.atPose3(camera_key(k)).matrix() for k in range(len(frames))])
     status = "max-iterations" if iterations >= cfg["solver"]["max_iterations"] else "converged"
     new_p, new_r = _objects(problems, results, joint, graph, values, out, frames, refined,
                             iterations, cfg)
     return SceneRefinement(new_p, new_r, frames, refined, float(cost), float(initial_cost),
-                           iterations, status)
+                           iterations, status, reference)
+
+
+def given_pose_values(problems: list[ObjectProblem], results: list[ObjectResult],
+                      joint: list[int], values: gtsam.Values, frames: np.ndarray,
+                      poses: np.ndarray, reference: list[tuple[ObjectProblem, ObjectResult]],
+                      cfg: dict) -> gtsam.Values:
+    """The scene graph's ``values`` with the cameras at the (T, 4, 4) given ``poses`` of the
+    (T,) ``frames`` and every ``joint`` object at its solution on them: the ``reference``
+    result of the same detections, else (an object a later round's association made anew)
+    the object re-solved alone on them from its result; one whose re-solve fails keeps its
+    value in ``values``."""
+    out = gtsam.Values(values)
+    for k, T in enumerate(poses):
+        out.update(camera_key(k), gtsam.Pose3(T))
+    table = {detection_key(p): r for p, r in reference}
+    position = {int(f): k for k, f in enumerate(frames)}
+    T_cw = np.linalg.inv(poses)
+    for i in joint:
+        problem = problems[i]
+        res = table.get(detection_key(problem))
+        if res is None:
+            on_given = replace(problem, T_cw=T_cw[[position[int(f)] for f in problem.frames]])
+            res = solve_object(as_solved(on_given), cfg, start=results[i])
+        if res.status not in JOINT_STATUSES:
+            continue
+        keys = ObjectKeys.for_object(i)
+        out.update(keys.rot, gtsam.Rot3(res.R))
+        out.update(keys.centre, res.centre)
+        out.update(keys.logscale, np.log(res.s))
+    return out
+
+
+def detection_key(problem: ObjectProblem) -> tuple[bytes, bytes]:
+    """What identifies an object's detections across rounds: its frames and boxes."""
+    return (np.asarray(problem.frames).tobytes(), np.asarray(problem.boxes, float).tobytes())
+
+
+def keep_unimproved(graph: gtsam.NonlinearFactorGraph, start: gtsam.Values,
+                    out: gtsam.Values, joint: list[int], problems: list[ObjectProblem],
+                    frames: np.ndarray, cams: dict) -> tuple[gtsam.Values, list[int]]:
+    """The joint solution ``out`` with every ``joint`` object whose image terms' cost (its
+    frames' centre, rotation and box terms; not the priors) fell by less than the fraction
+    ``cams["min_improvement"]`` (from ``start``) put back at its start
+    (batch) pose moved rigidly with its cameras (:func:`moved_with_cameras`): the refined
+    cameras did not make its frames agree better, so its pose relative to them stays.
+    ``start`` holds the objects' solutions on the given poses and those poses. Off
+    without ``cams["check_objects"]``. Returns the values and those objects' indices."""
+    if not cams["check_objects"]:
+        return out, []
+    costs = _object_costs(graph, start, out, joint, frames_only=True)
+    kept = [i for i, (a, b) in costs.items() if b > (1.0 - cams["min_improvement"]) * a]
+    if not kept:
+        return out, kept
+    out = gtsam.Values(out)
+    position = {int(f): k for k, f in enumerate(frames)}
+    moves = [out.atPose3(camera_key(k)).compose(start.atPose3(camera_key(k)).inverse()).matrix()
+             for k in range(len(frames))]
+    for i in kept:
+        keys = ObjectKeys.for_object(i)
+        C = np.stack([moves[position[int(f)]] for f in problems[i].frames])
+        R, centre = moved_with_cameras(C, *object_estimate(start, keys)[:2])
+        out.update(keys.rot, gtsam.Rot3(R))
+        out.update(keys.centre, centre)
+        out.update(keys.logscale, start.atVector(keys.logscale))
+        for j in range(problems[i].n):              # the paper form's auxiliaries, if any
+            for aux in (keys.kappa(j), keys.beta(j)):
+                if start.exists(aux):
+                    out.update(aux, start.atVector(aux))
+    return out, kept
+
+
+def moved_with_cameras(C: np.ndarray, R: np.ndarray, centre: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """An object's (3, 3) rotation and (3,) box centre moved by the (n, 4, 4) world-frame
+    motions ``C`` of its n detections' cameras (refined pose times the inverse of the start
+    pose): the mean of the moved centres and the chordal mean of the moved rotations."""
+    moved = np.einsum("nij,j->ni", C[:, :3, :3], centre) + C[:, :3, 3]
+    U, _, Vt = np.linalg.svd(np.einsum("nij,jk->ik", C[:, :3, :3], R))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt, moved.mean(axis=0)
 
 
 def scene_graph(problems: list[ObjectProblem], results: list[ObjectResult], joint: list[int],
@@ -229,14 +328,19 @@ def _objects(problems: list[ObjectProblem], results: list[ObjectResult], joint: 
 
 
 def _object_costs(graph: gtsam.NonlinearFactorGraph, start: gtsam.Values, out: gtsam.Values,
-                  joint: list[int]) -> dict[int, tuple[float, float]]:
+                  joint: list[int], frames_only: bool = False) -> dict[int, tuple[float, float]]:
     """``{object: (initial cost, cost)}``: the errors of the factors on each object's
-    variables (its terms, auxiliaries and weak priors; camera factors excluded)."""
+    variables (its terms, auxiliaries and weak priors; camera factors excluded), or with
+    ``frames_only`` those of its image terms only (the factors on a camera key: centre,
+    rotation, box; not the scale, floor, layout and weak priors)."""
     costs = {i: [0.0, 0.0] for i in joint}
     for k in range(graph.size()):
         factor = graph.at(k)
         variables = factor.keys()            # a gtsam KeyVector
-        owner = {object_of(key) for key in variables} - {None}
+        owner = {object_of(key) for key in variables}
+        if frames_only and None not in owner:
+            continue
+        owner -= {None}
         if owner:
             i = owner.pop()
             costs[i][0] += factor.error(start)
