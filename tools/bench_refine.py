@@ -14,8 +14,9 @@ truth. Writes ``benchmarks/refine/bench.json`` and ``bench.md``.
     python tools/bench_refine.py                      # 20 medium videos, seeds 0-19
     python tools/bench_refine.py --seed 100 --videos 10 --cameras '{"rounds": 2}'   # tuning
 
-The sigmas of the ``cameras`` section were chosen on seeds 100-109 (``--seed 100 --videos
-10``); the reported run uses seeds 0-19.
+The sigmas of the ``cameras`` section were chosen on seeds 100-109 and 100-119 (``--seed 100
+--videos 20``), the object check (``check_objects``, ``min_improvement``) on 100-119; the
+reported runs use the held-out seeds 0-19 and 500-519 (docs/refine.md).
 """
 
 from __future__ import annotations
