@@ -79,7 +79,7 @@ class RayTable:
     FIELDS = (("origins", (3,)), ("dirs", (3,)), ("T_cw", (4, 4)), ("K", (3, 3)),
               ("centres", (2,)), ("box", ()), ("image", ()))
 
-    def __init__(self, obs: list[Observation] = (), capacity: int = 8):
+    def __init__(self, obs: list[Observation] = (), capacity: int = 8) -> None:
         self.n = 0
         self._cos: float | None = 1.0        # min cosine of two of the first _cos_rows rows
         self._cos_rows = 0
@@ -156,7 +156,7 @@ class RaySpread:
     Attributes: n, the number of directions.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.n = 0
         self._rows: list[np.ndarray] = []
         self._dirs = np.empty((0, 3))                 # the rows stacked so far

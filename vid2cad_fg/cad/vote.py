@@ -31,7 +31,7 @@ class CadVoter:
         cad_models: the header's CAD models. use_shape_code: as in :func:`vote_cad`.
     """
 
-    def __init__(self, cad_models: list[CadModelRef], use_shape_code: bool = True):
+    def __init__(self, cad_models: list[CadModelRef], use_shape_code: bool = True) -> None:
         self.cad_models, self.use_shape_code = cad_models, use_shape_code
         self._tables: dict[str, _CodeTable | None] = {}
         self._choices: dict[str, dict[int, tuple[Detection, str | None]]] = {}
@@ -91,7 +91,7 @@ def vote_class(detections: list[Detection]) -> str:
 class _CodeTable:
     """The codes of some CAD models, stacked per code length, for nearest-code lookups."""
 
-    def __init__(self, models: list[CadModelRef]):
+    def __init__(self, models: list[CadModelRef]) -> None:
         by_len: dict[int, list[CadModelRef]] = defaultdict(list)
         for m in models:
             by_len[len(m.code)].append(m)

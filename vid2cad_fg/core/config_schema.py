@@ -219,7 +219,7 @@ SCHEMA: dict[str, Spec] = {
     "cameras.drift_translation_m": Num(0.0, 1e4),
     "cameras.rounds": Num(1, 10, integer=True),
     "cameras.check_objects": Flag(),
-    "cameras.min_improvement": Num(-1.0, 1.0),
+    "cameras.min_improvement": Num(-1.0, 1.0),   # < 0: keep only objects whose cost rose
     "paper_gd.iterations": Num(1, 20_000, integer=True),   # ~5 s per object at the cap
     "paper_gd.learning_rate": Num(1e-9, 10.0),
     "single_frame.score_threshold": PROBABILITY,

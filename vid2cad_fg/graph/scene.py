@@ -150,8 +150,10 @@ def given_pose_values(problems: list[ObjectProblem], results: list[ObjectResult]
     """The scene graph's ``values`` with the cameras at the (T, 4, 4) given ``poses`` of the
     (T,) ``frames`` and every ``joint`` object at its solution on them: the ``reference``
     result of the same detections, else (an object a later round's association made anew)
-    the object re-solved alone on them from its result; one whose re-solve fails keeps its
-    value in ``values``."""
+    the object re-solved alone on them from its result. One whose reference or re-solve is
+    not a joint status keeps its value in ``values`` (on the refined cameras, so its start
+    cost is high and :func:`keep_unimproved` in effect never keeps it). The paper form's
+    auxiliaries keep their values in ``values`` too (a known approximation)."""
     out = gtsam.Values(values)
     for k, T in enumerate(poses):
         out.update(camera_key(k), gtsam.Pose3(T))

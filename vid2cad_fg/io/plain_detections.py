@@ -3,8 +3,9 @@ cost): every detection a plain object of known keys whose numbers are JSON float
 
 :func:`plain_detections` checks the rules of :mod:`.detections` (docs/formats.md) on
 arrays of the whole frame and returns the same :class:`~vid2cad_fg.core.types.Detection`
-objects, bit for bit (their arrays are rows of the frame's arrays), or None for anything else -- an unusual value (integers where floats
-are usual, a rotation matrix, a mask), or any broken rule. The caller then runs the
+objects, bit for bit (their arrays are rows of the frame's arrays), or None for anything
+else -- an unusual value (integers where floats are usual, a rotation matrix, a mask), or
+any broken rule. The caller then runs the
 detection-by-detection parser, which raises the InputError it always raised: this module
 never decides an error.
 """
@@ -22,12 +23,12 @@ NAMES = ("class", "score", "box", "center", "rotation", "scale", "shape_code", "
          "track_id")
 """The detection keys read (``mask`` is only checked, by the parser)."""
 INT64 = (-(2 ** 63), 2 ** 63 - 1)
+"""The track ids the parser accepts (:meth:`Checker.integer`'s default range)."""
 FIRST = np.array([10, 6, 7, 6, 5, 11, 7, 11, 5])
 SECOND = np.array([15, 3, 2, 3, 15, 1, 2, 1, 10])
 SIGNS = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
 """quat_to_matrix's nine entries, row-major, from the products ``q_i q_j`` (index ``4 i + j``,
 ``q = (w, x, y, z)``): ``2 (FIRST + SIGNS * SECOND)``, the diagonal ``1 -`` that."""
-"""The track ids the parser accepts (:meth:`Checker.integer`'s default range)."""
 
 
 def plain_detections(items: list, camera: Camera, boxes: str, keys: frozenset[str],
