@@ -178,3 +178,63 @@ def test_box_rows_equal_box_residual(seed, kind, near_case):
     assert box_rows(*args, jacobians=False)[1] is None
     if near_case:                                      # a clamped extreme vertex
         assert st["clamped_extreme"].any()
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    """Problems of different symmetries, lengths and vertex counts, one without rotation
+    predictions and one with scales on some frames only."""
+    out = []
+    for i, (symmetry, n) in enumerate([("none", 12), ("rot2", 5), ("inf", 20), ("rot4", 9),
+                                       ("none", 3), ("inf", 7)]):
+        problem, _, _ = video_problem(tmp_path_factory.mktemp(f"mixed{i}"), symmetry,
+                                      n_frames=n, seed=10 + i, profile="high")
+        out.append(problem)
+    out[1] = dataclasses.replace(out[1], verts=out[1].verts[:-3])
+    out[4] = dataclasses.replace(out[4], has_rotation=np.zeros(out[4].n, bool))
+    scales = out[5].scales.copy()
+    scales[::2] = np.nan
+    out[5] = dataclasses.replace(out[5], scales=scales)
+    return out
+
+
+@pytest.mark.parametrize("centre,units", [("angular", "pixels"), ("ray", "normalized")])
+def test_batch_information_equals_each_objects(mixed, centre, units):
+    from vid2cad_fg.core.rays import centre_rays
+    from vid2cad_fg.graph.factors.box import box_mask
+    from vid2cad_fg.graph.stacked import StackedBatch
+
+    cfg = config(centre_term=centre, image_units=units)
+    items = [(p, centre_rays(p.K, p.T_cw, p.centres),
+              box_mask(p.boxes, p.size[:, 0], p.size[:, 1], p.box_kind,
+                       cfg["modal"]["border_margin"])) for p in mixed]
+    states = [_states(p, 1)[0] for p in mixed]
+    R, C, L = (np.stack([s[i] for s in states]) for i in range(3))
+    for order in (list(range(len(mixed))), [3, 0, 5, 1], [2]):
+        batch = StackedBatch([items[i] for i in order], cfg)
+        G, g, f = batch.information(R[order], C[order], L[order])
+        assert G.shape == (len(order), DIM, DIM)
+        for j, i in enumerate(order):
+            G_ref, g_ref, f_ref = StackedTerms(*items[i][:1], cfg, items[i][1],
+                                               items[i][2]).information(R[i], C[i], L[i])
+            np.testing.assert_allclose(G[j], G_ref, rtol=0, atol=1e-12 * np.abs(G_ref).max())
+            np.testing.assert_allclose(g[j], g_ref, rtol=0, atol=1e-12 * np.abs(g_ref).max())
+            assert f[j] == pytest.approx(f_ref, rel=1e-12)
+    assert not mixed[4].has_rotation.any()
+    assert len({len(p.verts) for p in mixed}) > 1          # padded vertex sets
+
+
+def test_batch_refuses_non_finite_states(mixed):
+    from vid2cad_fg.core.errors import SolverError
+    from vid2cad_fg.core.rays import centre_rays
+    from vid2cad_fg.graph.stacked import StackedBatch
+
+    cfg = config()
+    items = [(p, centre_rays(p.K, p.T_cw, p.centres), np.ones((p.n, 4))) for p in mixed[:2]]
+    batch = StackedBatch(items, cfg)
+    R, C, L = (np.stack([s[i] for s in (_states(p, 1)[0] for p in mixed[:2])])
+               for i in range(3))
+    batch.information(R, C, L)
+    C[1, 0] = np.nan
+    with pytest.raises(SolverError, match="non-finite"):
+        batch.information(R, C, L)

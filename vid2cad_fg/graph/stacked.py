@@ -31,7 +31,7 @@ from ..core.rays import centre_rays
 from .factors.base import MIN_WEIGHT, ObjectKeys
 from .factors.box import box_mask
 from .factors.centre import angular_ray_residual, ray_residual
-from .factors.rotation import rotation_residual
+from .factors.rotation import rotation_residual, rotation_rows, rows_per_frame
 from .factors.scale import scale_residual
 from .frame_terms import SPLIT_CENTRE_TERMS, symmetry_of, units_of
 from .problem import ObjectProblem
@@ -190,6 +190,197 @@ class StackedTerms:
         return information_factor(keys, *self.information(R, centre, log_s))
 
 
+# (R (n, 3, 3), centre (n, 3), log s (n, 3)) of the batch's objects -> r (F, rows),
+# J (F, rows, cols) of the block's frames
+BlockEvaluate = Callable[[np.ndarray, np.ndarray, np.ndarray],
+                         tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class _Block:
+    """One kind of term over the frames of several objects: the frames' objects ``owner``
+    (F,), the rows' inverse sigmas (F, rows), the Huber kink, the evaluation and the first
+    of the state's columns it covers."""
+
+    owner: np.ndarray
+    inv_sigma: np.ndarray
+    k: float
+    evaluate: BlockEvaluate
+    col: int
+
+
+class StackedBatch:
+    """The stacked terms of several objects (each as :class:`StackedTerms` holds them, one
+    shared configuration) evaluated together: each kind of term over the frames of all the
+    objects in one numpy evaluation (the same per-frame expressions, each frame at its own
+    object's state), the information then split per object by a segment sum. numpy's
+    per-call cost is paid once per batch instead of once per object.
+
+    Args:
+        items: per object, its problem (:func:`supported` must hold), its (N, 3) centre-ray
+            origins and unit directions, and its (N, 4) box mask.
+        cfg: resolved configuration (``solver``, ``weights``, ``robust``, ``modal``).
+
+    Raises:
+        ValueError: a problem or configuration :func:`supported` refuses.
+    """
+
+    def __init__(self, items: list[tuple[ObjectProblem, tuple[np.ndarray, np.ndarray],
+                                         np.ndarray]], cfg: dict):
+        problems = [p for p, _, _ in items]
+        if not all(supported(p, cfg) for p in problems):
+            raise ValueError("stacked terms need a split centre term (angular, ray) and no "
+                             "floor or layout prior")
+        self.size = len(items)
+        owner = np.repeat(np.arange(self.size), [p.n for p in problems])
+        cat = _concatenator(problems)
+        sol = cfg["solver"]
+        self._blocks = [_centre_block(cfg, owner, cat(rays=[r for _, r, _ in items]))]
+        has = cat("has_rotation")
+        if has.any():
+            symmetry = np.repeat([symmetry_of(p, cfg) for p in problems],
+                                 [p.n for p in problems])
+            for sym in dict.fromkeys(symmetry[has]):
+                self._blocks.append(_rotation_block(cfg, owner, cat, has & (symmetry == sym),
+                                                    sym))
+        if sol["use_box_term"]:
+            masks = np.concatenate([m for _, _, m in items])
+            self._blocks.append(_box_block(cfg, problems, owner, cat, masks))
+        has_scale = np.all(np.isfinite(cat("scales")), axis=1)
+        if sol["use_scale_prior"] and has_scale.any():
+            self._blocks.append(_scale_block(cfg, owner, cat, has_scale))
+        self._index()
+
+    def _index(self) -> None:
+        """The rows of all blocks (block by block, frame-major) and their order by object
+        (``_order``; ``_bounds``: each object's span of them), with their inverse sigmas and
+        kinks in that order."""
+        sizes = [b.inv_sigma.size for b in self._blocks]
+        ends = np.cumsum(sizes).tolist()
+        self._spans = list(zip([0] + ends[:-1], ends))
+        owner = np.concatenate([np.repeat(b.owner, b.inv_sigma.shape[1])
+                                for b in self._blocks])
+        self._order = np.argsort(owner, kind="stable")
+        self._bounds = np.searchsorted(owner[self._order], np.arange(self.size + 1)).tolist()
+        self._inv_sigma = np.concatenate([b.inv_sigma.reshape(-1)
+                                          for b in self._blocks])[self._order]
+        self._inv_var = self._inv_sigma**2
+        self._kink = np.repeat([b.k for b in self._blocks], sizes)[self._order]
+
+    def information(self, R: np.ndarray, centre: np.ndarray, log_s: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per object, :meth:`StackedTerms.information` at its state: ``G`` (n, 9, 9),
+        ``g`` (n, 9), ``f`` (n,) from the (n, 3, 3) ``R``, (n, 3) ``centre`` and (n, 3)
+        ``log_s`` of the batch's objects, in order.
+
+        Raises:
+            SolverError: a non-finite residual or Jacobian of any object.
+        """
+        A = np.zeros((self._spans[-1][1], DIM + 1))     # [J | r], block by block
+        for block, (lo, hi) in zip(self._blocks, self._spans):
+            r, J = block.evaluate(R, centre, log_s)
+            A[lo:hi, DIM] = r.reshape(-1)
+            A[lo:hi, block.col:block.col + J.shape[2]] = J.reshape(hi - lo, -1)
+        A = A[self._order]                               # object by object
+        a = np.abs(A[:, DIM]) * self._inv_sigma
+        cA = A * (np.minimum(1.0, self._kink / np.maximum(a, 1e-300)) * self._inv_var)[:, None]
+        b = self._bounds
+        M = np.stack([cA[b[i]:b[i + 1]].T @ A[b[i]:b[i + 1]] for i in range(self.size)])
+        if not (np.isfinite(A[:, DIM]).all() and np.isfinite(M).all()):
+            raise SolverError("stacked terms: non-finite residual or Jacobian")
+        return M[:, :DIM, :DIM], -M[:, :DIM, DIM], M[:, DIM, DIM]
+
+
+def _concatenator(problems: list[ObjectProblem]):
+    """``cat(name)``: the problems' per-frame field ``name`` concatenated (frame order);
+    ``cat(rays=[(origins, dirs), ...])``: the rays so."""
+
+    def cat(name: str | None = None, rays: list | None = None):
+        if rays is not None:
+            return np.concatenate([o for o, _ in rays]), np.concatenate([d for _, d in rays])
+        return np.concatenate([getattr(p, name) for p in problems])
+
+    return cat
+
+
+def _centre_block(cfg: dict, owner: np.ndarray,
+                  rays: tuple[np.ndarray, np.ndarray]) -> _Block:
+    sol, w, rb = cfg["solver"], cfg["weights"], cfg["robust"]
+    origins, dirs = rays
+    min_depth, ref = float(sol["min_depth"]), float(sol["ray_ref_depth"])
+    angular = sol["centre_term"] == "angular"
+    f = len(owner)
+
+    def evaluate(R, centre, log_s):
+        t = centre[owner]
+        if angular:
+            r, J = angular_ray_residual(t, origins, dirs, min_depth, ref)
+        else:
+            r, J = ray_residual(t, origins, dirs, min_depth)
+        return r.reshape(f, 3), J.reshape(f, 3, 3)
+
+    sigma, k = _noise(w["t"], rb["t"])
+    return _Block(owner, np.full((f, 3), 1.0 / sigma), k, evaluate, 3)
+
+
+def _rotation_block(cfg: dict, owner: np.ndarray, cat,
+                    frames: np.ndarray, symmetry: str) -> _Block:
+    E_R, R_pred = cat("T_cw")[frames, :3, :3], cat("rotations")[frames]
+    owner = owner[frames]
+    f, rows = len(owner), rows_per_frame(symmetry)
+
+    def evaluate(R, centre, log_s):
+        r, J = rotation_rows(E_R @ R[owner], R_pred, symmetry)
+        return r.reshape(f, rows), J.reshape(f, rows, 3)
+
+    sigma, k = _noise(cfg["weights"]["R"], cfg["robust"]["R"])
+    return _Block(owner, np.full((f, rows), 1.0 / sigma), k, evaluate, 0)
+
+
+def _box_block(cfg: dict, problems: list[ObjectProblem],
+               owner: np.ndarray, cat, masks: np.ndarray) -> _Block:
+    """The box term of the batch's objects, their vertex sets padded to one length by
+    repeats of their first vertex (which never win an extreme over it: ties go to the
+    first)."""
+    verts = _padded([p.verts for p in problems])                # (n, M, 3)
+    K, T_cw, boxes = cat("K"), cat("T_cw"), cat("boxes")
+    E_T, t_cw = T_cw[:, :3, :3].transpose(0, 2, 1), T_cw[:, None, :3, 3]
+    near, f = float(cfg["solver"]["near_clip"]), len(owner)
+
+    def evaluate(R, centre, log_s):
+        sv = verts * np.exp(log_s)[:, None, :]                     # (n, M, 3)
+        X = centre[:, None, :] + sv @ R.transpose(0, 2, 1)
+        P = X[owner] @ E_T + t_cw                                   # (F, M, 3)
+        r, J = _box_sides(R[owner], sv[owner], P, K, T_cw, boxes, masks, near, True)
+        return r.reshape(f, 4), J.reshape(f, 4, DIM)
+
+    sigma, k = _noise(cfg["weights"]["sb"], cfg["robust"]["sb"])
+    inv_sigma = np.full((f, 4), 1.0 / sigma)
+    if cfg["solver"]["image_units"] != "pixels":
+        units = np.concatenate([units_of(p, cfg) for p in problems])
+        inv_sigma = inv_sigma / np.tile(units, (1, 2))
+    return _Block(owner, inv_sigma, k, evaluate, 0)
+
+
+def _padded(verts: list[np.ndarray]) -> np.ndarray:
+    """(n, M, 3) the (M_i, 3) vertex sets, each padded to the longest with its first."""
+    m = max(len(v) for v in verts)
+    return np.stack([np.concatenate([v, np.repeat(v[:1], m - len(v), axis=0)]) for v in verts])
+
+
+def _scale_block(cfg: dict, owner: np.ndarray, cat,
+                      frames: np.ndarray) -> _Block:
+    s_pred, owner = cat("scales")[frames], owner[frames]
+    f = len(owner)
+
+    def evaluate(R, centre, log_s):
+        s = np.exp(log_s)[owner]                                    # (F, 3)
+        return s - s_pred, s[:, :, None] * np.eye(3)
+
+    sigma, k = _noise(cfg["weights"]["s"], cfg["robust"]["s"])
+    return _Block(owner, np.full((f, 3), 1.0 / sigma), k, evaluate, 6)
+
+
 def information_factor(keys: ObjectKeys, G: np.ndarray, g: np.ndarray,
                        f: float) -> gtsam.HessianFactor:
     """A ``HessianFactor`` on the object's three keys from (9, 9) ``G``, (9,) ``g`` and
@@ -266,9 +457,17 @@ def box_rows(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
     ``D`` (N, 4, 3) once, ``J_t = D E_R``, ``J_rot = -(D E_R R) [sv]x = sv x (D E_R R)``,
     ``J_s = (D E_R R) * sv`` (``sv`` the extreme vertices, scaled). The residual and the
     extreme vertices are computed as there (the same expressions: ties break alike)."""
-    n = len(K)
     sv = verts * np.exp(log_s)                                  # (M, 3)
     P = (t + sv @ R.T) @ T_cw[:, :3, :3].transpose(0, 2, 1) + T_cw[:, None, :3, 3]  # (N, M, 3)
+    return _box_sides(R, sv, P, K, T_cw, boxes, mask, near, jacobians)
+
+
+def _box_sides(R: np.ndarray, sv: np.ndarray, P: np.ndarray, K: np.ndarray,
+               T_cw: np.ndarray, boxes: np.ndarray, mask: np.ndarray, near: float,
+               jacobians: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`box_rows` from the (N, M, 3) camera points ``P`` of the scaled vertices ``sv``
+    ((M, 3), or (N, M, 3) per frame) and ``R`` ((3, 3), or (N, 3, 3) per frame)."""
+    n = len(K)
     z = np.maximum(P[..., 2], near)
     u = (K[:, None, 0, 0] * P[..., 0] + K[:, None, 0, 1] * P[..., 1]) / z + K[:, None, 0, 2]
     v = (K[:, None, 1, 1] * P[..., 1]) / z + K[:, None, 1, 2]
@@ -288,7 +487,7 @@ def box_rows(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
     D *= mask[..., None]
     J_t = D @ T_cw[:, :3, :3]                                   # (N, 4, 3)
     Q = J_t @ R
-    svi = sv[idx]                                               # (N, 4, 3)
+    svi = sv[idx] if sv.ndim == 2 else sv[rows, idx]            # (N, 4, 3)
     J = np.empty((n, 4, DIM))
     J[..., 0] = svi[..., 1] * Q[..., 2] - svi[..., 2] * Q[..., 1]     # sv x Q
     J[..., 1] = svi[..., 2] * Q[..., 0] - svi[..., 0] * Q[..., 2]

@@ -62,7 +62,7 @@ from ..graph.frame_terms import SPLIT_CENTRE_TERMS
 from ..graph.problem import build_problem
 from ..graph.scene import PER_FRAME
 from ..graph.solve import object_cost, solve_object
-from ..graph.stacked import StackedTerms
+from ..graph.stacked import StackedBatch, information_factor
 from ..io.detections import parse_frame, parse_header
 from ..merge.cluster import ClusterThresholds, Estimate, same_object
 from ..pipeline import SolveResult, build_problems, final_passes, object_json
@@ -367,28 +367,39 @@ class OnlineMapper:
 
     def _add_summary(self, obj: _Object, obs: list[Observation], at: ObjectResult,
                      batch: _Batch) -> None:
-        """The object's terms linearised at the estimate ``at`` (Huber weights there) as one
-        Gaussian factor on its three keys: a ``LinearContainerFactor`` of a
-        ``HessianFactor``, which the iSAM2 re-linearises in C++ (no Python call). The
-        detections ``obs`` (all of the object's, in order) of the last ``online.window``
-        or so are linearised anew each time; older ones were linearised once, when they
-        left the window (``obj.history``), so the cost of a turn does not grow with the
-        track's length. The previous summary leaves in the same update."""
-        values = gtsam.Values()
-        insert_object_values(values, at.R, at.centre, at.s, obj.keys)
+        """:meth:`_add_summaries` of one object."""
+        self._add_summaries([(obj, obs, at)], batch)
+
+    def _add_summaries(self, todo: list[tuple[_Object, list[Observation], ObjectResult]],
+                       batch: _Batch) -> None:
+        """Per ``(object, observations, estimate)`` of ``todo``: the object's terms linearised
+        at the estimate ``at`` (Huber weights there) as one Gaussian factor on its three keys:
+        a ``LinearContainerFactor`` of a ``HessianFactor``, which the iSAM2 re-linearises in
+        C++ (no Python call). The detections ``obs`` (all of the object's, in order) of the
+        last ``online.window`` or so are linearised anew each time; older ones were linearised
+        once, when they left the window (``obj.history``), so the cost of a turn does not grow
+        with the track's length. The previous summary leaves in the same update. The objects'
+        terms are evaluated together (:meth:`_linears`)."""
         window = max(int(self.config["online"]["window"]), 1)
-        if len(obs) - obj.retired > 2 * window:
-            old = (obj.retired, len(obs) - window)
-            obj.history = gtsam.LinearContainerFactor(
-                gtsam.HessianFactor(self._linear(obj, obs, old, at, values)), values)
-            obj.retired = len(obs) - window
-        linear = self._linear(obj, obs, (obj.retired, len(obs)), at, values)
-        if obj.summary is not None:
-            batch.remove.append(obj.summary)
-            obj.factors.remove(obj.summary)
-        batch.graph.add(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), values))
-        batch.owners.append((obj.id, 1, True))
-        obj.pending, obj.included = 0, len(obs)
+        values = [_values(obj, at) for obj, _, at in todo]
+        old = [i for i, (obj, obs, _) in enumerate(todo) if len(obs) - obj.retired > 2 * window]
+        if old:                                     # the oldest rows leave the window
+            retire = [len(todo[i][1]) - window for i in old]
+            linears = self._linears([(todo[i][0], todo[i][1], (todo[i][0].retired, end),
+                                      todo[i][2], values[i]) for i, end in zip(old, retire)])
+            for i, end, linear in zip(old, retire, linears):
+                todo[i][0].history = gtsam.LinearContainerFactor(gtsam.HessianFactor(linear),
+                                                                 values[i])
+                todo[i][0].retired = end
+        linears = self._linears([(obj, obs, (obj.retired, len(obs)), at, v)
+                                 for (obj, obs, at), v in zip(todo, values)])
+        for (obj, obs, _), v, linear in zip(todo, values, linears):
+            if obj.summary is not None:
+                batch.remove.append(obj.summary)
+                obj.factors.remove(obj.summary)
+            batch.graph.add(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), v))
+            batch.owners.append((obj.id, 1, True))
+            obj.pending, obj.included = 0, len(obs)
 
     def _settled(self, obj: _Object) -> ObjectResult:
         """The estimate of a live object about to leave the iSAM2, with the detections not
@@ -423,10 +434,10 @@ class OnlineMapper:
         stay in the result, unless ``fixed_cameras``: then every camera is held at that
         estimate (the new terms are built on it, the history's camera steps are pinned to
         zero before they are eliminated). Without ``cameras.refine``, for the split centre
-        terms: one numpy evaluation of the stacked terms (:class:`StackedTerms`, on the
+        terms: one numpy evaluation of the stacked terms (:class:`StackedBatch`, on the
         object's cached arrays), the same linearisation."""
         if self._cameras is None and self._stacked:
-            return self._stacked_linear(obj, obs, rows, at, values)
+            return self._stacked_linears([(obj, obs, rows, at, values)])[0]
         keys, problem = obj.keys, self._problem(obs[rows[0]:rows[1]], obj.cls, obj.cad_id)
         graph = gtsam.NonlinearFactorGraph()
         own = {keys.rot, keys.centre, keys.logscale}
@@ -459,41 +470,70 @@ class OnlineMapper:
             _, linear = linear.eliminatePartialSequential(gtsam.Ordering(aux))
         return linear
 
-    def _stacked_linear(self, obj: _Object, obs: list[Observation], rows: tuple[int, int],
-                        at: ObjectResult, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
-        """:meth:`_linear` of constant cameras and a split centre term: the rows' terms as
-        one ``HessianFactor`` from a numpy evaluation (:class:`StackedTerms`), and the
-        history linearised at ``values``."""
-        problem, rays, mask = self._arrays(obj, obs)
-        lo, hi = rows
-        terms = StackedTerms(_rows(problem, lo, hi), self.config,
-                             (rays[0][lo:hi], rays[1][lo:hi]), mask[lo:hi])
-        linear = gtsam.GaussianFactorGraph()
-        linear.push_back(terms.hessian_factor(obj.keys, at.R, at.centre, np.log(at.s)))
-        if obj.history is not None:
-            linear.push_back(obj.history.linearize(values))
-        return linear
+    def _linears(self, items: list[tuple]) -> list[gtsam.GaussianFactorGraph]:
+        """:meth:`_linear` of each ``(obj, obs, rows, at, values)`` of ``items``: for constant
+        cameras and a split centre term, all their terms in one numpy evaluation."""
+        if self._cameras is None and self._stacked:
+            return self._stacked_linears(items)
+        return [self._linear(*item) for item in items]
 
-    def _arrays(self, obj: _Object, obs: list[Observation]
-                ) -> tuple[ObjectProblem, tuple[np.ndarray, np.ndarray], np.ndarray]:
-        """The object's problem of all its observations ``obs``, their (N, 3) centre rays
-        and (N, 4) box masks, kept per object and extended by the new observations only
-        (rebuilt when the earlier ones, the class or the CAD changed)."""
-        cached = self._cache.get(obj.id)
-        if cached is not None:
-            seen, problem, rays, mask = cached
-            if (problem.cls, problem.cad_id) == (obj.cls, obj.cad_id) and \
-                    len(seen) <= len(obs) and all(a is b for a, b in zip(seen, obs)):
-                if len(seen) == len(obs):
-                    return problem, rays, mask
-                new = self._problem(obs[len(seen):], obj.cls, obj.cad_id)
-                rays = tuple(np.concatenate(pair) for pair in zip(rays, _rays(new)))
-                mask = np.concatenate([mask, self._mask(new)])
-                self._cache[obj.id] = (list(obs), _joined(problem, new), rays, mask)
-                return self._cache[obj.id][1:]
-        problem = self._problem(obs, obj.cls, obj.cad_id)
-        self._cache[obj.id] = (list(obs), problem, _rays(problem), self._mask(problem))
-        return self._cache[obj.id][1:]
+    def _stacked_linears(self, items: list[tuple]) -> list[gtsam.GaussianFactorGraph]:
+        """:meth:`_linear` of constant cameras and a split centre term, for each
+        ``(obj, obs, rows, at, values)`` of ``items``: the rows' terms of all the objects
+        evaluated together (:class:`StackedBatch`), one ``HessianFactor`` each, and its
+        history linearised at ``values``."""
+        parts = []
+        arrays = self._arrays([(obj, obs) for obj, obs, _, _, _ in items])
+        for (_, _, (lo, hi), _, _), (problem, rays, mask) in zip(items, arrays):
+            parts.append((_rows(problem, lo, hi), (rays[0][lo:hi], rays[1][lo:hi]),
+                          mask[lo:hi]))
+        states = [item[3] for item in items]
+        G, g, f = StackedBatch(parts, self.config).information(
+            np.stack([r.R for r in states]), np.stack([r.centre for r in states]),
+            np.log(np.stack([r.s for r in states])))
+        out = []
+        for (obj, _, _, _, values), Gi, gi, fi in zip(items, G, g, f):
+            linear = gtsam.GaussianFactorGraph()
+            linear.push_back(information_factor(obj.keys, Gi, gi, fi))
+            if obj.history is not None:
+                linear.push_back(obj.history.linearize(values))
+            out.append(linear)
+        return out
+
+    def _arrays(self, todo: list[tuple[_Object, list[Observation]]]
+                ) -> list[tuple[ObjectProblem, tuple[np.ndarray, np.ndarray], np.ndarray]]:
+        """Per ``(object, observations)`` of ``todo``: the object's problem of all its
+        observations ``obs``, their (N, 3) centre rays and (N, 4) box masks, kept per object
+        and extended by the new observations only (rebuilt when the earlier ones, the class
+        or the CAD changed); the new observations of all the objects are stacked at once."""
+        grow = []
+        for obj, obs in todo:
+            cached = self._cache.get(obj.id)
+            if cached is not None and _extends(cached, obj, obs):
+                if len(cached[0]) < len(obs):
+                    grow.append((obj, obs, cached))
+                continue
+            problem = self._problem(obs, obj.cls, obj.cad_id)
+            self._cache[obj.id] = (list(obs), problem, _rays(problem), self._mask(problem))
+        if grow:
+            self._grow(grow)
+        return [self._cache[obj.id][1:] for obj, _ in todo]
+
+    def _grow(self, grow: list[tuple[_Object, list[Observation], tuple]]) -> None:
+        """Extend the cached arrays of each ``(object, observations, cache)`` of ``grow`` by
+        its new observations (those after the cached ones), all stacked at once."""
+        new_obs = [o for _, obs, cached in grow for o in obs[len(cached[0]):]]
+        first = grow[0][0]
+        new = self._problem(new_obs, first.cls, first.cad_id)     # its per-frame arrays
+        new_rays, new_mask = _rays(new), self._mask(new)
+        lo = 0
+        for obj, obs, (seen, problem, rays, mask) in grow:
+            hi = lo + len(obs) - len(seen)
+            part = replace(_rows(new, lo, hi), track_ids=_track_ids(obs[len(seen):]))
+            rays = tuple(np.concatenate([old, r[lo:hi]]) for old, r in zip(rays, new_rays))
+            self._cache[obj.id] = (list(obs), _joined(problem, part), rays,
+                                   np.concatenate([mask, new_mask[lo:hi]]))
+            lo = hi
 
     def _mask(self, problem: ObjectProblem) -> np.ndarray:
         """(N, 4) the box sides that count (:func:`~vid2cad_fg.graph.box_mask`)."""
@@ -506,11 +546,14 @@ class OnlineMapper:
         1 / linearize_every of them per frame), at its current estimate (one Gauss-Newton
         step of its whole problem per turn)."""
         every = max(int(self.config["online"]["linearize_every"]), 1)
+        due = []
         for oid in sorted(self._live):
             obj = self._objects[oid]
             period = min(every, max(1, obj.included // YOUNG))   # young objects more often
             if obj.pending and obj.summary is not None and (self.frames + oid) % period == 0:
-                self._add_summary(obj, self._observations(obj), self._estimate(obj), batch)
+                due.append((obj, self._observations(obj), self._estimate(obj)))
+        if due:                                     # evaluated together
+            self._add_summaries(due, batch)
 
     def _recreate(self, obj: _Object, obs: list[Observation], batch: _Batch) -> None:
         """Remove the object's factors and solve it again from all ``obs`` (warm, from its
@@ -761,13 +804,25 @@ class OnlineMapper:
     def _problem(self, obs: list[Observation], cls: str, cad_id: str | None) -> ObjectProblem:
         """The object's problem (``track_ids``: the detections' own, as the batch's)."""
         model, symmetry = self._model(cad_id)
-        tracks = sorted({d.track_id for _, _, d in obs if d.track_id is not None}, key=str)
         return build_problem(obs, cls, symmetry, model.vertices, model.box_center,
-                             self.header.boxes, cad_id, tracks)
+                             self.header.boxes, cad_id, _track_ids(obs))
 
     def _below_records(self) -> list[dict]:
         return [drop_record("track", "below-score-threshold", cls, self._below[cls])
                 for cls in sorted(self._below)]
+
+
+def _track_ids(obs: list[Observation]) -> list:
+    """The detections' own track ids, sorted as text."""
+    return sorted({d.track_id for _, _, d in obs if d.track_id is not None}, key=str)
+
+
+def _extends(cached: tuple, obj: _Object, obs: list[Observation]) -> bool:
+    """Whether the cache ``(observations, problem, rays, mask)`` holds the first of ``obs``
+    for the object's class and CAD."""
+    seen, problem = cached[0], cached[1]
+    return (problem.cls, problem.cad_id) == (obj.cls, obj.cad_id) and \
+        len(seen) <= len(obs) and all(a is b for a, b in zip(seen, obs))
 
 
 def _rows(problem: ObjectProblem, lo: int, hi: int) -> ObjectProblem:
@@ -784,6 +839,13 @@ def _joined(first: ObjectProblem, then: ObjectProblem) -> ObjectProblem:
                    track_ids=sorted(set(first.track_ids) | set(then.track_ids), key=str),
                    **{name: np.concatenate([getattr(first, name), getattr(then, name)])
                       for name in PER_FRAME})
+
+
+def _values(obj: _Object, at: ObjectResult) -> gtsam.Values:
+    """The estimate ``at`` on the object's keys."""
+    values = gtsam.Values()
+    insert_object_values(values, at.R, at.centre, at.s, obj.keys)
+    return values
 
 
 def _rays(problem: ObjectProblem) -> tuple[np.ndarray, np.ndarray]:

@@ -50,12 +50,14 @@ def ray_residual(t: np.ndarray, origins: np.ndarray, dirs: np.ndarray,
     """Offset of ``t`` from the nearest point of each ray at depth >= ``min_depth``.
 
     Args:
-        t: (3,) box centre. origins, dirs: (N, 3) rays (unit directions).
+        t: (3,) box centre, or (N, 3) one per ray. origins, dirs: (N, 3) rays (unit
+            directions).
 
     Returns:
-        r: (3N,) ``t - o_i - beta_i d_i`` in metres; J: (3N, 3) derivative w.r.t. t.
+        r: (3N,) ``t - o_i - beta_i d_i`` in metres; J: (3N, 3) derivative w.r.t. t (each
+        ray's own ``t`` when ``t`` is (N, 3)).
     """
-    rel = t[None, :] - origins
+    rel = t - origins
     beta = np.einsum("ni,ni->n", rel, dirs)
     free = beta > min_depth
     beta = np.where(free, beta, min_depth)
@@ -74,9 +76,10 @@ def angular_ray_residual(t: np.ndarray, origins: np.ndarray, dirs: np.ndarray,
     this form does not.
 
     Returns:
-        r: (3N,) metres at ``ref_depth``; J: (3N, 3) derivative w.r.t. t.
+        r: (3N,) metres at ``ref_depth``; J: (3N, 3) derivative w.r.t. t (each ray's own
+        ``t`` when ``t`` is (N, 3)).
     """
-    rel = t[None, :] - origins
+    rel = t - origins
     beta = np.einsum("ni,ni->n", rel, dirs)
     free = beta > min_depth
     beta = np.where(free, beta, min_depth)

@@ -47,7 +47,13 @@ def rotation_residual(R: np.ndarray, E_R: np.ndarray, R_pred: np.ndarray,
         r: (N * rows,) residual, frame-major; rows = :func:`rows_per_frame`.
         J: (N * rows, 3) derivative for ``R -> R Exp(w)``.
     """
-    B = E_R @ R                                              # (N, 3, 3)
+    return rotation_rows(E_R @ R, R_pred, symmetry)
+
+
+def rotation_rows(B: np.ndarray, R_pred: np.ndarray,
+                  symmetry: str) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rotation_residual` of the (N, 3, 3) products ``B = E_R R`` (one per frame, so
+    that frames of several objects, each with its own ``R``, can be stacked)."""
     if symmetry == "inf":
         r = np.sqrt(2.0) * (B[:, :, 1] - R_pred[:, :, 1])    # (N, 3)
         J = -np.sqrt(2.0) * B @ skew(E_Y)                    # (N, 3, 3)
