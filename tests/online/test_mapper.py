@@ -270,3 +270,31 @@ def test_the_numpy_summaries_equal_the_factor_graphs_linearisation(tmp_path):
     assert len(a) >= 2
     assert_close_objects(a, b, 1e-7, 1e-7)
     np.testing.assert_allclose([o["cost"] for o in a], [o["cost"] for o in b], rtol=1e-7)
+
+
+def test_summaries_evaluated_together_equal_one_object_at_a_time(tmp_path):
+    # several objects due in a frame share one StackedBatch; their histories retire too
+    doc = video(tmp_path, seed=5, n_objects=6, n_frames=30, profile="medium")
+    cfg = {**ONE, "online": {"window": 4, "linearize_every": 2}}
+    together = OnlineMapper(header(doc), cfg, base_dir=tmp_path)
+    alone = OnlineMapper(header(doc), cfg, base_dir=tmp_path)
+    sizes = []
+    stacked = together._stacked_terms
+
+    def spy(items):
+        sizes.append(len(items))
+        return stacked(items)
+
+    together._stacked_terms = spy
+    alone._stacked_terms = lambda items: [
+        factor for item in items for factor in OnlineMapper._stacked_terms(alone, [item])]
+    for frame in doc["frames"]:
+        together.add_frame(frame)
+        alone.add_frame(frame)
+    assert max(sizes) >= 3
+    assert any(o.history is not None for o in together._objects.values())
+    a, b = together.result()["objects"], alone.result()["objects"]
+    assert len(a) >= 4
+    assert_close_objects(a, b, 1e-9, 1e-9)
+    np.testing.assert_allclose([o["cost"] for o in a], [o["cost"] for o in b], rtol=1e-9)
+    assert comparable(together.finish()) == comparable(alone.finish())

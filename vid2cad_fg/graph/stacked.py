@@ -238,11 +238,11 @@ class StackedBatch:
         self._blocks = [_centre_block(cfg, owner, cat(rays=[r for _, r, _ in items]))]
         has = cat("has_rotation")
         if has.any():
-            symmetry = np.repeat([symmetry_of(p, cfg) for p in problems],
-                                 [p.n for p in problems])
-            for sym in dict.fromkeys(symmetry[has]):
-                self._blocks.append(_rotation_block(cfg, owner, cat, has & (symmetry == sym),
-                                                    sym))
+            symmetry = [symmetry_of(p, cfg) for p in problems]
+            for sym in dict.fromkeys(symmetry):
+                frames = has & np.repeat([s == sym for s in symmetry], [p.n for p in problems])
+                if frames.any():
+                    self._blocks.append(_rotation_block(cfg, owner, cat, frames, sym))
         if sol["use_box_term"]:
             masks = np.concatenate([m for _, _, m in items])
             self._blocks.append(_box_block(cfg, problems, owner, cat, masks))
@@ -292,13 +292,16 @@ class StackedBatch:
 
 
 def _concatenator(problems: list[ObjectProblem]):
-    """``cat(name)``: the problems' per-frame field ``name`` concatenated (frame order);
-    ``cat(rays=[(origins, dirs), ...])``: the rays so."""
+    """``cat(name)``: the problems' per-frame field ``name`` concatenated (frame order, each
+    field once); ``cat(rays=[(origins, dirs), ...])``: the rays so."""
+    done: dict[str, np.ndarray] = {}
 
     def cat(name: str | None = None, rays: list | None = None):
         if rays is not None:
             return np.concatenate([o for o, _ in rays]), np.concatenate([d for _, d in rays])
-        return np.concatenate([getattr(p, name) for p in problems])
+        if name not in done:
+            done[name] = np.concatenate([getattr(p, name) for p in problems])
+        return done[name]
 
     return cat
 
@@ -351,7 +354,7 @@ def _box_block(cfg: dict, problems: list[ObjectProblem],
         sv = verts * np.exp(log_s)[:, None, :]                     # (n, M, 3)
         X = centre[:, None, :] + sv @ R.transpose(0, 2, 1)
         P = X[owner] @ E_T + t_cw                                   # (F, M, 3)
-        r, J = _box_sides(R[owner], sv[owner], P, K, T_cw, boxes, masks, near, True)
+        r, J = _box_sides(R[owner], sv, P, K, T_cw, boxes, masks, near, True, owner)
         return r.reshape(f, 4), J.reshape(f, 4, DIM)
 
     sigma, k = _noise(cfg["weights"]["sb"], cfg["robust"]["sb"])
@@ -464,9 +467,11 @@ def box_rows(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
 
 def _box_sides(R: np.ndarray, sv: np.ndarray, P: np.ndarray, K: np.ndarray,
                T_cw: np.ndarray, boxes: np.ndarray, mask: np.ndarray, near: float,
-               jacobians: bool) -> tuple[np.ndarray, np.ndarray | None]:
+               jacobians: bool, owner: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray | None]:
     """:func:`box_rows` from the (N, M, 3) camera points ``P`` of the scaled vertices ``sv``
-    ((M, 3), or (N, M, 3) per frame) and ``R`` ((3, 3), or (N, 3, 3) per frame)."""
+    ((M, 3); with ``owner`` (N,), (n, M, 3) of n objects, frame i's those of ``owner[i]``)
+    and ``R`` ((3, 3), or (N, 3, 3) per frame)."""
     n = len(K)
     z = np.maximum(P[..., 2], near)
     u = (K[:, None, 0, 0] * P[..., 0] + K[:, None, 0, 1] * P[..., 1]) / z + K[:, None, 0, 2]
@@ -487,7 +492,7 @@ def _box_sides(R: np.ndarray, sv: np.ndarray, P: np.ndarray, K: np.ndarray,
     D *= mask[..., None]
     J_t = D @ T_cw[:, :3, :3]                                   # (N, 4, 3)
     Q = J_t @ R
-    svi = sv[idx] if sv.ndim == 2 else sv[rows, idx]            # (N, 4, 3)
+    svi = sv[idx] if owner is None else sv[owner[:, None], idx]  # (N, 4, 3)
     J = np.empty((n, 4, DIM))
     J[..., 0] = svi[..., 1] * Q[..., 2] - svi[..., 2] * Q[..., 1]     # sv x Q
     J[..., 1] = svi[..., 2] * Q[..., 0] - svi[..., 0] * Q[..., 2]

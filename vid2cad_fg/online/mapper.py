@@ -379,20 +379,16 @@ class OnlineMapper:
         last ``online.window`` or so are linearised anew each time; older ones were linearised
         once, when they left the window (``obj.history``), so the cost of a turn does not grow
         with the track's length. The previous summary leaves in the same update. The objects'
-        terms are evaluated together (:meth:`_linears`)."""
+        terms are evaluated together (:meth:`_retire_and_linearise`)."""
         window = max(int(self.config["online"]["window"]), 1)
         values = [_values(obj, at) for obj, _, at in todo]
-        old = [i for i, (obj, obs, _) in enumerate(todo) if len(obs) - obj.retired > 2 * window]
-        if old:                                     # the oldest rows leave the window
-            retire = [len(todo[i][1]) - window for i in old]
-            linears = self._linears([(todo[i][0], todo[i][1], (todo[i][0].retired, end),
-                                      todo[i][2], values[i]) for i, end in zip(old, retire)])
-            for i, end, linear in zip(old, retire, linears):
-                todo[i][0].history = gtsam.LinearContainerFactor(gtsam.HessianFactor(linear),
-                                                                 values[i])
-                todo[i][0].retired = end
-        linears = self._linears([(obj, obs, (obj.retired, len(obs)), at, v)
-                                 for (obj, obs, at), v in zip(todo, values)])
+        ends = {i: len(obs) - window for i, (obj, obs, _) in enumerate(todo)
+                if len(obs) - obj.retired > 2 * window}       # the oldest rows leave the window
+        old = [(todo[i][0], todo[i][1], (todo[i][0].retired, end), todo[i][2], values[i])
+               for i, end in ends.items()]
+        new = [(obj, obs, (ends.get(i, obj.retired), len(obs)), at, values[i])
+               for i, (obj, obs, at) in enumerate(todo)]
+        linears = self._retire_and_linearise(old, new)
         for (obj, obs, _), v, linear in zip(todo, values, linears):
             if obj.summary is not None:
                 batch.remove.append(obj.summary)
@@ -470,6 +466,23 @@ class OnlineMapper:
             _, linear = linear.eliminatePartialSequential(gtsam.Ordering(aux))
         return linear
 
+    def _retire_and_linearise(self, old: list[tuple], new: list[tuple]
+                              ) -> list[gtsam.GaussianFactorGraph]:
+        """The histories of the ``old`` items (``(obj, obs, rows, at, values)``: the rows
+        leaving the window, with the object's history so far) set, then :meth:`_linear` of
+        the ``new`` items (their rows in the window, with those histories). For constant
+        cameras and a split centre term, the rows of both in one numpy evaluation."""
+        stacked = self._cameras is None and self._stacked
+        factors = self._stacked_terms(old + new) if stacked else []
+        linears = [_with_history(item[0], f, item[4]) for item, f in zip(old, factors)] \
+            if stacked else self._linears(old)
+        for (obj, _, (_, end), _, v), linear in zip(old, linears):
+            obj.history = gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), v)
+            obj.retired = end
+        if not stacked:
+            return self._linears(new)
+        return [_with_history(item[0], f, item[4]) for item, f in zip(new, factors[len(old):])]
+
     def _linears(self, items: list[tuple]) -> list[gtsam.GaussianFactorGraph]:
         """:meth:`_linear` of each ``(obj, obs, rows, at, values)`` of ``items``: for constant
         cameras and a split centre term, all their terms in one numpy evaluation."""
@@ -479,9 +492,15 @@ class OnlineMapper:
 
     def _stacked_linears(self, items: list[tuple]) -> list[gtsam.GaussianFactorGraph]:
         """:meth:`_linear` of constant cameras and a split centre term, for each
-        ``(obj, obs, rows, at, values)`` of ``items``: the rows' terms of all the objects
-        evaluated together (:class:`StackedBatch`), one ``HessianFactor`` each, and its
-        history linearised at ``values``."""
+        ``(obj, obs, rows, at, values)`` of ``items``: :meth:`_stacked_terms` and the
+        object's history linearised at ``values``."""
+        return [_with_history(item[0], factor, item[4])
+                for item, factor in zip(items, self._stacked_terms(items))]
+
+    def _stacked_terms(self, items: list[tuple]) -> list[gtsam.HessianFactor]:
+        """Per ``(obj, obs, rows, at, values)`` of ``items``: the terms of ``obs[lo:hi]``
+        (``rows``) at ``at`` as one ``HessianFactor`` on the object's keys, all the items'
+        rows evaluated together (:class:`StackedBatch`)."""
         parts = []
         arrays = self._arrays([(obj, obs) for obj, obs, _, _, _ in items])
         for (_, _, (lo, hi), _, _), (problem, rays, mask) in zip(items, arrays):
@@ -491,14 +510,7 @@ class OnlineMapper:
         G, g, f = StackedBatch(parts, self.config).information(
             np.stack([r.R for r in states]), np.stack([r.centre for r in states]),
             np.log(np.stack([r.s for r in states])))
-        out = []
-        for (obj, _, _, _, values), Gi, gi, fi in zip(items, G, g, f):
-            linear = gtsam.GaussianFactorGraph()
-            linear.push_back(information_factor(obj.keys, Gi, gi, fi))
-            if obj.history is not None:
-                linear.push_back(obj.history.linearize(values))
-            out.append(linear)
-        return out
+        return [information_factor(item[0].keys, *info) for item, info in zip(items, zip(G, g, f))]
 
     def _arrays(self, todo: list[tuple[_Object, list[Observation]]]
                 ) -> list[tuple[ObjectProblem, tuple[np.ndarray, np.ndarray], np.ndarray]]:
@@ -507,7 +519,7 @@ class OnlineMapper:
         and extended by the new observations only (rebuilt when the earlier ones, the class
         or the CAD changed); the new observations of all the objects are stacked at once."""
         grow = []
-        for obj, obs in todo:
+        for obj, obs in {obj.id: (obj, obs) for obj, obs in todo}.values():
             cached = self._cache.get(obj.id)
             if cached is not None and _extends(cached, obj, obs):
                 if len(cached[0]) < len(obs):
@@ -839,6 +851,16 @@ def _joined(first: ObjectProblem, then: ObjectProblem) -> ObjectProblem:
                    track_ids=sorted(set(first.track_ids) | set(then.track_ids), key=str),
                    **{name: np.concatenate([getattr(first, name), getattr(then, name)])
                       for name in PER_FRAME})
+
+
+def _with_history(obj: _Object, factor: gtsam.HessianFactor,
+                  values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+    """``factor`` and the object's history (if any) linearised at ``values``."""
+    linear = gtsam.GaussianFactorGraph()
+    linear.push_back(factor)
+    if obj.history is not None:
+        linear.push_back(obj.history.linearize(values))
+    return linear
 
 
 def _values(obj: _Object, at: ObjectResult) -> gtsam.Values:
