@@ -15,6 +15,7 @@ from tests.graph.scenes import config, errors, video_problem
 from vid2cad_fg.core.geometry import matrix_to_quat
 from vid2cad_fg.graph import ObjectKeys, add_object_factors, insert_object_values
 from vid2cad_fg.graph.factors.box import box_residual
+from vid2cad_fg.graph.scene import PER_FRAME
 from vid2cad_fg.graph.solve import ObjectResult
 from vid2cad_fg.graph.stacked import DIM, StackedTerms, box_rows, supported
 
@@ -238,3 +239,24 @@ def test_batch_refuses_non_finite_states(mixed):
     C[1, 0] = np.nan
     with pytest.raises(SolverError, match="non-finite"):
         batch.information(R, C, L)
+
+
+def test_batch_rows_equal_the_sliced_objects(mixed):
+    from vid2cad_fg.core.rays import centre_rays
+    from vid2cad_fg.graph.stacked import StackedBatch
+
+    cfg = config(image_units="normalized")
+    items = [(p, centre_rays(p.K, p.T_cw, p.centres), np.ones((p.n, 4))) for p in mixed]
+    rows = [(1, p.n - 1) if p.n > 3 else (0, p.n) for p in mixed]
+    states = [_states(p, 1)[0] for p in mixed]
+    R, C, L = (np.stack([s[i] for s in states]) for i in range(3))
+    G, g, f = StackedBatch(items, cfg, rows).information(R, C, L)
+    for i, ((p, (o, d), mask), (lo, hi)) in enumerate(zip(items, rows)):
+        part = dataclasses.replace(p, observations=p.observations[lo:hi],
+                                   **{k: getattr(p, k)[lo:hi] for k in PER_FRAME})
+        G_ref, g_ref, f_ref = StackedTerms(part, cfg, (o[lo:hi], d[lo:hi]),
+                                           mask[lo:hi]).information(R[i], C[i], L[i])
+        np.testing.assert_allclose(G[i], G_ref, rtol=0, atol=1e-12 * np.abs(G_ref).max())
+        np.testing.assert_allclose(g[i], g_ref, rtol=0, atol=1e-12 * np.abs(g_ref).max())
+        assert f[i] == pytest.approx(f_ref, rel=1e-12)
+    assert any(hi - lo < p.n for p, (lo, hi) in zip(mixed, rows))

@@ -12,6 +12,11 @@ sigmas, then each row scaled by ``sqrt(w)``, ``w = min(1, k / |e|)`` of its whit
 ``e``: ``ReweightScheme.Scalar``). The cost is gtsam's too: per row ``e^2 / 2`` inside the
 kink, ``k |e| - k^2 / 2`` beyond it.
 
+:class:`StackedBatch` evaluates the terms of several objects together (each term over the
+frames of all of them, each frame at its own object's state), so that numpy's per-call cost
+is paid once per batch, not once per object; its information equals each object's
+:meth:`StackedTerms.information` to rounding.
+
 Scope: constant cameras and a centre form that splits per frame (``angular``, ``ray``), no
 floor or layout prior (:func:`supported`); the online mapper's summaries and start solves.
 The batch solve keeps its graph (tests: equal to the graph's error and linearisation to
@@ -220,31 +225,38 @@ class StackedBatch:
         items: per object, its problem (:func:`supported` must hold), its (N, 3) centre-ray
             origins and unit directions, and its (N, 4) box mask.
         cfg: resolved configuration (``solver``, ``weights``, ``robust``, ``modal``).
+        rows: per object, the detections ``lo:hi`` of its item that the batch holds (default:
+            all), as if each item were sliced so.
 
     Raises:
         ValueError: a problem or configuration :func:`supported` refuses.
     """
 
     def __init__(self, items: list[tuple[ObjectProblem, tuple[np.ndarray, np.ndarray],
-                                         np.ndarray]], cfg: dict):
+                                         np.ndarray]], cfg: dict,
+                 rows: list[tuple[int, int]] | None = None):
         problems = [p for p, _, _ in items]
         if not all(supported(p, cfg) for p in problems):
             raise ValueError("stacked terms need a split centre term (angular, ray) and no "
                              "floor or layout prior")
         self.size = len(items)
-        owner = np.repeat(np.arange(self.size), [p.n for p in problems])
-        cat = _concatenator(problems)
+        spans = [slice(*r) for r in rows] if rows is not None else [slice(0, p.n)
+                                                                    for p in problems]
+        counts = [len(range(p.n)[sl]) for p, sl in zip(problems, spans)]
+        owner = np.repeat(np.arange(self.size), counts)
+        cat = _concatenator(problems, spans)
         sol = cfg["solver"]
-        self._blocks = [_centre_block(cfg, owner, cat(rays=[r for _, r, _ in items]))]
+        rays = [(o[sl], d[sl]) for (_, (o, d), _), sl in zip(items, spans)]
+        self._blocks = [_centre_block(cfg, owner, cat(rays=rays))]
         has = cat("has_rotation")
         if has.any():
             symmetry = [symmetry_of(p, cfg) for p in problems]
             for sym in dict.fromkeys(symmetry):
-                frames = has & np.repeat([s == sym for s in symmetry], [p.n for p in problems])
+                frames = has & np.repeat([s == sym for s in symmetry], counts)
                 if frames.any():
                     self._blocks.append(_rotation_block(cfg, owner, cat, frames, sym))
         if sol["use_box_term"]:
-            masks = np.concatenate([m for _, _, m in items])
+            masks = np.concatenate([m[sl] for (_, _, m), sl in zip(items, spans)])
             self._blocks.append(_box_block(cfg, problems, owner, cat, masks))
         has_scale = np.all(np.isfinite(cat("scales")), axis=1)
         if sol["use_scale_prior"] and has_scale.any():
@@ -291,16 +303,18 @@ class StackedBatch:
         return M[:, :DIM, :DIM], -M[:, :DIM, DIM], M[:, DIM, DIM]
 
 
-def _concatenator(problems: list[ObjectProblem]):
-    """``cat(name)``: the problems' per-frame field ``name`` concatenated (frame order, each
-    field once); ``cat(rays=[(origins, dirs), ...])``: the rays so."""
+def _concatenator(problems: list[ObjectProblem], spans: list[slice]):
+    """``cat(name)``: the problems' per-frame field ``name`` (each its ``spans`` rows)
+    concatenated in frame order, each field once; ``cat(rays=[(origins, dirs), ...])``: the
+    rays so."""
     done: dict[str, np.ndarray] = {}
 
     def cat(name: str | None = None, rays: list | None = None):
         if rays is not None:
             return np.concatenate([o for o, _ in rays]), np.concatenate([d for _, d in rays])
         if name not in done:
-            done[name] = np.concatenate([getattr(p, name) for p in problems])
+            done[name] = np.concatenate([getattr(p, name)[sl]
+                                         for p, sl in zip(problems, spans)])
         return done[name]
 
     return cat
@@ -360,15 +374,18 @@ def _box_block(cfg: dict, problems: list[ObjectProblem],
     sigma, k = _noise(cfg["weights"]["sb"], cfg["robust"]["sb"])
     inv_sigma = np.full((f, 4), 1.0 / sigma)
     if cfg["solver"]["image_units"] != "pixels":
-        units = np.concatenate([units_of(p, cfg) for p in problems])
-        inv_sigma = inv_sigma / np.tile(units, (1, 2))
+        units = cfg["solver"]["image_units"]
+        if units != "normalized":
+            raise SolverError(f"unknown solver.image_units '{units}' (pixels or normalized)")
+        inv_sigma = inv_sigma / np.tile(cat("size").astype(float), (1, 2))
     return _Block(owner, inv_sigma, k, evaluate, 0)
 
 
 def _padded(verts: list[np.ndarray]) -> np.ndarray:
     """(n, M, 3) the (M_i, 3) vertex sets, each padded to the longest with its first."""
     m = max(len(v) for v in verts)
-    return np.stack([np.concatenate([v, np.repeat(v[:1], m - len(v), axis=0)]) for v in verts])
+    return np.stack([v if len(v) == m else np.concatenate([v, np.repeat(v[:1], m - len(v), 0)])
+                     for v in verts])
 
 
 def _scale_block(cfg: dict, owner: np.ndarray, cat,

@@ -31,11 +31,13 @@ batch solve does and runs its final passes.
 from __future__ import annotations
 
 import logging
+import operator
 import statistics
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import gtsam
 import numpy as np
@@ -130,6 +132,15 @@ class _Object:
     retired: int = 0                    # ... linearised once, when they left the window
     included: int = 0                   # detections in the estimate (the first ones)
     updates: int = 0
+
+
+class _At(NamedTuple):
+    """An estimate to linearise at: (3, 3) ``R``, (3,) box ``centre``, (3,) scale ``s``
+    (an :class:`~vid2cad_fg.graph.ObjectResult` serves too)."""
+
+    R: np.ndarray
+    centre: np.ndarray
+    s: np.ndarray
 
 
 @dataclass
@@ -365,12 +376,12 @@ class OnlineMapper:
         batch.owners.append((obj.id, batch.graph.size() - before, False))
         self._add_summary(obj, problem.observations, r, batch)
 
-    def _add_summary(self, obj: _Object, obs: list[Observation], at: ObjectResult,
+    def _add_summary(self, obj: _Object, obs: list[Observation], at: ObjectResult | _At,
                      batch: _Batch) -> None:
         """:meth:`_add_summaries` of one object."""
         self._add_summaries([(obj, obs, at)], batch)
 
-    def _add_summaries(self, todo: list[tuple[_Object, list[Observation], ObjectResult]],
+    def _add_summaries(self, todo: list[tuple[_Object, list[Observation], ObjectResult | _At]],
                        batch: _Batch) -> None:
         """Per ``(object, observations, estimate)`` of ``todo``: the object's terms linearised
         at the estimate ``at`` (Huber weights there) as one Gaussian factor on its three keys:
@@ -421,7 +432,7 @@ class OnlineMapper:
         return self._estimate(obj, stepped)
 
     def _linear(self, obj: _Object, obs: list[Observation], rows: tuple[int, int],
-                at: ObjectResult, values: gtsam.Values,
+                at: ObjectResult | _At, values: gtsam.Values,
                 fixed_cameras: bool = False) -> gtsam.GaussianFactorGraph:
         """The terms of ``obs[lo:hi]`` (``rows``; ``obs``: all the object's observations;
         stacked over frames) and ``obj.history`` linearised at ``values`` (= ``at``), the
@@ -501,13 +512,10 @@ class OnlineMapper:
         """Per ``(obj, obs, rows, at, values)`` of ``items``: the terms of ``obs[lo:hi]``
         (``rows``) at ``at`` as one ``HessianFactor`` on the object's keys, all the items'
         rows evaluated together (:class:`StackedBatch`)."""
-        parts = []
         arrays = self._arrays([(obj, obs) for obj, obs, _, _, _ in items])
-        for (_, _, (lo, hi), _, _), (problem, rays, mask) in zip(items, arrays):
-            parts.append((_rows(problem, lo, hi), (rays[0][lo:hi], rays[1][lo:hi]),
-                          mask[lo:hi]))
         states = [item[3] for item in items]
-        G, g, f = StackedBatch(parts, self.config).information(
+        terms = StackedBatch(arrays, self.config, [item[2] for item in items])
+        G, g, f = terms.information(
             np.stack([r.R for r in states]), np.stack([r.centre for r in states]),
             np.log(np.stack([r.s for r in states])))
         return [information_factor(item[0].keys, *info) for item, info in zip(items, zip(G, g, f))]
@@ -563,7 +571,7 @@ class OnlineMapper:
             obj = self._objects[oid]
             period = min(every, max(1, obj.included // YOUNG))   # young objects more often
             if obj.pending and obj.summary is not None and (self.frames + oid) % period == 0:
-                due.append((obj, self._observations(obj), self._estimate(obj)))
+                due.append((obj, self._observations(obj), self._state(obj)))
         if due:                                     # evaluated together
             self._add_summaries(due, batch)
 
@@ -630,6 +638,13 @@ class OnlineMapper:
         except RuntimeError as exc:      # a typed error, not gtsam's, reaches the caller
             raise SolverError(f"online mapper: iSAM2 rebuild failed: {exc}") from exc
         self._own(batch, out)
+
+    def _state(self, obj: _Object) -> _At:
+        """A live object's current (R, centre, s) in the iSAM2 (as :meth:`_estimate`'s)."""
+        keys = obj.keys
+        return _At(self._isam.calculateEstimateRot3(keys.rot).matrix(),
+                   self._isam.calculateEstimatePoint3(keys.centre),
+                   np.exp(self._isam.calculateEstimateVector(keys.logscale)))
 
     def _estimate(self, obj: _Object, values: gtsam.Values | None = None) -> ObjectResult:
         """The object's current estimate (from the iSAM2 while live)."""
@@ -834,7 +849,7 @@ def _extends(cached: tuple, obj: _Object, obs: list[Observation]) -> bool:
     for the object's class and CAD."""
     seen, problem = cached[0], cached[1]
     return (problem.cls, problem.cad_id) == (obj.cls, obj.cad_id) and \
-        len(seen) <= len(obs) and all(a is b for a, b in zip(seen, obs))
+        len(seen) <= len(obs) and all(map(operator.is_, seen, obs))
 
 
 def _rows(problem: ObjectProblem, lo: int, hi: int) -> ObjectProblem:
@@ -863,7 +878,7 @@ def _with_history(obj: _Object, factor: gtsam.HessianFactor,
     return linear
 
 
-def _values(obj: _Object, at: ObjectResult) -> gtsam.Values:
+def _values(obj: _Object, at: ObjectResult | _At) -> gtsam.Values:
     """The estimate ``at`` on the object's keys."""
     values = gtsam.Values()
     insert_object_values(values, at.R, at.centre, at.s, obj.keys)
