@@ -549,9 +549,8 @@ class OnlineMapper:
         lo = 0
         for obj, obs, (seen, problem, rays, mask) in grow:
             hi = lo + len(obs) - len(seen)
-            part = replace(_rows(new, lo, hi), track_ids=_track_ids(obs[len(seen):]))
             rays = tuple(np.concatenate([old, r[lo:hi]]) for old, r in zip(rays, new_rays))
-            self._cache[obj.id] = (list(obs), _joined(problem, part), rays,
+            self._cache[obj.id] = (list(obs), _joined(problem, new, lo, hi), rays,
                                    np.concatenate([mask, new_mask[lo:hi]]))
             lo = hi
 
@@ -852,19 +851,13 @@ def _extends(cached: tuple, obj: _Object, obs: list[Observation]) -> bool:
         len(seen) <= len(obs) and all(map(operator.is_, seen, obs))
 
 
-def _rows(problem: ObjectProblem, lo: int, hi: int) -> ObjectProblem:
-    """``problem`` of its detections ``lo:hi``."""
-    if (lo, hi) == (0, problem.n):
-        return problem
-    return replace(problem, observations=problem.observations[lo:hi],
-                   **{name: getattr(problem, name)[lo:hi] for name in PER_FRAME})
-
-
-def _joined(first: ObjectProblem, then: ObjectProblem) -> ObjectProblem:
-    """The detections of ``first`` followed by those of ``then`` (same object and CAD)."""
-    return replace(first, observations=first.observations + then.observations,
-                   track_ids=sorted(set(first.track_ids) | set(then.track_ids), key=str),
-                   **{name: np.concatenate([getattr(first, name), getattr(then, name)])
+def _joined(first: ObjectProblem, then: ObjectProblem, lo: int, hi: int) -> ObjectProblem:
+    """The detections of ``first`` followed by those ``lo:hi`` of ``then`` (same object
+    and CAD; ``then``'s track ids are not used: those of its detections ``lo:hi`` are)."""
+    added = then.observations[lo:hi]
+    return replace(first, observations=first.observations + added,
+                   track_ids=sorted(set(first.track_ids) | set(_track_ids(added)), key=str),
+                   **{name: np.concatenate([getattr(first, name), getattr(then, name)[lo:hi]])
                       for name in PER_FRAME})
 
 
