@@ -94,6 +94,8 @@ merge:                       # fragment merging: cluster per-track results in 3D
   reassign_margin: 0.1       # ... at least this much more box IoU
   priors_first: true         # method fg: apply the floor and layout priors to per-track results
                              #   before clustering them, and again after
+  warm_start: true           # re-solve a merged cluster from the solution of its member with the
+                             #   most detections (false: cold, from the data; merge/fragments.py)
 
 online:                      # the online mapper (vid2cad_fg/online, docs/online.md; solve --online)
   min_detections: 2          # a track enters the estimator with at least this many detections,

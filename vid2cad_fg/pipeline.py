@@ -156,8 +156,10 @@ def final_passes(detections: DetectionSet, problems: list[ObjectProblem],
         solve_many = runner.mapper(lambda args: args[1].n)
         problems, results = merge_steps(
             problems, results, lambda obs: problem_for(detections, cfg, obs),
-            lambda p: solver(p, cfg), cfg, n_frames, dropped, held,
-            lambda ps: solve_many(_solve_one, [(solver, q, cfg) for q in ps]),
+            lambda p, start=None: _solve_one((solver, p, cfg, start)), cfg, n_frames,
+            dropped, held,
+            lambda ps, starts=None: solve_many(
+                _solve_one, [(solver, q, cfg, s) for q, s in zip(ps, starts or [None] * len(ps))]),
             lambda: runner.width)
     if method == "fg":
         problems, results = scene_prior_pass(problems, results, cfg, prior_map)
@@ -426,8 +428,15 @@ class Runner:
         return rate * rest > (POOL_REUSE_S if self._pool is not None else POOL_WORTH_S)
 
 
-def _solve_one(args: tuple[Solver, ObjectProblem, dict]) -> ObjectResult:
-    solver, problem, cfg = args
+def _solve_one(args: tuple) -> ObjectResult:
+    """``solver(problem, cfg)`` of ``(solver, problem, cfg[, start])``; with a ``start`` (an
+    earlier solution of part of the detections) the fg solver starts there, warm, and still
+    tries the +-90 degree yaw turns of its solution (:func:`~.graph.solve.solve_object`);
+    other solvers have no warm start and ignore it."""
+    solver, problem, cfg, *rest = args
+    start = rest[0] if rest else None
+    if start is not None and solver is solve_object:
+        return solver(problem, cfg, start=start, retry_yaw=True)
     return solver(problem, cfg)
 
 

@@ -9,7 +9,13 @@ detections to the object that fits their box much better (:func:`reassign_detect
 
 Every step works on parallel lists of ``ObjectProblem`` and ``ObjectResult``; it builds the
 problem of a new group of observations with ``build`` (class and CAD by vote: the pipeline's)
-and solves it with ``solve``.
+and solves it with ``solve``: ``solve(problem)`` cold, or ``solve(problem, start)`` from an
+earlier solution. With ``merge.warm_start`` a merged cluster starts at the (free) solution of
+its member with the most detections, where one Levenberg-Marquardt run (and the +-90 degree
+yaw re-solves it backs) replaces a cold initialisation. Verification and reassignment solve
+cold: warm-started from a fragment's solution (whose depth is what verification doubts) or
+from the object's solution before the move (pulled by the misfiled detections), they lost
+accuracy on harsh real-layout videos (benchmarks/bench_solve.md).
 """
 
 from __future__ import annotations
@@ -27,9 +33,13 @@ from .reassign import reassigned
 from .verify import VerifyGates, verified_merges
 
 Build = Callable[[list[Observation]], ObjectProblem]
-Solve = Callable[[ObjectProblem], ObjectResult]
+Solve = Callable[..., ObjectResult]
+"""``solve(problem)``: a cold solve; ``solve(problem, start)``: from the ``ObjectResult``
+``start`` (asked only of merge steps told to start warm)."""
 Solved = tuple[list[ObjectProblem], list[ObjectResult]]
-SolveMany = Callable[[list[ObjectProblem]], list[ObjectResult]]
+SolveMany = Callable[..., list[ObjectResult]]
+"""``solve_many(problems)`` or ``solve_many(problems, starts)``: ``solve`` of each, e.g. in a
+process pool."""
 
 
 def merge_steps(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
@@ -42,9 +52,11 @@ def merge_steps(problems: list[ObjectProblem], results: list[ObjectResult], buil
     :func:`merge_fragments`; ``dropped`` collects the drop records. ``solve_many`` solves a
     list of independent problems (e.g. in a process pool; default: ``solve`` on each);
     ``width``: how many candidate pairs verification solves at once, or a function that
-    says it when asked (see :func:`~.verify.verified_merges`)."""
+    says it when asked (see :func:`~.verify.verified_merges`). ``merge.warm_start``: the
+    clusters start warm (module docstring)."""
     problems, results = merge_fragments(problems, results, build, solve,
-                                        ClusterThresholds.from_config(cfg), held, solve_many)
+                                        ClusterThresholds.from_config(cfg), held, solve_many,
+                                        bool(cfg["merge"]["warm_start"]))
     if cfg["merge"]["verify"]:
         problems, results = verify_fragments(problems, results, build, solve, cfg,
                                              solve_many, width)
@@ -57,14 +69,16 @@ def merge_steps(problems: list[ObjectProblem], results: list[ObjectResult], buil
 def merge_fragments(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
                     solve: Solve, thr: ClusterThresholds,
                     held: list[ObjectResult] | None = None,
-                    solve_many: SolveMany | None = None) -> Solved:
+                    solve_many: SolveMany | None = None, warm: bool = False) -> Solved:
     """Cluster per-track results in 3D (``thr``: 40 cm / 40 deg / 40 %) and re-solve each
     cluster with all the detections of its tracks (paper Sec. 3.4). ``held``: the results to
     cluster (the per-track results under the scene priors), if not ``results``; a fragment
     that joins no other keeps its ``results`` entry. The clusters are solved together by
-    ``solve_many`` (default: ``solve`` on each)."""
+    ``solve_many`` (default: ``solve`` on each); ``warm``: each from the (``results``)
+    solution of its member with the most detections (ties: the first in cluster order, the
+    seed first), else cold."""
     estimates = [Estimate.of(p, r) for p, r in zip(problems, held or results)]
-    out_p, out_r, merged = [], [], []
+    out_p, out_r, merged, starts = [], [], [], []
     for members in cluster_objects(estimates, thr):
         if len(members) == 1:
             out_p.append(problems[members[0]])
@@ -75,14 +89,22 @@ def merge_fragments(problems: list[ObjectProblem], results: list[ObjectResult], 
         merged.append(len(out_p))
         out_p.append(build(obs))
         out_r.append(None)
-    for k, r in zip(merged, many(solve, solve_many)([out_p[k] for k in merged])):
+        largest = max(members, key=lambda i: problems[i].n)      # first of the most
+        starts.append(results[largest] if warm else None)
+    todo = [out_p[k] for k in merged]
+    solved = many(solve, solve_many)(todo, starts) if warm else many(solve, solve_many)(todo)
+    for k, r in zip(merged, solved):
         out_r[k] = r
     return out_p, out_r
 
 
 def many(solve: Solve, solve_many: SolveMany | None = None) -> SolveMany:
-    """``solve_many``, or ``solve`` applied to each problem of a list."""
-    return solve_many or (lambda problems: [solve(p) for p in problems])
+    """``solve_many``, or ``solve`` applied to each problem of a list (from each start of a
+    second list, if given)."""
+    if solve_many is not None:
+        return solve_many
+    return lambda problems, starts=None: [solve(p) if s is None else solve(p, s) for p, s in
+                                          zip(problems, starts or [None] * len(problems))]
 
 
 def verify_fragments(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
