@@ -15,6 +15,7 @@ from vid2cad_fg.graph.solve import (
     _result,
     build_graph,
     footprint_aspect,
+    initial_values,
     optimize_lm,
     solve_object,
     yaw_hypotheses,
@@ -55,6 +56,24 @@ def test_converges_from_a_bad_start(tmp_path, symmetry):
     solved, _ = optimize_lm(graph, values, cfg["solver"])
     t_err, r_err, s_err = errors(_result(problem, solved, "", 0, 0, 0, None), gt)
     assert t_err < 0.01 and r_err < 1.0 and s_err < 0.01
+
+
+def test_an_lm_run_carries_the_graphs_costs_at_its_start_and_solution(tmp_path):
+    """The costs the optimizer reports are, to the bit, ``graph.error`` at the start and at
+    the solution (the solve reports them instead of evaluating the graph again), and the
+    object's reported cost and initial cost are the same numbers."""
+    problem, _, _ = video_problem(tmp_path, "none", n_frames=20, seed=1)
+    cfg = config()
+    origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
+    graph = build_graph(problem, cfg, origins, dirs, problem.symmetry)
+    _, values = initial_values(problem, cfg, origins, dirs, "none")
+    run = optimize_lm(graph, values, cfg["solver"])
+    solved, iterations = run
+    assert iterations >= 1 and run.cost < run.initial_cost
+    assert run.initial_cost == graph.error(values) and run.cost == graph.error(solved)
+    result = solve_object(problem, config(yaw_hypothesis_support=0.0))
+    assert result.initial_cost == run.initial_cost and result.cost == run.cost
+    np.testing.assert_array_equal(result.centre, solved.atPoint3(CENTRE))
 
 
 @pytest.mark.parametrize("symmetry", SYMMETRIES)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
+from typing import Self
 
 import gtsam
 import numpy as np
@@ -122,21 +123,22 @@ def _solve_object(problem: ObjectProblem, cfg: dict, start: ObjectResult | None,
     else:
         degenerate, values = warm_values(problem, cfg, origins, dirs, start)
     graph = build_graph(problem, cfg, origins, dirs, symmetry)
-    initial_cost = graph.error(values)
     try:
-        values, iterations = optimize_lm(graph, values, sol)
+        run = optimize_lm(graph, values, sol)
+        initial_cost = run.initial_cost
         if start is None or retry_yaw:
-            values, iterations = _try_yaw_hypotheses(problem, graph, values, iterations, sol,
-                                                     symmetry)
+            run = _try_yaw_hypotheses(problem, graph, run, sol, symmetry)
     except FAILURES as exc:
         log.warning("object %s: %s", problem.cls, exc)
+        initial_cost = graph.error(values)
         return _result(problem, values, "numerical-failure", initial_cost, initial_cost, 0, None)
+    values, iterations = run
     status = degenerate or ("max-iterations" if iterations >= sol["max_iterations"]
                             else "converged")
     if status == "converged" and _behind_every_camera(problem, values.atPoint3(CENTRE), sol):
         status = "behind-cameras"
     cov = _covariance(graph, values, problem, cfg) if sol["covariance"] else None
-    return _result(problem, values, status, graph.error(values), initial_cost, iterations, cov)
+    return _result(problem, values, status, run.cost, initial_cost, iterations, cov)
 
 
 def data_cost(problem: ObjectProblem, cfg: dict, result: ObjectResult) -> float:
@@ -371,18 +373,35 @@ def add_weak_priors(graph: gtsam.NonlinearFactorGraph, keys: ObjectKeys = DEFAUL
                                       iso(3, WEAK_SIGMAS["logscale"])))
 
 
+class LMRun(tuple):
+    """``(values, iterations)`` of one Levenberg-Marquardt run, with ``initial_cost`` and
+    ``cost``: the graph's error at the start and at the solution, as the optimizer computed
+    them (the same numbers as ``graph.error``, without evaluating the graph again)."""
+
+    initial_cost: float
+    cost: float
+
+    def __new__(cls, values: gtsam.Values, iterations: int, initial_cost: float,
+                cost: float) -> Self:
+        run = super().__new__(cls, (values, iterations))
+        run.initial_cost, run.cost = float(initial_cost), float(cost)
+        return run
+
+
 def optimize_lm(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                sol: dict) -> tuple[gtsam.Values, int]:
+                sol: dict) -> LMRun:
     """Levenberg-Marquardt on ``graph`` from ``values`` with the ``solver`` section's
-    stopping rules (``sol``); the solution and the iteration count."""
+    stopping rules (``sol``); the solution and the iteration count (an :class:`LMRun`, which
+    also carries the costs at the start and the end)."""
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(sol["max_iterations"]))
     params.setRelativeErrorTol(float(sol["relative_error_tol"]))
     params.setAbsoluteErrorTol(float(sol["absolute_error_tol"]))
     params.setlambdaInitial(float(sol["lambda_initial"]))
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    initial_cost = optimizer.error()
     result = optimizer.optimize()
-    return result, int(optimizer.iterations())
+    return LMRun(result, int(optimizer.iterations()), initial_cost, optimizer.error())
 
 
 def yaw_hypotheses(problem: ObjectProblem, R: np.ndarray, symmetry: str,
@@ -410,14 +429,14 @@ def yaw_hypotheses(problem: ObjectProblem, R: np.ndarray, symmetry: str,
 
 
 def _try_yaw_hypotheses(problem: ObjectProblem, graph: gtsam.NonlinearFactorGraph,
-                        values: gtsam.Values, iterations: int, sol: dict,
-                        symmetry: str) -> tuple[gtsam.Values, int]:
-    """Re-solve from each backed +-90 degree yaw copy of the solution; keep the lowest cost
-    (and the iteration count of the solve that reached it)."""
+                        first: LMRun, sol: dict, symmetry: str) -> LMRun:
+    """Re-solve from each backed +-90 degree yaw copy of the ``first`` run's solution; keep
+    the run of the lowest cost (its solution, iteration count and cost)."""
+    values = first[0]
     if footprint_aspect(problem, np.exp(values.atVector(LOGSCALE))) < float(
             sol["yaw_hypothesis_aspect"]):
-        return values, iterations     # a square footprint: boxes cannot tell a 90 deg turn
-    best, best_cost = (values, iterations), graph.error(values)
+        return first     # a square footprint: boxes cannot tell a 90 deg turn
+    best = first
     for cand in yaw_hypotheses(problem, values.atRot3(ROT).matrix(), symmetry,
                                float(sol["yaw_hypothesis_support"])):
         start = gtsam.Values(values)
@@ -427,9 +446,8 @@ def _try_yaw_hypotheses(problem: ObjectProblem, graph: gtsam.NonlinearFactorGrap
         except (SolverError, RuntimeError) as exc:       # keep the solution there is
             log.debug("object %s: yaw re-solve failed: %s", problem.cls, exc)
             continue
-        cost = graph.error(trial[0])
-        if cost < best_cost:
-            best, best_cost = trial, cost
+        if trial.cost < best.cost:
+            best = trial
     return best
 
 
