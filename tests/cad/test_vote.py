@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vid2cad_fg.cad.vote import CadVoter, vote_cad, vote_class
+from vid2cad_fg.cad.vote import CadVoter, RunningVote, vote_cad, vote_class
 from vid2cad_fg.core.types import CadModelRef, Detection
 
 
@@ -86,3 +86,33 @@ def test_the_voter_of_growing_lists_votes_as_vote_cad():
                 seen.add(got)
         assert len(seen) >= 3                       # the votes did change along the way
     assert CadVoter([], True).vote([det()], "chair") is None
+
+
+def test_running_votes_equal_the_full_votes_as_the_list_grows():
+    rng = np.random.default_rng(5)
+    models = [CadModelRef(f"m{i}", ["chair", "table"][i % 2], code=rng.normal(size=2))
+              for i in range(6)]
+    dets = [det(["chair", "table", "sofa"][int(rng.integers(3))], float(rng.uniform(0.1, 1)),
+                code=rng.normal(size=2) if rng.uniform() < 0.7 else None,
+                cad_id=str(rng.choice(["x", "y"])) if rng.uniform() < 0.5 else None)
+            for _ in range(80)]
+    run, classes, cads = RunningVote(CadVoter(models, True)), set(), set()
+    done = 0
+    for n in range(1, len(dets) + 1, 2):              # two new detections at a time
+        run.extend(dets[done:n])
+        done = n
+        assert run.dets == dets[:n]
+        assert run.cls() == vote_class(dets[:n])
+        classes.add(run.cls())
+        for cls in (("chair", "table", "sofa") if n > 40 else (run.cls(),)):  # late starts
+            got = run.cad(cls)
+            assert got == vote_cad(dets[:n], models, cls)
+            cads.add(got)
+    assert len(classes) >= 2 and len(cads) >= 3         # the votes did change along the way
+
+
+def test_running_class_vote_breaks_ties_alphabetically():
+    run = RunningVote(CadVoter([], True))
+    run.extend([det("table", 0.5), det("chair", 0.5)])
+    assert run.cls() == vote_class(run.dets) == "chair"
+    assert run.cad("chair") is None

@@ -298,3 +298,27 @@ def test_summaries_evaluated_together_equal_one_object_at_a_time(tmp_path):
     assert_close_objects(a, b, 1e-9, 1e-9)
     np.testing.assert_allclose([o["cost"] for o in a], [o["cost"] for o in b], rtol=1e-9)
     assert comparable(together.finish()) == comparable(alone.finish())
+
+
+def test_the_running_votes_of_a_track_equal_the_full_votes_each_frame(tmp_path):
+    from vid2cad_fg.cad.vote import vote_class
+
+    doc = video(tmp_path, seed=2, n_objects=3, n_frames=16, profile="medium")
+    mapper = OnlineMapper(header(doc), ONE, base_dir=tmp_path)
+    checked = 0
+    for frame in doc["frames"]:
+        mapper.add_frame(frame)
+        for key in mapper._votes:
+            dets = [d for _, _, d in mapper._assoc.observations(key)]
+            run = mapper._running(key)
+            assert run.dets == dets
+            cls = vote_class(dets)
+            assert (run.cls(), run.cad(cls)) == (cls, mapper._voter.vote(dets, cls))
+            checked += 1
+    assert checked > 20
+    key = next(iter(mapper._votes))
+    old = mapper._votes[key]
+    obs = mapper._assoc.observations(key)
+    obs[-1] = (obs[-1][0], obs[-1][1], copy.copy(obs[-1][2]))   # the list changed in place
+    assert mapper._running(key) is not old
+    assert mapper._running(key).dets == [d for _, _, d in obs]

@@ -36,6 +36,17 @@ class CadVoter:
         self._tables: dict[str, _CodeTable | None] = {}
         self._choices: dict[str, dict[int, tuple[Detection, str | None]]] = {}
 
+    def choice(self, det: Detection, cls: str) -> str | None:
+        """The CAD ``det`` votes for among the models of class ``cls`` (looked up once)."""
+        if cls not in self._tables:
+            self._tables[cls] = _table(self.cad_models, cls, self.use_shape_code)
+            self._choices[cls] = {}
+        known = self._choices[cls]
+        entry = known.get(id(det))
+        if entry is None or entry[0] is not det:
+            entry = known[id(det)] = (det, _choice(self._tables[cls], det))
+        return entry[1]
+
     def vote(self, detections: list[Detection], cls: str) -> str | None:
         """``vote_cad(detections, cad_models, cls, use_shape_code)``."""
         if cls not in self._tables:
@@ -49,6 +60,51 @@ class CadVoter:
                 entry = known[id(det)] = (det, _choice(table, det))
             if entry[1] is not None:
                 votes[entry[1]] += det.score
+        if not votes:
+            return None
+        return max(sorted(votes), key=lambda k: votes[k])
+
+
+class RunningVote:
+    """:func:`vote_class` and :meth:`CadVoter.vote` of a detection list that only grows (one
+    online track's): the score sums are kept and extended by the new detections only, each
+    added in the list's order as the full sums add them, so every vote is the same bit for bit
+    at a cost that does not grow with the list. The CAD sums of a class start when that class
+    is first asked for.
+
+    Args:
+        voter: the :class:`CadVoter` whose choices are summed.
+
+    Attributes:
+        dets: the detections summed, in order (:meth:`extend` only appends).
+    """
+
+    def __init__(self, voter: CadVoter) -> None:
+        self.voter = voter
+        self.dets: list[Detection] = []
+        self._classes: dict[str, float] = defaultdict(float)
+        self._cads: dict[str, tuple[list[int], dict[str, float]]] = {}  # cls -> ([n], sums)
+
+    def extend(self, dets: list[Detection]) -> None:
+        """Append ``dets`` (and add their scores to the class sums)."""
+        votes = self._classes
+        for det in dets:
+            self.dets.append(det)
+            votes[det.cls] += det.score
+
+    def cls(self) -> str:
+        """``vote_class(dets)``."""
+        votes = self._classes
+        return max(sorted(votes), key=lambda k: votes[k])
+
+    def cad(self, cls: str) -> str | None:
+        """``voter.vote(dets, cls)``."""
+        done, votes = self._cads.setdefault(cls, ([0], defaultdict(float)))
+        for det in self.dets[done[0]:]:
+            choice = self.voter.choice(det, cls)
+            if choice is not None:
+                votes[choice] += det.score
+        done[0] = len(self.dets)
         if not votes:
             return None
         return max(sorted(votes), key=lambda k: votes[k])

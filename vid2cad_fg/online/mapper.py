@@ -43,7 +43,7 @@ import gtsam
 import numpy as np
 
 from ..associate.tracker import Observation, TrackParams, drop_record
-from ..cad.vote import CadVoter, vote_class
+from ..cad.vote import CadVoter, RunningVote, vote_class
 from ..core.config import check_recommendation, default_config, merge
 from ..core.errors import ConfigError, InputError, SolverError
 from ..core.geometry import matrix_to_quat
@@ -193,6 +193,7 @@ class OnlineMapper:
             "covariance": False, "max_iterations": int(online["start_iterations"])}})
         self._models = _load_models(self.header, self.config["cad"]["vertex_count"])
         self._voter = CadVoter(self.header.cad_models, self.config["cad_vote"]["use_shape_code"])
+        self._votes: dict[int, RunningVote] = {}   # track key -> the votes of its detections
         self._stacked = self.config["solver"]["centre_term"] in SPLIT_CENTRE_TERMS
         self._cache: dict[int, tuple] = {}   # object id -> (observations, problem, rays, mask)
         self._assoc = _association(self.config, source)
@@ -298,7 +299,9 @@ class OnlineMapper:
         obs = self._assoc.observations(key)
         if len(obs) < int(self.config["online"]["min_detections"]):
             return False
-        cls, cad_id = self._vote(obs)
+        run = self._running(key)
+        cls = run.cls()
+        cad_id = run.cad(cls)
         problem = self._problem(obs, cls, cad_id)
         if not self._constrained(problem):
             return False
@@ -331,10 +334,16 @@ class OnlineMapper:
         object re-created when the class / CAD vote changed or it was frozen."""
         n = sum(len(self._assoc.observations(k)) for k in obj.tracks)
         cls, cad_id = obj.cls, obj.cad_id
+        run = self._running(obj.tracks[0]) if len(obj.tracks) == 1 else None
         if any(d.cls != cls for _, _, d in obs):     # else the score-weighted vote stands
-            cls = vote_class([d for _, _, d in self._observations(obj)])
+            cls = run.cls() if run is not None else \
+                vote_class([d for _, _, d in self._observations(obj)])
         if cls != obj.cls or n % REVOTE_EVERY < len(obs):
-            cls, cad_id = self._vote(self._observations(obj))
+            if run is not None:                      # a single track's running sums
+                cls = run.cls()
+                cad_id = run.cad(cls)
+            else:
+                cls, cad_id = self._vote(self._observations(obj))
         if obj.keys is None or (cls, cad_id) != (obj.cls, obj.cad_id):
             obj.cls, obj.cad_id = cls, cad_id
             self._recreate(obj, self._observations(obj), batch)
@@ -818,6 +827,18 @@ class OnlineMapper:
     def _observations(self, obj: _Object) -> list[Observation]:
         obs = [o for k in obj.tracks for o in self._assoc.observations(k)]
         return obs if len(obj.tracks) == 1 else sorted(obs, key=lambda o: o[0])
+
+    def _running(self, key: int) -> RunningVote:
+        """The :class:`~vid2cad_fg.cad.vote.RunningVote` of track ``key``'s observations so
+        far, extended by those added since the last call (started afresh if the track's list
+        no longer begins with the detections it summed)."""
+        obs = self._assoc.observations(key)
+        run = self._votes.get(key)
+        if run is None or len(run.dets) > len(obs) or \
+                (run.dets and run.dets[-1] is not obs[len(run.dets) - 1][2]):
+            run = self._votes[key] = RunningVote(self._voter)
+        run.extend([d for _, _, d in obs[len(run.dets):]])
+        return run
 
     def _vote(self, obs: list[Observation]) -> tuple[str, str | None]:
         dets = [d for _, _, d in obs]
