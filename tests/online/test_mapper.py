@@ -322,3 +322,49 @@ def test_the_running_votes_of_a_track_equal_the_full_votes_each_frame(tmp_path):
     obs[-1] = (obs[-1][0], obs[-1][1], copy.copy(obs[-1][2]))   # the list changed in place
     assert mapper._running(key) is not old
     assert mapper._running(key).dets == [d for _, _, d in obs]
+
+
+def test_grown_rows_equal_the_concatenation_and_keep_earlier_views():
+    from vid2cad_fg.online.mapper import _Rows
+
+    rng = np.random.default_rng(0)
+    parts = [{"a": rng.normal(size=(k, 3, 3)), "b": rng.integers(0, 9, size=k)}
+             for k in (3, 1, 4, 1, 5, 9, 2)]
+    parts[-1]["b"] = parts[-1]["b"] + 0.5                # a wider dtype arrives last
+    rows, views = _Rows(parts[0]), []
+    for i in range(1, len(parts)):
+        views.append((i, rows.append(parts[i])))
+    for i, got in views:                                  # each view as it was handed out
+        for name in ("a", "b"):
+            want = np.concatenate([p[name] for p in parts[:i + 1]])
+            assert got[name].dtype == want.dtype and np.array_equal(got[name], want)
+            with pytest.raises(ValueError):
+                got[name][0] = 0                          # read-only
+    assert rows.n == sum(len(p["b"]) for p in parts)
+    assert parts[0]["a"].flags.writeable                  # the first rows are not written
+
+
+def test_the_cached_arrays_grow_by_the_new_detections_only(tmp_path):
+    from vid2cad_fg.graph.scene import PER_FRAME
+
+    doc = video(tmp_path, seed=2, n_objects=3, n_frames=24, profile="medium")
+    mapper = OnlineMapper(header(doc), ONE, base_dir=tmp_path)
+    grown = 0
+    for frame in doc["frames"]:
+        mapper.add_frame(frame)
+        for seen, problem, rays, mask, rows in mapper._cache.values():
+            fresh = mapper._problem(seen, problem.cls, problem.cad_id)
+            for name in PER_FRAME:                        # as a problem built afresh
+                assert np.array_equal(getattr(problem, name), getattr(fresh, name),
+                                      equal_nan=name == "scales")
+            assert problem.observations == seen and problem.track_ids == fresh.track_ids
+            assert all(np.array_equal(a, b) for a, b in zip(rays, mapper_rays(fresh)))
+            assert np.array_equal(mask, mapper._mask(fresh))
+            grown += rows is not None
+    assert grown > 5
+
+
+def mapper_rays(problem):
+    from vid2cad_fg.online.mapper import _rays
+
+    return _rays(problem)

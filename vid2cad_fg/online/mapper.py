@@ -543,24 +543,35 @@ class OnlineMapper:
                     grow.append((obj, obs, cached))
                 continue
             problem = self._problem(obs, obj.cls, obj.cad_id)
-            self._cache[obj.id] = (list(obs), problem, _rays(problem), self._mask(problem))
+            self._cache[obj.id] = (list(obs), problem, _rays(problem), self._mask(problem),
+                                   None)
         if grow:
             self._grow(grow)
-        return [self._cache[obj.id][1:] for obj, _ in todo]
+        return [self._cache[obj.id][1:4] for obj, _ in todo]
 
     def _grow(self, grow: list[tuple[_Object, list[Observation], tuple]]) -> None:
         """Extend the cached arrays of each ``(object, observations, cache)`` of ``grow`` by
-        its new observations (those after the cached ones), all stacked at once."""
+        its new observations (those after the cached ones), all stacked at once; appended
+        to the object's :class:`_Rows` (amortised, not a copy of the whole track)."""
         new_obs = [o for _, obs, cached in grow for o in obs[len(cached[0]):]]
         first = grow[0][0]
         new = self._problem(new_obs, first.cls, first.cad_id)     # its per-frame arrays
-        new_rays, new_mask = _rays(new), self._mask(new)
+        new_rows = {**{name: getattr(new, name) for name in PER_FRAME},
+                    **dict(zip(("origins", "dirs"), _rays(new))), "mask": self._mask(new)}
         lo = 0
-        for obj, obs, (seen, problem, rays, mask) in grow:
+        for obj, obs, (seen, problem, rays, mask, rows) in grow:
             hi = lo + len(obs) - len(seen)
-            rays = tuple(np.concatenate([old, r[lo:hi]]) for old, r in zip(rays, new_rays))
-            self._cache[obj.id] = (list(obs), _joined(problem, new, lo, hi), rays,
-                                   np.concatenate([mask, new_mask[lo:hi]]))
+            if rows is None:
+                rows = _Rows({**{name: getattr(problem, name) for name in PER_FRAME},
+                              "origins": rays[0], "dirs": rays[1], "mask": mask})
+            views = rows.append({name: a[lo:hi] for name, a in new_rows.items()})
+            added = new.observations[lo:hi]
+            problem = replace(problem, observations=problem.observations + added,
+                              track_ids=sorted(set(problem.track_ids) | set(_track_ids(added)),
+                                               key=str),
+                              **{name: views[name] for name in PER_FRAME})
+            self._cache[obj.id] = (list(obs), problem, (views["origins"], views["dirs"]),
+                                   views["mask"], rows)
             lo = hi
 
     def _mask(self, problem: ObjectProblem) -> np.ndarray:
@@ -825,8 +836,10 @@ class OnlineMapper:
     # --- helpers --------------------------------------------------------------------------------
 
     def _observations(self, obj: _Object) -> list[Observation]:
+        if len(obj.tracks) == 1:                    # a copy of the track's own list
+            return list(self._assoc.observations(obj.tracks[0]))
         obs = [o for k in obj.tracks for o in self._assoc.observations(k)]
-        return obs if len(obj.tracks) == 1 else sorted(obs, key=lambda o: o[0])
+        return sorted(obs, key=lambda o: o[0])
 
     def _running(self, key: int) -> RunningVote:
         """The :class:`~vid2cad_fg.cad.vote.RunningVote` of track ``key``'s observations so
@@ -872,14 +885,38 @@ def _extends(cached: tuple, obj: _Object, obs: list[Observation]) -> bool:
         len(seen) <= len(obs) and all(map(operator.is_, seen, obs))
 
 
-def _joined(first: ObjectProblem, then: ObjectProblem, lo: int, hi: int) -> ObjectProblem:
-    """The detections of ``first`` followed by those ``lo:hi`` of ``then`` (same object
-    and CAD; ``then``'s track ids are not used: those of its detections ``lo:hi`` are)."""
-    added = then.observations[lo:hi]
-    return replace(first, observations=first.observations + added,
-                   track_ids=sorted(set(first.track_ids) | set(_track_ids(added)), key=str),
-                   **{name: np.concatenate([getattr(first, name), getattr(then, name)[lo:hi]])
-                      for name in PER_FRAME})
+class _Rows:
+    """Per-detection arrays (each ``(N, ...)``) that grow by appended rows at amortised cost:
+    each in a buffer of doubling capacity, handed out as read-only views of its first ``n``
+    rows. Rows once handed out are never written again, so earlier views keep their values
+    (equal to ``np.concatenate`` of the parts, bit for bit).
+
+    Args:
+        arrays: name -> the first rows (not written: the first append copies them).
+    """
+
+    def __init__(self, arrays: dict[str, np.ndarray]) -> None:
+        self.n = len(next(iter(arrays.values())))
+        self._buf = dict(arrays)
+
+    def append(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Append ``rows`` (name -> ``(k, ...)``, the same names); name -> the first ``n``
+        rows so far (read-only views)."""
+        need = self.n + len(next(iter(rows.values())))
+        out = {}
+        for name, new in rows.items():
+            buf = self._buf[name]
+            dtype = np.result_type(buf, new)
+            if len(buf) < need or buf.dtype != dtype:
+                grown = np.empty((max(need, 2 * len(buf)), *buf.shape[1:]), dtype)
+                grown[:self.n] = buf[:self.n]
+                self._buf[name] = buf = grown
+            buf[self.n:need] = new
+            view = buf[:need]
+            view.flags.writeable = False
+            out[name] = view
+        self.n = need
+        return out
 
 
 def _with_history(obj: _Object, factor: gtsam.HessianFactor,
