@@ -88,8 +88,7 @@ def test_every_module_has_a_stage():
 
 def test_every_package_is_installed():
     """pyproject.toml lists every package folder (a wheel would leave out any other)."""
-    import tomllib
-
+    tomllib = pytest.importorskip("tomllib", reason="tomllib is Python 3.11+")
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
         "packages"])
     folders = {module_name(p) for p in PACKAGE.rglob("__init__.py")}

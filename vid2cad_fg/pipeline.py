@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Self
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
@@ -31,6 +31,9 @@ from .graph.priors import scene_prior_pass
 from .graph.problem import ObjectProblem, build_problem
 from .graph.solve import ObjectResult, solve_object
 from .merge.fragments import merge_steps
+
+if TYPE_CHECKING:                      # typing.Self is Python 3.11+
+    from typing import Self
 
 log = logging.getLogger(__name__)
 

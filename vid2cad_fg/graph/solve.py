@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
-from typing import Self
+from typing import TYPE_CHECKING
 
 import gtsam
 import numpy as np
@@ -57,6 +57,9 @@ from .init import (
     triangulate,
 )
 from .problem import ObjectProblem
+
+if TYPE_CHECKING:                      # typing.Self is Python 3.11+
+    from typing import Self
 
 log = logging.getLogger(__name__)
 
