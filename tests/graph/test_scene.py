@@ -203,16 +203,21 @@ def test_an_object_moves_rigidly_with_its_cameras():
     np.testing.assert_allclose(c2, want, atol=1e-12)
 
 
-def test_objects_whose_terms_do_not_improve_keep_their_pose_to_their_cameras(drifted):
-    """keep_unimproved puts back exactly the objects whose own terms' cost fell by less
-    than min_improvement, at their batch pose moved with their cameras (so with unmoved
-    cameras at the batch pose); the others keep the joint solution; off: nothing."""
-    _, ds = drifted
+def _batch_scene(ds):
+    """The given-association config, the batch's problems and results of ``ds``, its (T,)
+    frame indices and (T, 4, 4) given poses, and every object as joint."""
     cfg = merge(default_config(), GIVEN)
     problems, results = _batch(ds, cfg, False, object_solver("fg"), [])
     frames = np.array([f.index for f in ds.frames])
     poses = np.stack([f.camera.camera_to_world for f in ds.frames])
-    joint = list(range(len(problems)))
+    return cfg, problems, results, frames, poses, list(range(len(problems)))
+
+
+def test_objects_whose_terms_do_not_improve_keep_their_pose_to_their_cameras(drifted):
+    """keep_unimproved puts back exactly the objects whose own terms' cost fell by less
+    than min_improvement, at their batch pose moved with their cameras (so with unmoved
+    cameras at the batch pose); the others keep the joint solution; off: nothing."""
+    cfg, problems, results, frames, poses, joint = _batch_scene(drifted[1])
     graph, values = scene_graph(problems, results, joint, frames, poses, cfg)
     out = gtsam.Values(values)                       # a fake "joint solution": object 0 and
     k0, k1 = ObjectKeys.for_object(0), ObjectKeys.for_object(1)      # 1 moved, cameras not
@@ -300,12 +305,7 @@ def test_frame_indices_are_labels_the_chain_follows_the_file(tmp_path):
 def test_the_cameras_uncertainty_enters_the_covariances(drifted):
     """The covariance the cameras add (free minus held, from the scene graph) is positive
     semi-definite, grows the translation variance, and vanishes with stiff camera priors."""
-    _, ds = drifted
-    cfg = merge(default_config(), GIVEN)
-    problems, results = _batch(ds, cfg, False, object_solver("fg"), [])
-    frames = np.array([f.index for f in ds.frames])
-    poses = np.stack([f.camera.camera_to_world for f in ds.frames])
-    joint = list(range(len(problems)))
+    cfg, problems, results, frames, poses, joint = _batch_scene(drifted[1])
     stiff = merge(cfg, {"cameras": {"prior_rotation_deg": 1e-4, "prior_translation_m": 1e-5,
                                     "drift_rotation_deg": 0.0, "drift_translation_m": 0.0,
                                     "odometry_rotation_deg": 1e-4,

@@ -49,20 +49,7 @@ class CadVoter:
 
     def vote(self, detections: list[Detection], cls: str) -> str | None:
         """``vote_cad(detections, cad_models, cls, use_shape_code)``."""
-        if cls not in self._tables:
-            self._tables[cls] = _table(self.cad_models, cls, self.use_shape_code)
-            self._choices[cls] = {}
-        table, known = self._tables[cls], self._choices[cls]
-        votes: dict[str, float] = defaultdict(float)
-        for det in detections:                  # _tally's sums, in the same order
-            entry = known.get(id(det))
-            if entry is None or entry[0] is not det:
-                entry = known[id(det)] = (det, _choice(table, det))
-            if entry[1] is not None:
-                votes[entry[1]] += det.score
-        if not votes:
-            return None
-        return max(sorted(votes), key=lambda k: votes[k])
+        return _tally(detections, lambda det: self.choice(det, cls))
 
 
 class RunningVote:
@@ -105,9 +92,7 @@ class RunningVote:
             if choice is not None:
                 votes[choice] += det.score
         done[0] = len(self.dets)
-        if not votes:
-            return None
-        return max(sorted(votes), key=lambda k: votes[k])
+        return _best(votes)
 
 
 def _table(cad_models: list[CadModelRef], cls: str, use_shape_code: bool) -> _CodeTable | None:
@@ -131,9 +116,12 @@ def _tally(detections: list[Detection], choose) -> str | None:
         choice = choose(det)
         if choice is not None:
             votes[choice] += det.score
-    if not votes:
-        return None
-    return max(sorted(votes), key=lambda k: votes[k])
+    return _best(votes)
+
+
+def _best(votes: dict[str, float]) -> str | None:
+    """The key of the largest summed score (ties: alphabetical), None without any."""
+    return max(sorted(votes), key=lambda k: votes[k]) if votes else None
 
 
 def vote_class(detections: list[Detection]) -> str:

@@ -18,7 +18,8 @@ is paid once per batch, not once per object; its information equals each object'
 :meth:`StackedTerms.information` to rounding.
 
 Scope: constant cameras and a centre form that splits per frame (``angular``, ``ray``), no
-floor or layout prior (:func:`supported`); the online mapper's summaries and start solves.
+floor or layout prior (:func:`supported`); the online mapper's summaries (its start solves
+use the graph).
 The batch solve keeps its graph (tests: equal to the graph's error and linearisation to
 1e-9).
 """

@@ -15,7 +15,7 @@ its member with the most detections, where one Levenberg-Marquardt run (and the 
 yaw re-solves it backs) replaces a cold initialisation. Verification and reassignment solve
 cold: warm-started from a fragment's solution (whose depth is what verification doubts) or
 from the object's solution before the move (pulled by the misfiled detections), they lost
-accuracy on harsh real-layout videos (benchmarks/bench_solve.md).
+accuracy on harsh real-layout videos (benchmarks/merge_warm_start/README.md).
 """
 
 from __future__ import annotations
