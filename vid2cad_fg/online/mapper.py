@@ -71,6 +71,7 @@ from ..pipeline import SolveResult, build_problems, final_passes, object_json
 from .association import AutoAssociation, GivenAssociation
 from .cameras import OnlineCameras
 from .covariance import object_covariance_online
+from .start import start_solve
 
 log = logging.getLogger(__name__)
 
@@ -305,7 +306,7 @@ class OnlineMapper:
         problem = self._problem(obs, cls, cad_id)
         if not self._constrained(problem):
             return False
-        result = solve_object(problem, self._quick)
+        result = start_solve(problem, self._quick)
         if result.status == "numerical-failure":
             log.debug("track %d stays pending: its solve failed", key)
             return True
@@ -603,7 +604,7 @@ class OnlineMapper:
         else:
             start = obj.result
         problem = self._problem(obs, obj.cls, obj.cad_id)
-        result = solve_object(problem, self._quick, start=start, retry_yaw=True)
+        result = start_solve(problem, self._quick, start=start, retry_yaw=True)
         obj.result = start if result.status == "numerical-failure" else result
         if self._assoc.live().intersection(obj.tracks):
             self._insert(obj, problem, batch)
