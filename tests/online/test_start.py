@@ -54,7 +54,7 @@ def test_a_cold_start_solve_equals_solve_object(case, n):
     problem, _, cfg = case
     problem = _first(problem, n)
     assert problem.n == n
-    _assert_equal(start_solve(problem, cfg), solve_object(problem, cfg))
+    _assert_equal(start_solve(problem, cfg).result, solve_object(problem, cfg))
 
 
 def test_a_warm_re_solve_with_yaw_retries_equals_solve_object(case):
@@ -66,7 +66,7 @@ def test_a_warm_re_solve_with_yaw_retries_equals_solve_object(case):
                          q=matrix_to_quat(R), status="converged", cost=0.0, initial_cost=0.0,
                          iterations=0)
     for retry in (False, True):
-        _assert_equal(start_solve(problem, cfg, start, retry),
+        _assert_equal(start_solve(problem, cfg, start, retry).result,
                       solve_object(problem, cfg, start, retry))
 
 
@@ -80,12 +80,12 @@ def test_the_yaw_re_solve_that_wins_is_taken(tmp_path, monkeypatch):
     lm = start_module.levenberg_marquardt
     monkeypatch.setattr(start_module, "levenberg_marquardt",
                         lambda *a: runs.append(lm(*a)) or runs[-1])
-    result = start_solve(problem, cfg)
+    result = start_solve(problem, cfg).result
     assert len(runs) >= 2 and result.cost == min(r.cost for r in runs) < runs[0].cost
     t_err, r_err, _ = errors(result, gt)
     assert t_err < 0.02 and r_err < 2.0
     _assert_equal(result, solve_object(problem, cfg))
-    stuck = start_solve(problem, config(yaw_hypothesis_support=0.0, covariance=False))
+    stuck = start_solve(problem, config(yaw_hypothesis_support=0.0, covariance=False)).result
     assert errors(stuck, gt)[1] > 60.0
 
 
@@ -148,7 +148,7 @@ def test_the_weak_priors_alone_are_gtsams():
 def test_other_centre_forms_use_solve_object(tmp_path):
     problem, _, _ = video_problem(tmp_path, "none", n_frames=6)
     cfg = config(centre_term="paper", max_iterations=5, covariance=False)
-    a, b = start_solve(problem, cfg), solve_object(problem, cfg)
+    a, b = start_solve(problem, cfg).result, solve_object(problem, cfg)
     assert (a.status, a.iterations, a.cost) == (b.status, b.iterations, b.cost)
     np.testing.assert_array_equal(a.t, b.t)
 
@@ -164,7 +164,7 @@ def test_a_non_finite_object_is_a_numerical_failure(tmp_path, hostile):
         scales = problem.scales.copy()
         scales[:, 2] = 1e308
         problem = dataclasses.replace(problem, scales=scales)
-    result = start_solve(problem, config(max_iterations=5, covariance=False))
+    result = start_solve(problem, config(max_iterations=5, covariance=False)).result
     assert result.status == "numerical-failure"
     for a in (result.R, result.t, result.s, result.q, result.centre):
         assert np.all(np.isfinite(a))

@@ -306,15 +306,15 @@ class OnlineMapper:
         problem = self._problem(obs, cls, cad_id)
         if not self._constrained(problem):
             return False
-        result = start_solve(problem, self._quick)
-        if result.status == "numerical-failure":
+        start = start_solve(problem, self._quick)
+        if start.result.status == "numerical-failure":
             log.debug("track %d stays pending: its solve failed", key)
             return True
-        obj = _Object(self._next_id, [key], cls, cad_id, frame, result)
+        obj = _Object(self._next_id, [key], cls, cad_id, frame, start.result)
         self._next_id += 1
         self._objects[obj.id] = obj
         self._of_track[key] = obj.id
-        self._insert(obj, problem, batch)
+        self._insert(obj, problem, batch, start.information)
         update.created.append(obj.id)
         log.debug("object %d (%s) created at frame %d from %d detections", obj.id, cls, frame,
                   len(obs))
@@ -371,9 +371,12 @@ class OnlineMapper:
 
     # --- the iSAM2 ------------------------------------------------------------------------
 
-    def _insert(self, obj: _Object, problem: ObjectProblem, batch: _Batch) -> None:
+    def _insert(self, obj: _Object, problem: ObjectProblem, batch: _Batch,
+                information: tuple | None = None) -> None:
         """Put a live object into the next update on fresh keys, at ``obj.result``: its
-        weak priors and the summary of all its terms linearised there."""
+        weak priors and the summary of all its terms linearised there (``information``:
+        ``(G, g, f)`` of the terms there when its start solve evaluated them, used while all
+        the detections are in the window and the cameras are constant)."""
         obj.keys = ObjectKeys.for_object(self._next_slot)
         self._next_slot += 1
         self._live.add(obj.id)
@@ -384,7 +387,13 @@ class OnlineMapper:
         before = batch.graph.size()
         add_weak_priors(batch.graph, obj.keys)
         batch.owners.append((obj.id, batch.graph.size() - before, False))
-        self._add_summary(obj, problem.observations, r, batch)
+        window = max(int(self.config["online"]["window"]), 1)
+        if information is None or self._cameras is not None or problem.n > 2 * window:
+            self._add_summary(obj, problem.observations, r, batch)
+            return
+        values = _values(obj, r)
+        linear = _with_history(obj, information_factor(obj.keys, *information), values)
+        self._put_summary(obj, linear, values, problem.n, batch)
 
     def _add_summary(self, obj: _Object, obs: list[Observation], at: ObjectResult | _At,
                      batch: _Batch) -> None:
@@ -411,12 +420,18 @@ class OnlineMapper:
                for i, (obj, obs, at) in enumerate(todo)]
         linears = self._retire_and_linearise(old, new)
         for (obj, obs, _), v, linear in zip(todo, values, linears):
-            if obj.summary is not None:
-                batch.remove.append(obj.summary)
-                obj.factors.remove(obj.summary)
-            batch.graph.add(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), v))
-            batch.owners.append((obj.id, 1, True))
-            obj.pending, obj.included = 0, len(obs)
+            self._put_summary(obj, linear, v, len(obs), batch)
+
+    def _put_summary(self, obj: _Object, linear: gtsam.GaussianFactorGraph,
+                     values: gtsam.Values, n: int, batch: _Batch) -> None:
+        """The object's summary of its first ``n`` detections, ``linear`` at ``values``,
+        into the next update in place of its previous one."""
+        if obj.summary is not None:
+            batch.remove.append(obj.summary)
+            obj.factors.remove(obj.summary)
+        batch.graph.add(gtsam.LinearContainerFactor(gtsam.HessianFactor(linear), values))
+        batch.owners.append((obj.id, 1, True))
+        obj.pending, obj.included = 0, n
 
     def _settled(self, obj: _Object) -> ObjectResult:
         """The estimate of a live object about to leave the iSAM2, with the detections not
@@ -604,10 +619,11 @@ class OnlineMapper:
         else:
             start = obj.result
         problem = self._problem(obs, obj.cls, obj.cad_id)
-        result = start_solve(problem, self._quick, start=start, retry_yaw=True)
-        obj.result = start if result.status == "numerical-failure" else result
+        solved = start_solve(problem, self._quick, start=start, retry_yaw=True)
+        failed = solved.result.status == "numerical-failure"
+        obj.result = start if failed else solved.result
         if self._assoc.live().intersection(obj.tracks):
-            self._insert(obj, problem, batch)
+            self._insert(obj, problem, batch, None if failed else solved.information)
 
     def _commit(self, batch: _Batch) -> None:
         """One iSAM2 update with the batch; records each object's new factor indices."""

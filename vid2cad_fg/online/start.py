@@ -11,8 +11,9 @@ relative and absolute error stopping rules; Rot3's retraction) replicated on
 evaluations: gtsam evaluates an object's four Python factors once with Jacobians per
 iteration and once more without them per trial, about 12 times in 5 iterations; here each
 trial evaluates the stacked terms once, Jacobians included, and an accepted trial's
-linearisation is the next iteration's (about 7 evaluations in 5 iterations). The solution
-equals ``solve_object``'s to rounding (tests/online/test_start.py).
+linearisation is the next iteration's (about 7 evaluations in 5 iterations); the last one,
+the terms' information at the solution, is the object's first summary in the mapper. The
+solution equals ``solve_object``'s to rounding (tests/online/test_start.py).
 
 Problems the stacked terms do not hold (centre forms ``paper`` and ``reprojection``, floor
 or layout priors) go to ``solve_object``.
@@ -65,45 +66,59 @@ class State(NamedTuple):
         return State(R, self.centre + delta[3:6], self.log_s + delta[6:9])
 
 
-class Run(NamedTuple):
-    """One Levenberg-Marquardt run: the solution, accepted steps, start and final cost."""
-
-    state: State
-    iterations: int
-    initial_cost: float
-    cost: float
-
-
-class _Linear(NamedTuple):
+class Linear(NamedTuple):
     """The terms and weak priors linearised at a state: ``G`` (9, 9), ``g`` (9,) (gtsam's
-    ``A^T A``, ``A^T b``), the linear error at zero ``f / 2`` and the nonlinear cost."""
+    ``A^T A``, ``A^T b``), the linear error at zero ``f / 2``, the nonlinear cost, and
+    ``terms``: ``(G, g, f)`` of the terms alone (the priors left out)."""
 
     G: np.ndarray
     g: np.ndarray
     f: float
     cost: float
+    terms: tuple[np.ndarray, np.ndarray, float]
+
+
+class Run(NamedTuple):
+    """One Levenberg-Marquardt run: the solution, accepted steps, start and final cost, and
+    the linearisation at the solution."""
+
+    state: State
+    iterations: int
+    initial_cost: float
+    cost: float
+    linear: Linear
+
+
+class Start(NamedTuple):
+    """A start solve: its result and the information ``(G (9, 9), g (9,), f)`` of the
+    object's terms (no weak priors) at the result, as :meth:`StackedTerms.information`
+    gives it (None where not evaluated: ``solve_object`` ran, or the solve failed)."""
+
+    result: ObjectResult
+    information: tuple[np.ndarray, np.ndarray, float] | None
 
 
 def start_solve(problem: ObjectProblem, cfg: dict, start: ObjectResult | None = None,
-                retry_yaw: bool = False) -> ObjectResult:
-    """:func:`~vid2cad_fg.graph.solve.solve_object` (same arguments, same result to
-    rounding) on the stacked terms; problems they do not hold go to ``solve_object``.
-    Never raises for one bad object (status ``numerical-failure``, as ``solve_object``)."""
+                retry_yaw: bool = False) -> Start:
+    """:func:`~vid2cad_fg.graph.solve.solve_object` (same arguments, the same result to
+    rounding) on the stacked terms, with the terms' information at the result; problems
+    the stacked terms do not hold go to ``solve_object``. Never raises for one bad object
+    (status ``numerical-failure``, as ``solve_object``)."""
     if not supported(problem, cfg):
-        return solve_object(problem, cfg, start, retry_yaw)
+        return Start(solve_object(problem, cfg, start, retry_yaw), None)
     try:
-        result = _start_solve(problem, cfg, start, retry_yaw)
+        result, information = _start_solve(problem, cfg, start, retry_yaw)
     except FAILURES as exc:
         log.debug("start solve of %s (%d detections): %s", problem.cls, problem.n, exc)
-        return failed_result(problem, start)
+        return Start(failed_result(problem, start), None)
     finite = [result.R, result.centre, result.s, result.t, [result.cost, result.initial_cost]]
     if not all(np.isfinite(a).all() for a in finite):
-        return failed_result(problem, start)
-    return result
+        return Start(failed_result(problem, start), None)
+    return Start(result, information)
 
 
 def _start_solve(problem: ObjectProblem, cfg: dict, start: ObjectResult | None,
-                 retry_yaw: bool) -> ObjectResult:
+                 retry_yaw: bool) -> tuple[ObjectResult, tuple]:
     sol = cfg["solver"]
     symmetry = problem.symmetry if sol["use_symmetry"] else "none"
     origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
@@ -125,9 +140,10 @@ def _start_solve(problem: ObjectProblem, cfg: dict, start: ObjectResult | None,
         status = "behind-cameras"
     s = np.exp(state.log_s)
     t = state.centre - state.R @ (s * problem.box_centre)
-    return ObjectResult(R=state.R, centre=state.centre, s=s, t=t, q=matrix_to_quat(state.R),
-                        status=status, cost=run.cost, initial_cost=initial_cost,
-                        iterations=iterations)
+    result = ObjectResult(R=state.R, centre=state.centre, s=s, t=t, q=matrix_to_quat(state.R),
+                          status=status, cost=run.cost, initial_cost=initial_cost,
+                          iterations=iterations)
+    return result, run.linear.terms
 
 
 def _yaw_resolves(problem: ObjectProblem, terms: StackedTerms, first: Run, sol: dict,
@@ -149,19 +165,17 @@ def _yaw_resolves(problem: ObjectProblem, terms: StackedTerms, first: Run, sol: 
     return best
 
 
-def linearise(terms: StackedTerms, x: State) -> _Linear:
+def linearise(terms: StackedTerms, x: State) -> Linear:
     """The stacked terms and the weak priors (rotation at identity, centre at the origin,
     log-scale at zero: :func:`~vid2cad_fg.graph.add_weak_priors`) linearised at ``x``."""
-    G, g, f, cost = terms.linearised(x.R, x.centre, x.log_s)
+    G0, g0, f0, cost = terms.linearised(x.R, x.centre, x.log_s)
     rot = gtsam.Rot3(x.R)
     e = np.concatenate([gtsam.Rot3.Logmap(rot), x.centre, x.log_s])
     H = np.eye(9)
     H[:3, :3] = gtsam.Rot3.LogmapDerivative(e[:3])
     HW = H.T * _PRIOR_W
-    G = G + HW @ H
-    g = g - HW @ e
     prior = float(_PRIOR_W @ (e * e))
-    return _Linear(G, g, f + prior, cost + 0.5 * prior)
+    return Linear(G0 + HW @ H, g0 - HW @ e, f0 + prior, cost + 0.5 * prior, (G0, g0, f0))
 
 
 def levenberg_marquardt(terms: StackedTerms, x: State, sol: dict) -> Run:
@@ -178,7 +192,7 @@ def levenberg_marquardt(terms: StackedTerms, x: State, sol: dict) -> Run:
     lin = linearise(terms, x)
     initial, iterations = lin.cost, 0
     if lin.cost <= 0.0 or iterations >= max_iterations:
-        return Run(x, 0, initial, lin.cost)
+        return Run(x, 0, initial, lin.cost, lin)
     while True:
         current = lin.cost
         x, lin, lam, accepted = _iterate(terms, x, lin, lam, rel)
@@ -186,11 +200,11 @@ def levenberg_marquardt(terms: StackedTerms, x: State, sol: dict) -> Run:
         decrease = current - lin.cost
         converged = lin.cost <= 0.0 or decrease / current <= rel or decrease <= absolute
         if iterations >= max_iterations or converged or not np.isfinite(current):
-            return Run(x, iterations, initial, lin.cost)
+            return Run(x, iterations, initial, lin.cost, lin)
 
 
-def _iterate(terms: StackedTerms, x: State, lin: _Linear, lam: float,
-             rel: float) -> tuple[State, _Linear, float, bool]:
+def _iterate(terms: StackedTerms, x: State, lin: Linear, lam: float,
+             rel: float) -> tuple[State, Linear, float, bool]:
     """One outer iteration (gtsam's ``iterate``: damped trials until one is accepted, the
     damping reaches its bound or the cost change is below ``rel`` of the cost); the state,
     its linearisation, the damping and whether a step was accepted."""
