@@ -9,7 +9,9 @@ import gtsam
 import numpy as np
 import pytest
 
+import vid2cad_fg.online.mapper as mapper_module
 from tests.graph.scenes import config, errors, video_problem
+from tests.online.helpers import assert_close_objects, header, video
 from vid2cad_fg.core.geometry import matrix_to_quat, quat_to_matrix, rot_y
 from vid2cad_fg.core.rays import centre_rays
 from vid2cad_fg.graph import add_weak_priors, insert_object_values
@@ -17,6 +19,7 @@ from vid2cad_fg.graph.factors.base import CENTRE, LOGSCALE, ROT
 from vid2cad_fg.graph.problem import build_problem
 from vid2cad_fg.graph.solve import ObjectResult, build_graph, solve_object
 from vid2cad_fg.graph.stacked import StackedTerms
+from vid2cad_fg.online import OnlineMapper
 from vid2cad_fg.online import start as start_module
 from vid2cad_fg.online.start import State, linearise, start_solve
 
@@ -168,3 +171,29 @@ def test_a_non_finite_object_is_a_numerical_failure(tmp_path, hostile):
     assert result.status == "numerical-failure"
     for a in (result.R, result.t, result.s, result.q, result.centre):
         assert np.all(np.isfinite(a))
+
+
+def test_a_new_objects_first_summary_is_its_start_solves_linearisation(tmp_path, monkeypatch):
+    """The mapper takes the start solve's information at the result as the new object's
+    summary instead of evaluating the terms again: the same estimates, fewer evaluations."""
+    doc = video(tmp_path, seed=3, n_objects=4, n_frames=20, profile="medium")
+    cfg = {"solver": {"workers": 1}}
+
+    def fed():
+        mapper, items = OnlineMapper(header(doc), cfg, base_dir=tmp_path), []
+        evaluate = mapper._stacked_terms
+        mapper._stacked_terms = lambda todo: items.extend(todo) or evaluate(todo)
+        for frame in doc["frames"]:
+            mapper.add_frame(frame)
+        return mapper, len(items)
+
+    reused, n_reused = fed()
+    monkeypatch.setattr(mapper_module, "start_solve",
+                        lambda *a, **k: start_module.Start(start_solve(*a, **k).result, None))
+    fresh, n_fresh = fed()
+    created = len(reused._objects)
+    assert created >= 3 and n_reused <= n_fresh - created
+    a, b = reused.result()["objects"], fresh.result()["objects"]
+    assert len(a) >= 3
+    assert_close_objects(a, b, 1e-7, 1e-7)
+    np.testing.assert_allclose([o["cost"] for o in a], [o["cost"] for o in b], rtol=1e-7)

@@ -375,8 +375,8 @@ class OnlineMapper:
                 information: tuple | None = None) -> None:
         """Put a live object into the next update on fresh keys, at ``obj.result``: its
         weak priors and the summary of all its terms linearised there (``information``:
-        ``(G, g, f)`` of the terms there when its start solve evaluated them, used while all
-        the detections are in the window and the cameras are constant)."""
+        ``(G, g, f)`` of the terms there when its start solve evaluated them, used on the
+        numpy path while all the detections are in the window)."""
         obj.keys = ObjectKeys.for_object(self._next_slot)
         self._next_slot += 1
         self._live.add(obj.id)
@@ -388,12 +388,14 @@ class OnlineMapper:
         add_weak_priors(batch.graph, obj.keys)
         batch.owners.append((obj.id, batch.graph.size() - before, False))
         window = max(int(self.config["online"]["window"]), 1)
-        if information is None or self._cameras is not None or problem.n > 2 * window:
+        if information is None or self._cameras is not None or not self._stacked or \
+                problem.n > 2 * window:
             self._add_summary(obj, problem.observations, r, batch)
             return
         values = _values(obj, r)
         linear = _with_history(obj, information_factor(obj.keys, *information), values)
         self._put_summary(obj, linear, values, problem.n, batch)
+        self._keep(obj, problem.observations, problem)      # as the summary's evaluation would
 
     def _add_summary(self, obj: _Object, obs: list[Observation], at: ObjectResult | _At,
                      batch: _Batch) -> None:
@@ -558,12 +560,14 @@ class OnlineMapper:
                 if len(cached[0]) < len(obs):
                     grow.append((obj, obs, cached))
                 continue
-            problem = self._problem(obs, obj.cls, obj.cad_id)
-            self._cache[obj.id] = (list(obs), problem, _rays(problem), self._mask(problem),
-                                   None)
+            self._keep(obj, obs, self._problem(obs, obj.cls, obj.cad_id))
         if grow:
             self._grow(grow)
         return [self._cache[obj.id][1:4] for obj, _ in todo]
+
+    def _keep(self, obj: _Object, obs: list[Observation], problem: ObjectProblem) -> None:
+        """Cache the object's problem of ``obs``, its centre rays and box masks (afresh)."""
+        self._cache[obj.id] = (list(obs), problem, _rays(problem), self._mask(problem), None)
 
     def _grow(self, grow: list[tuple[_Object, list[Observation], tuple]]) -> None:
         """Extend the cached arrays of each ``(object, observations, cache)`` of ``grow`` by
