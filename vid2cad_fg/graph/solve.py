@@ -185,8 +185,10 @@ def failed_result(problem: ObjectProblem, start: ObjectResult | None = None) -> 
 
 
 def initial_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
-                   symmetry: str) -> tuple[str | None, gtsam.Values]:
-    """Degenerate-case name (or None) and the initial Values of every variable."""
+                   symmetry: str, triangulator=None) -> tuple[str | None, gtsam.Values]:
+    """Degenerate-case name (or None) and the initial Values of every variable;
+    ``triangulator``: the centre rays' intersection, ``(N, 3) origins, (N, 3) dirs -> (3,)``
+    (default :func:`~vid2cad_fg.core.rays.triangulate`)."""
     sol, deg = cfg["solver"], cfg["degenerate"]
     status = geometry_status(origins, dirs, deg["min_baseline"], deg["min_parallax_deg"])
     R0 = init_rotation(problem, symmetry)
@@ -194,7 +196,7 @@ def initial_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs:
                if problem.has_scale.any() else np.ones(3))
     t0 = None
     if status is None:
-        t0 = triangulate(origins, dirs)
+        t0 = (triangulator or triangulate)(origins, dirs)
         if _behind_every_camera(problem, t0, sol):
             status = "behind-cameras"
     if status is not None:

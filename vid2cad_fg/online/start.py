@@ -15,6 +15,9 @@ linearisation is the next iteration's (about 7 evaluations in 5 iterations); the
 the terms' information at the solution, is the object's first summary in the mapper. The
 solution equals ``solve_object``'s to rounding (tests/online/test_start.py).
 
+The centre rays are intersected by :func:`~vid2cad_fg.core.rays.triangulate_normal` (the
+tracker's, equal to the batch's ``triangulate`` to rounding, at a third of its cost).
+
 Problems the stacked terms do not hold (centre forms ``paper`` and ``reprojection``, floor
 or layout priors) go to ``solve_object``.
 """
@@ -28,7 +31,7 @@ import gtsam
 import numpy as np
 
 from ..core.geometry import matrix_to_quat
-from ..core.rays import centre_rays
+from ..core.rays import centre_rays, triangulate_normal
 from ..graph import WEAK_SIGMAS, ObjectProblem, ObjectResult, object_estimate
 from ..graph.solve import (
     FAILURES,
@@ -123,7 +126,8 @@ def _start_solve(problem: ObjectProblem, cfg: dict, start: ObjectResult | None,
     symmetry = problem.symmetry if sol["use_symmetry"] else "none"
     origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
     if start is None:
-        degenerate, values = initial_values(problem, cfg, origins, dirs, symmetry)
+        degenerate, values = initial_values(problem, cfg, origins, dirs, symmetry,
+                                            triangulate_normal)
     else:
         degenerate, values = warm_values(problem, cfg, origins, dirs, start)
     R, centre, s = object_estimate(values)
