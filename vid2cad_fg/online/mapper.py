@@ -304,9 +304,10 @@ class OnlineMapper:
         cls = run.cls()
         cad_id = run.cad(cls)
         problem = self._problem(obs, cls, cad_id)
-        if not self._constrained(problem):
+        rays = _rays(problem)
+        if not self._constrained(problem, rays):
             return False
-        start = start_solve(problem, self._quick)
+        start = start_solve(problem, self._quick, rays=rays)
         if start.result.status == "numerical-failure":
             log.debug("track %d stays pending: its solve failed", key)
             return True
@@ -314,17 +315,17 @@ class OnlineMapper:
         self._next_id += 1
         self._objects[obj.id] = obj
         self._of_track[key] = obj.id
-        self._insert(obj, problem, batch, start.information)
+        self._insert(obj, problem, batch, start.information, rays)
         update.created.append(obj.id)
         log.debug("object %d (%s) created at frame %d from %d detections", obj.id, cls, frame,
                   len(obs))
         return True
 
-    def _constrained(self, problem: ObjectProblem) -> bool:
-        """Enough baseline and parallax between the centre rays, or a predicted scale that
-        the box term turns into a depth."""
+    def _constrained(self, problem: ObjectProblem, rays: tuple[np.ndarray, np.ndarray]) -> bool:
+        """Enough baseline and parallax between the centre rays ((N, 3) origins and
+        directions), or a predicted scale that the box term turns into a depth."""
         sol, deg = self.config["solver"], self.config["degenerate"]
-        origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
+        origins, dirs = rays
         if geometry_status(origins, dirs, deg["min_baseline"], deg["min_parallax_deg"]) is None:
             return True
         return bool(sol["use_scale_prior"] and sol["use_box_term"] and problem.has_scale.any())
@@ -372,11 +373,12 @@ class OnlineMapper:
     # --- the iSAM2 ------------------------------------------------------------------------
 
     def _insert(self, obj: _Object, problem: ObjectProblem, batch: _Batch,
-                information: tuple | None = None) -> None:
+                information: tuple | None = None, rays: tuple | None = None) -> None:
         """Put a live object into the next update on fresh keys, at ``obj.result``: its
         weak priors and the summary of all its terms linearised there (``information``:
         ``(G, g, f)`` of the terms there when its start solve evaluated them, used on the
-        numpy path while all the detections are in the window)."""
+        numpy path while all the detections are in the window; ``rays``: the problem's centre
+        rays when known)."""
         obj.keys = ObjectKeys.for_object(self._next_slot)
         self._next_slot += 1
         self._live.add(obj.id)
@@ -395,7 +397,7 @@ class OnlineMapper:
         values = _values(obj, r)
         linear = _with_history(obj, information_factor(obj.keys, *information), values)
         self._put_summary(obj, linear, values, problem.n, batch)
-        self._keep(obj, problem.observations, problem)      # as the summary's evaluation would
+        self._keep(obj, problem.observations, problem, rays)   # as the summary's evaluation
 
     def _add_summary(self, obj: _Object, obs: list[Observation], at: ObjectResult | _At,
                      batch: _Batch) -> None:
@@ -565,9 +567,12 @@ class OnlineMapper:
             self._grow(grow)
         return [self._cache[obj.id][1:4] for obj, _ in todo]
 
-    def _keep(self, obj: _Object, obs: list[Observation], problem: ObjectProblem) -> None:
-        """Cache the object's problem of ``obs``, its centre rays and box masks (afresh)."""
-        self._cache[obj.id] = (list(obs), problem, _rays(problem), self._mask(problem), None)
+    def _keep(self, obj: _Object, obs: list[Observation], problem: ObjectProblem,
+              rays: tuple | None = None) -> None:
+        """Cache the object's problem of ``obs``, its centre rays (``rays`` when known) and
+        box masks, afresh."""
+        rays = _rays(problem) if rays is None else rays
+        self._cache[obj.id] = (list(obs), problem, rays, self._mask(problem), None)
 
     def _grow(self, grow: list[tuple[_Object, list[Observation], tuple]]) -> None:
         """Extend the cached arrays of each ``(object, observations, cache)`` of ``grow`` by
@@ -623,11 +628,12 @@ class OnlineMapper:
         else:
             start = obj.result
         problem = self._problem(obs, obj.cls, obj.cad_id)
-        solved = start_solve(problem, self._quick, start=start, retry_yaw=True)
+        rays = _rays(problem)
+        solved = start_solve(problem, self._quick, start=start, retry_yaw=True, rays=rays)
         failed = solved.result.status == "numerical-failure"
         obj.result = start if failed else solved.result
         if self._assoc.live().intersection(obj.tracks):
-            self._insert(obj, problem, batch, None if failed else solved.information)
+            self._insert(obj, problem, batch, None if failed else solved.information, rays)
 
     def _commit(self, batch: _Batch) -> None:
         """One iSAM2 update with the batch; records each object's new factor indices."""

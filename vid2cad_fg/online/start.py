@@ -102,15 +102,17 @@ class Start(NamedTuple):
 
 
 def start_solve(problem: ObjectProblem, cfg: dict, start: ObjectResult | None = None,
-                retry_yaw: bool = False) -> Start:
+                retry_yaw: bool = False, rays: tuple[np.ndarray, np.ndarray] | None = None
+                ) -> Start:
     """:func:`~vid2cad_fg.graph.solve.solve_object` (same arguments, the same result to
     rounding) on the stacked terms, with the terms' information at the result; problems
-    the stacked terms do not hold go to ``solve_object``. Never raises for one bad object
-    (status ``numerical-failure``, as ``solve_object``)."""
+    the stacked terms do not hold go to ``solve_object``. ``rays``: the problem's (N, 3)
+    centre-ray origins and directions when known. Never raises for one bad object (status
+    ``numerical-failure``, as ``solve_object``)."""
     if not supported(problem, cfg):
         return Start(solve_object(problem, cfg, start, retry_yaw), None)
     try:
-        result, information = _start_solve(problem, cfg, start, retry_yaw)
+        result, information = _start_solve(problem, cfg, start, retry_yaw, rays)
     except FAILURES as exc:
         log.debug("start solve of %s (%d detections): %s", problem.cls, problem.n, exc)
         return Start(failed_result(problem, start), None)
@@ -121,10 +123,12 @@ def start_solve(problem: ObjectProblem, cfg: dict, start: ObjectResult | None = 
 
 
 def _start_solve(problem: ObjectProblem, cfg: dict, start: ObjectResult | None,
-                 retry_yaw: bool) -> tuple[ObjectResult, tuple]:
+                 retry_yaw: bool, rays: tuple | None) -> tuple[ObjectResult, tuple]:
     sol = cfg["solver"]
     symmetry = problem.symmetry if sol["use_symmetry"] else "none"
-    origins, dirs = centre_rays(problem.K, problem.T_cw, problem.centres)
+    if rays is None:
+        rays = centre_rays(problem.K, problem.T_cw, problem.centres)
+    origins, dirs = rays
     if start is None:
         degenerate, values = initial_values(problem, cfg, origins, dirs, symmetry,
                                             triangulate_normal)
