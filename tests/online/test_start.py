@@ -57,7 +57,12 @@ def test_a_cold_start_solve_equals_solve_object(case, n):
     problem, _, cfg = case
     problem = _first(problem, n)
     assert problem.n == n
-    _assert_equal(start_solve(problem, cfg).result, solve_object(problem, cfg))
+    start = start_solve(problem, cfg)
+    _assert_equal(start.result, solve_object(problem, cfg))
+    r = start.result                             # the terms' information at the result
+    ref = StackedTerms(problem, cfg).information(r.R, r.centre, np.log(r.s))
+    for mine, theirs in zip(start.information, ref):
+        np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-9 * np.abs(ref[0]).max())
 
 
 def test_a_warm_re_solve_with_yaw_retries_equals_solve_object(case):
