@@ -169,35 +169,12 @@ class StackedTerms:
         Raises:
             SolverError: a non-finite residual or Jacobian.
         """
-        G, g, c, r, _ = self._information(R, centre, log_s)
-        return G, g, float(c @ (r * r))
-
-    def linearised(self, R: np.ndarray, centre: np.ndarray,
-                   log_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """:meth:`information` ``(G (9, 9), g (9,), f)`` and the terms' robust cost at the
-        state (:meth:`error`), from one evaluation of the terms (what a Levenberg-Marquardt
-        trial needs: the cost decides the step, the information is the next linearisation).
-
-        Raises:
-            SolverError: a non-finite residual or Jacobian.
-        """
-        r, J = self.rows(R, centre, log_s)
-        a, k = np.abs(r) * self._inv_sigma, self._kink
-        c = self._weights(a) * self._inv_var
-        cJ = J * c[:, None]                     # one product over all rows (small m: fewer
-        cost = np.sum(np.where(a <= k, 0.5 * a * a, k * a - 0.5 * k * k))   # numpy calls)
-        return J.T @ cJ, -(cJ.T @ r), float(c @ (r * r)), float(cost)
-
-    def _information(self, R: np.ndarray, centre: np.ndarray, log_s: np.ndarray) -> tuple:
-        """``G``, ``g``, the rows' weights over their variances ``c`` (m,), the residuals
-        ``r`` (m,) and their whitened magnitudes ``a`` (m,) at the state."""
         m = len(self._kink)
         r, blocks = np.empty(m), []
         for term, (lo, hi) in zip(self.terms, self._spans):
             r[lo:hi], J = term.evaluate(R, centre, log_s, True)
             blocks.append(J)
-        a = np.abs(r) * self._inv_sigma
-        c = self._weights(a) * self._inv_var
+        c = self._weights(np.abs(r) * self._inv_sigma) * self._inv_var
         G, g = np.zeros((DIM, DIM)), np.zeros(DIM)
         for term, (lo, hi), J in zip(self.terms, self._spans, blocks):
             cJ = J * c[lo:hi, None]
@@ -206,7 +183,25 @@ class StackedTerms:
             g[cols] -= cJ.T @ r[lo:hi]
         if not (np.isfinite(r).all() and np.isfinite(G).all()):
             raise SolverError("stacked terms: non-finite residual or Jacobian")
-        return G, g, c, r, a
+        return G, g, float(c @ (r * r))
+
+    def linearised(self, R: np.ndarray, centre: np.ndarray,
+                   log_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """:meth:`information` ``(G (9, 9), g (9,), f)`` and the terms' robust cost at the
+        state (:meth:`error`), from one evaluation of the terms (what a Levenberg-Marquardt
+        trial needs: the cost decides the step, the information is the next linearisation).
+        ``G`` is one product over all rows and columns (fewer numpy calls for the few rows of
+        a start solve; equal to :meth:`information`'s to rounding).
+
+        Raises:
+            SolverError: a non-finite residual or Jacobian.
+        """
+        r, J = self.rows(R, centre, log_s)
+        a, k = np.abs(r) * self._inv_sigma, self._kink
+        c = self._weights(a) * self._inv_var
+        cJ = J * c[:, None]
+        cost = np.sum(np.where(a <= k, 0.5 * a * a, k * a - 0.5 * k * k))
+        return J.T @ cJ, -(cJ.T @ r), float(c @ (r * r)), float(cost)
 
     def _weights(self, a: np.ndarray) -> np.ndarray:
         """gtsam's Huber weights of whitened residual magnitudes ``a`` (m,): 1 within the
