@@ -116,3 +116,31 @@ def test_running_class_vote_breaks_ties_alphabetically():
     run.extend([det("table", 0.5), det("chair", 0.5)])
     assert run.cls() == vote_class(run.dets) == "chair"
     assert run.cad("chair") is None
+
+
+def test_lookups_together_choose_as_one_at_a_time():
+    rng = np.random.default_rng(11)
+    codes = rng.normal(size=(40, 6))
+    codes[8], codes[9] = codes[2], codes[3]             # exact ties: the first one wins
+    models = [CadModelRef(f"m{i}", ["chair", "table"][i % 2], code=c)
+              for i, c in enumerate(codes)]
+    models += [CadModelRef("short", "chair", code=np.zeros(3))]
+    picks = []
+    for k in range(400):
+        size = int(rng.choice([3, 6, 6, 6, 5]))
+        code = rng.normal(size=size)
+        if size == 6 and k % 7 == 0:                    # near-ties with the tied pair
+            code = codes[2 + k % 2] + 1e-13 * rng.normal(size=6)
+        picks.append(det("chair", 0.5, code=code if k % 11 else None,
+                         cad_id="fallback" if k % 3 == 0 else None))
+    for cls in ("chair", "table"):
+        one = CadVoter(models, True)
+        expected = [one.choice(d, cls) for d in picks]
+        together = CadVoter(models, True)
+        assert together.choices(picks[:150], cls) == expected[:150]
+        assert together.choices(picks, cls) == expected     # known ones kept, new looked up
+        wanted = {"fallback", "short", "m2"} if cls == "chair" else {"fallback", "m3"}
+        assert wanted <= set(expected) and None in expected
+    table = CadVoter(models, True)._tables
+    assert table == {}                                  # nothing looked up before a call
+    assert CadVoter(models, False).choices(picks[:5], "chair") == [d.cad_id for d in picks[:5]]

@@ -47,6 +47,21 @@ class CadVoter:
             entry = known[id(det)] = (det, _choice(self._tables[cls], det))
         return entry[1]
 
+    def choices(self, dets: list[Detection], cls: str) -> list[str | None]:
+        """:meth:`choice` of each of ``dets``, those not yet known looked up together (one
+        distance computation per code length, :meth:`_CodeTable.nearest_many`)."""
+        if cls not in self._tables:
+            self._tables[cls] = _table(self.cad_models, cls, self.use_shape_code)
+            self._choices[cls] = {}
+        known, table = self._choices[cls], self._tables[cls]
+        todo = [d for d in dets if (e := known.get(id(d))) is None or e[0] is not d]
+        if todo:
+            near = table.nearest_many([d.shape_code for d in todo]) if table is not None \
+                else [None] * len(todo)
+            for det, choice in zip(todo, near):
+                known[id(det)] = (det, choice or det.cad_id)
+        return [known[id(d)][1] for d in dets]
+
     def vote(self, detections: list[Detection], cls: str) -> str | None:
         """``vote_cad(detections, cad_models, cls, use_shape_code)``."""
         return _tally(detections, lambda det: self.choice(det, cls))
@@ -87,8 +102,8 @@ class RunningVote:
     def cad(self, cls: str) -> str | None:
         """``voter.vote(dets, cls)``."""
         done, votes = self._cads.setdefault(cls, ([0], defaultdict(float)))
-        for det in self.dets[done[0]:]:
-            choice = self.voter.choice(det, cls)
+        new = self.dets[done[0]:]
+        for det, choice in zip(new, self.voter.choices(new, cls)):   # looked up together
             if choice is not None:
                 votes[choice] += det.score
         done[0] = len(self.dets)
@@ -158,3 +173,24 @@ class _CodeTable:
             return ids[int(near[0])]
         exact = [float(np.linalg.norm(diff[i])) for i in near]
         return ids[int(near[int(np.argmin(exact))])]
+
+    def nearest_many(self, codes: list[np.ndarray | None]) -> list[str | None]:
+        """:meth:`nearest` of each of ``codes`` (each (D,) or None), the distances of the
+        codes of one length computed at once: the same per-row expressions (the (k, m, D)
+        differences as one (k m, D) array: each row summed as :meth:`nearest` sums it), so
+        the same choices; a row with a near-tie goes through :meth:`nearest`."""
+        out: list[str | None] = [None] * len(codes)
+        by_len: dict[int, list[int]] = defaultdict(list)
+        for j, code in enumerate(codes):
+            if code is not None and len(code) in self.codes:
+                by_len[len(code)].append(j)
+        for n, rows in by_len.items():
+            C, ids = self.codes[n], self.ids[n]
+            diff = C[None] - np.stack([codes[j] for j in rows])[:, None]     # (k, m, D)
+            flat = diff.reshape(-1, n)
+            d = np.sqrt(np.einsum("ij,ij->i", flat, flat)).reshape(len(rows), len(C))
+            near = d <= d.min(axis=1, keepdims=True) * (1.0 + 1e-9) + 1e-300
+            single, first = near.sum(axis=1) == 1, near.argmax(axis=1)
+            for j, one, i in zip(rows, single.tolist(), first.tolist()):
+                out[j] = ids[i] if one else self.nearest(codes[j])
+        return out
