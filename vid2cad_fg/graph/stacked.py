@@ -29,11 +29,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import gtsam
 import numpy as np
 
 from ..core.errors import SolverError
+from ..core.geometry import skew, symmetry_rotations
 from ..core.rays import centre_rays
 from .factors.base import MIN_WEIGHT, ObjectKeys
 from .factors.box import box_mask
@@ -365,13 +367,32 @@ def _rotation_block(cfg: dict, owner: np.ndarray, cat,
     E_R, R_pred = cat("T_cw")[frames, :3, :3], cat("rotations")[frames]
     owner = owner[frames]
     f, rows = len(owner), rows_per_frame(symmetry)
+    single = symmetry != "inf" and len(symmetry_rotations(symmetry)) == 1
 
     def evaluate(R, centre, log_s):
-        r, J = rotation_rows(E_R @ R[owner], R_pred, symmetry)
+        B = E_R @ R[owner]
+        if single:                  # rotation_rows with its one copy, the identity
+            return _identity_rows(B, R_pred, f)
+        r, J = rotation_rows(B, R_pred, symmetry)
         return r.reshape(f, rows), J.reshape(f, rows, 3)
 
     sigma, k = _noise(cfg["weights"]["R"], cfg["robust"]["R"])
     return _Block(owner, np.full((f, rows), 1.0 / sigma), k, evaluate, 0)
+
+
+_SKEW_AXES = skew(np.eye(3))
+"""(3, 3, 3) ``[e_j]x`` of the unit axes: :func:`rotation_rows`' ``skew(S^T)`` for S = I."""
+
+
+def _identity_rows(B: np.ndarray, R_pred: np.ndarray,
+                   f: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~.factors.rotation.rotation_rows` of the (f, 3, 3) products ``B`` for a symmetry
+    whose only copy is the identity ``S`` (``none``), as (f, 9) rows and (f, 9, 3) Jacobians:
+    the same values (``B S = B`` and ``-B [e_j]x``: products with entries 0 and +-1, exact in
+    any order), without the search for the closest copy."""
+    r = np.swapaxes(B - R_pred, 1, 2)
+    J = -B[:, None] @ _SKEW_AXES
+    return r.reshape(f, 9), J.reshape(f, 9, 3)
 
 
 def _box_block(cfg: dict, problems: list[ObjectProblem],
@@ -383,12 +404,13 @@ def _box_block(cfg: dict, problems: list[ObjectProblem],
     K, T_cw, boxes = cat("K"), cat("T_cw"), cat("boxes")
     E_T, t_cw = T_cw[:, :3, :3].transpose(0, 2, 1), T_cw[:, None, :3, 3]
     near, f = float(cfg["solver"]["near_clip"]), len(owner)
+    consts = _intrinsics(K)                                         # the same every call
 
     def evaluate(R, centre, log_s):
         sv = verts * np.exp(log_s)[:, None, :]                     # (n, M, 3)
         X = centre[:, None, :] + sv @ R.transpose(0, 2, 1)
         P = X[owner] @ E_T + t_cw                                   # (F, M, 3)
-        r, J = _box_sides(R[owner], sv, P, K, T_cw, boxes, masks, near, True, owner)
+        r, J = _box_sides(R[owner], sv, P, K, T_cw, boxes, masks, near, True, owner, consts)
         return r.reshape(f, 4), J.reshape(f, 4, DIM)
 
     sigma, k = _noise(cfg["weights"]["sb"], cfg["robust"]["sb"])
@@ -502,27 +524,53 @@ def box_rows(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
     return _box_sides(R, sv, P, K, T_cw, boxes, mask, near, jacobians)
 
 
+class _Intrinsics(NamedTuple):
+    """What :func:`_box_sides` takes of (N, 3, 3) intrinsics ``K``: the entries as (N, 1)
+    columns, whether any skew ``K[0, 1]`` is non-zero, the (N, 4) coefficients ``a``, ``b``
+    of each side's derivative, and the (N, 1) row numbers."""
+
+    fx: np.ndarray
+    skew: np.ndarray | None
+    cx: np.ndarray
+    fy: np.ndarray
+    cy: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    rows: np.ndarray
+
+
+def _intrinsics(K: np.ndarray) -> _Intrinsics:
+    """:class:`_Intrinsics` of (N, 3, 3) ``K``."""
+    fx, kxy, fy = K[:, None, 0, 0], K[:, None, 0, 1], K[:, None, 1, 1]
+    return _Intrinsics(fx, kxy if kxy.any() else None, K[:, None, 0, 2], fy, K[:, None, 1, 2],
+                       np.where(_EVEN, fx, 0.0), np.where(_EVEN, kxy, fy),
+                       np.arange(len(K))[:, None])
+
+
 def _box_sides(R: np.ndarray, sv: np.ndarray, P: np.ndarray, K: np.ndarray,
                T_cw: np.ndarray, boxes: np.ndarray, mask: np.ndarray, near: float,
-               jacobians: bool, owner: np.ndarray | None = None
-               ) -> tuple[np.ndarray, np.ndarray | None]:
+               jacobians: bool, owner: np.ndarray | None = None,
+               consts: _Intrinsics | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """:func:`box_rows` from the (N, M, 3) camera points ``P`` of the scaled vertices ``sv``
     ((M, 3); with ``owner`` (N,), (n, M, 3) of n objects, frame i's those of ``owner[i]``)
-    and ``R`` ((3, 3), or (N, 3, 3) per frame)."""
+    and ``R`` ((3, 3), or (N, 3, 3) per frame); ``consts``: :func:`_intrinsics` of ``K``
+    when known. Without skew (``K[0, 1]`` zero) the skew product is left out of ``u``: it
+    adds a zero, which changes no finite sum."""
     n = len(K)
+    k = _intrinsics(K) if consts is None else consts
     z = np.maximum(P[..., 2], near)
-    u = (K[:, None, 0, 0] * P[..., 0] + K[:, None, 0, 1] * P[..., 1]) / z + K[:, None, 0, 2]
-    v = (K[:, None, 1, 1] * P[..., 1]) / z + K[:, None, 1, 2]
+    u = k.fx * P[..., 0] if k.skew is None else k.fx * P[..., 0] + k.skew * P[..., 1]
+    u = u / z + k.cx
+    v = (k.fy * P[..., 1]) / z + k.cy
     idx = np.stack([u.argmin(1), v.argmin(1), u.argmax(1), v.argmax(1)], axis=1)  # (N, 4)
-    rows = np.arange(n)[:, None]
+    rows = k.rows
     side = np.where(_EVEN, u[rows, idx], v[rows, idx])
     r = ((side - boxes) * mask).reshape(-1)
     if not jacobians:
         return r, None
     Pe = P[rows, idx]                                           # (N, 4, 3) extreme points
     zc = np.maximum(Pe[..., 2], near)
-    a = np.where(_EVEN, K[:, None, 0, 0], 0.0)
-    b = np.where(_EVEN, K[:, None, 0, 1], K[:, None, 1, 1])
+    a, b = k.a, k.b
     D = np.empty((n, 4, 3))
     D[..., 0], D[..., 1] = a / zc, b / zc
     D[..., 2] = np.where(Pe[..., 2] > near, -(a * Pe[..., 0] + b * Pe[..., 1]) / zc**2, 0.0)

@@ -30,12 +30,13 @@ batch solve does and runs its final passes.
 
 from __future__ import annotations
 
+import copy
 import logging
 import operator
 import statistics
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
@@ -591,10 +592,12 @@ class OnlineMapper:
                               "origins": rays[0], "dirs": rays[1], "mask": mask})
             views = rows.append({name: a[lo:hi] for name, a in new_rows.items()})
             added = new.observations[lo:hi]
-            problem = replace(problem, observations=problem.observations + added,
-                              track_ids=sorted(set(problem.track_ids) | set(_track_ids(added)),
-                                               key=str),
-                              **{name: views[name] for name in PER_FRAME})
+            ids = _track_ids(added)
+            problem = copy.copy(problem)            # as dataclasses.replace, without __init__
+            problem.__dict__.update(
+                observations=problem.observations + added,
+                track_ids=sorted(set(problem.track_ids) | set(ids), key=str) if ids
+                else list(problem.track_ids), **{name: views[name] for name in PER_FRAME})
             self._cache[obj.id] = (list(obs), problem, (views["origins"], views["dirs"]),
                                    views["mask"], rows)
             lo = hi
@@ -933,7 +936,7 @@ class _Rows:
         out = {}
         for name, new in rows.items():
             buf = self._buf[name]
-            dtype = np.result_type(buf, new)
+            dtype = buf.dtype if new.dtype == buf.dtype else np.result_type(buf, new)
             if len(buf) < need or buf.dtype != dtype:
                 grown = np.empty((max(need, 2 * len(buf)), *buf.shape[1:]), dtype)
                 grown[:self.n] = buf[:self.n]
