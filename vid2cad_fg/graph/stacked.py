@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import accumulate
 from typing import NamedTuple
 
 import gtsam
@@ -290,12 +291,11 @@ class StackedBatch:
         (``_order``; ``_bounds``: each object's span of them), with their inverse sigmas and
         kinks in that order."""
         sizes = [b.inv_sigma.size for b in self._blocks]
-        ends = np.cumsum(sizes).tolist()
+        ends = list(accumulate(sizes))
         self._spans = list(zip([0] + ends[:-1], ends))
-        owner = np.concatenate([np.repeat(b.owner, b.inv_sigma.shape[1])
-                                for b in self._blocks])
-        self._order = np.argsort(owner, kind="stable")
-        self._bounds = np.searchsorted(owner[self._order], np.arange(self.size + 1)).tolist()
+        owner = np.concatenate([b.owner.repeat(b.inv_sigma.shape[1]) for b in self._blocks])
+        self._order = owner.argsort(kind="stable")
+        self._bounds = [0, *accumulate(np.bincount(owner, minlength=self.size).tolist())]
         self._inv_sigma = np.concatenate([b.inv_sigma.reshape(-1)
                                           for b in self._blocks])[self._order]
         self._inv_var = self._inv_sigma**2
