@@ -580,10 +580,7 @@ class OnlineMapper:
         its new observations (those after the cached ones), all stacked at once; appended
         to the object's :class:`_Rows` (amortised, not a copy of the whole track)."""
         new_obs = [o for _, obs, cached in grow for o in obs[len(cached[0]):]]
-        first = grow[0][0]
-        new = self._problem(new_obs, first.cls, first.cad_id)     # its per-frame arrays
-        new_rows = {**{name: getattr(new, name) for name in PER_FRAME},
-                    **dict(zip(("origins", "dirs"), _rays(new))), "mask": self._mask(new)}
+        new_rows = self._rows_of(new_obs)
         lo = 0
         for obj, obs, (seen, problem, rays, mask, rows) in grow:
             hi = lo + len(obs) - len(seen)
@@ -591,7 +588,7 @@ class OnlineMapper:
                 rows = _Rows({**{name: getattr(problem, name) for name in PER_FRAME},
                               "origins": rays[0], "dirs": rays[1], "mask": mask})
             views = rows.append({name: a[lo:hi] for name, a in new_rows.items()})
-            added = new.observations[lo:hi]
+            added = new_obs[lo:hi]
             ids = _track_ids(added)
             problem = copy.copy(problem)            # as dataclasses.replace, without __init__
             problem.__dict__.update(
@@ -601,6 +598,30 @@ class OnlineMapper:
             self._cache[obj.id] = (list(obs), problem, (views["origins"], views["dirs"]),
                                    views["mask"], rows)
             lo = hi
+
+    def _rows_of(self, obs: list[Observation]) -> dict[str, np.ndarray]:
+        """The per-frame arrays of ``obs`` (``build_problem``'s :data:`PER_FRAME` fields, the
+        same values), their centre rays (``origins``, ``dirs``) and box ``mask``, each
+        ``(N, ...)``: the rows a cache grows by (stacked by ``np.array``, cheaper than
+        ``np.stack`` for many small arrays; no CAD arrays)."""
+        dets = [d for _, _, d in obs]
+        cams = [c for _, c, _ in obs]
+        rows = {"frames": np.array([f for f, _, _ in obs], dtype=int),
+                "K": np.array([c.K for c in cams], dtype=float),
+                "T_cw": np.array([c.world_to_camera for c in cams], dtype=float),
+                "size": np.array([[c.width, c.height] for c in cams], dtype=float),
+                "boxes": np.array([d.box for d in dets], dtype=float),
+                "centres": np.array([d.center for d in dets], dtype=float),
+                "scores": np.array([d.score for d in dets], dtype=float),
+                "rotations": np.array([_EYE if d.rotation is None else d.rotation
+                                       for d in dets], dtype=float),
+                "has_rotation": np.array([d.rotation is not None for d in dets]),
+                "scales": np.array([_NO_SCALE if d.scale is None else d.scale for d in dets],
+                                   dtype=float)}
+        rows["origins"], rows["dirs"] = centre_rays(rows["K"], rows["T_cw"], rows["centres"])
+        rows["mask"] = box_mask(rows["boxes"], rows["size"][:, 0], rows["size"][:, 1],
+                                self.header.boxes, self.config["modal"]["border_margin"])
+        return rows
 
     def _mask(self, problem: ObjectProblem) -> np.ndarray:
         """(N, 4) the box sides that count (:func:`~vid2cad_fg.graph.box_mask`)."""
@@ -900,6 +921,10 @@ class OnlineMapper:
     def _below_records(self) -> list[dict]:
         return [drop_record("track", "below-score-threshold", cls, self._below[cls])
                 for cls in sorted(self._below)]
+
+
+_EYE = np.eye(3)
+_NO_SCALE = np.full(3, np.nan)
 
 
 def _track_ids(obs: list[Observation]) -> list:
