@@ -52,8 +52,8 @@ def plain_detections(items: list, camera: Camera, boxes: str, keys: frozenset[st
     extra = _optionals(cols, limits)
     if extra is None:
         return None
-    return [Detection(cls=k, score=s, box=b, center=c, **e)      # rows: (4,), (2,) views
-            for k, s, b, c, e in zip(cols["class"], cols["score"], box, centre, extra)]
+    # Detection's fields in order; box and centre rows are (4,), (2,) views
+    return list(map(Detection, cols["class"], cols["score"], box, centre, *extra))
 
 
 def _columns(items: list, keys: frozenset[str]) -> dict[str, list] | None:
@@ -111,25 +111,22 @@ def _near_image(points: np.ndarray, camera: Camera, reach: float) -> np.ndarray:
     return ((points >= -reach * size) & (points <= (1 + reach) * size)).all(axis=1)
 
 
-def _optionals(cols: dict[str, list], limits: dict) -> list[dict] | None:
-    """Per detection, the keyword arguments of its optional fields (rotation, scale,
-    shape_code, cad_id, track_id), or None where one is not plainly valid."""
-    n = len(cols["class"])
-    out: list[dict] = [{} for _ in range(n)]
+def _optionals(cols: dict[str, list], limits: dict) -> list[list] | None:
+    """The columns of the optional fields (rotation, scale, shape_code, cad_id, track_id),
+    each a list over the detections (None where absent), or None where one is not plainly
+    valid."""
+    out = []
     for key, fn in (("rotation", _rotations), ("scale", _scales), ("shape_code", _codes)):
-        given = [j for j, v in enumerate(cols[key]) if v is not None]
-        if not given:
-            continue
-        values = fn([cols[key][j] for j in given], limits)
-        if values is None:
-            return None
-        for j, v in zip(given, values):
-            out[j][key] = v
-    for key in ("cad_id", "track_id"):
-        for j, v in enumerate(cols[key]):
-            if v is not None:
-                out[j][key] = v
-    return out
+        column = list(cols[key])
+        given = [j for j, v in enumerate(column) if v is not None]
+        if given:
+            values = fn([column[j] for j in given], limits)
+            if values is None:
+                return None
+            for j, v in zip(given, values):
+                column[j] = v
+        out.append(column)
+    return out + [cols["cad_id"], cols["track_id"]]
 
 
 def _rotations(rows: list[list], limits: dict) -> list[np.ndarray] | None:
