@@ -260,3 +260,34 @@ def test_batch_rows_equal_the_sliced_objects(mixed):
         np.testing.assert_allclose(g[i], g_ref, rtol=0, atol=1e-12 * np.abs(g_ref).max())
         assert f[i] == pytest.approx(f_ref, rel=1e-12)
     assert any(hi - lo < p.n for p, (lo, hi) in zip(mixed, rows))
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_box_rows_of_cameras_without_skew_equal_box_residual(seed):
+    st = box_state(seed, "amodal", False, n=6)
+    K = st["K"].copy()
+    assert K[:, 0, 1].any()                            # skewed: the test above
+    K[:, 0, 1] = 0.0                                   # none: u leaves the skew product out
+    args = (st["R"], st["t"], st["log_s"], st["verts"], K, st["T"], st["boxes"],
+            st["mask"], st["near"])
+    r, J = box_rows(*args)
+    r_ref, J_ref = box_residual(*args)
+    np.testing.assert_array_equal(r, r_ref)            # the same values bit for bit
+    J_ref = np.hstack(J_ref)
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-9 * np.abs(J_ref).max())
+    assert not np.array_equal(r, box_rows(st["R"], st["t"], st["log_s"], st["verts"],
+                                          st["K"], *args[5:])[0])
+
+
+def test_one_copy_rotation_rows_equal_rotation_rows():
+    from vid2cad_fg.core.geometry import quat_to_matrix
+    from vid2cad_fg.graph.factors.rotation import rotation_rows
+    from vid2cad_fg.graph.stacked import _identity_rows
+
+    rng = np.random.default_rng(4)
+    B, R_pred = (np.stack([quat_to_matrix(q / np.linalg.norm(q))
+                           for q in rng.normal(size=(50, 4))]) for _ in range(2))
+    r, J = rotation_rows(B, R_pred, "none")
+    mine_r, mine_J = _identity_rows(B, R_pred, 50)
+    np.testing.assert_array_equal(mine_r, r.reshape(50, 9))     # bit for bit
+    np.testing.assert_array_equal(mine_J, J.reshape(50, 9, 3))

@@ -36,7 +36,7 @@ import gtsam
 import numpy as np
 
 from ..core.errors import SolverError
-from ..core.geometry import skew, symmetry_rotations
+from ..core.geometry import symmetry_rotations
 from ..core.rays import centre_rays
 from .factors.base import MIN_WEIGHT, ObjectKeys
 from .factors.box import box_mask
@@ -380,18 +380,18 @@ def _rotation_block(cfg: dict, owner: np.ndarray, cat,
     return _Block(owner, np.full((f, rows), 1.0 / sigma), k, evaluate, 0)
 
 
-_SKEW_AXES = skew(np.eye(3))
-"""(3, 3, 3) ``[e_j]x`` of the unit axes: :func:`rotation_rows`' ``skew(S^T)`` for S = I."""
-
-
 def _identity_rows(B: np.ndarray, R_pred: np.ndarray,
                    f: int) -> tuple[np.ndarray, np.ndarray]:
     """:func:`~.factors.rotation.rotation_rows` of the (f, 3, 3) products ``B`` for a symmetry
-    whose only copy is the identity ``S`` (``none``), as (f, 9) rows and (f, 9, 3) Jacobians:
-    the same values (``B S = B`` and ``-B [e_j]x``: products with entries 0 and +-1, exact in
-    any order), without the search for the closest copy."""
+    whose only copy is the identity ``S`` (``none``), as (f, 9) rows and (f, 9, 3) Jacobians,
+    without the search for the closest copy. The same values: ``B S = B``, and row block j
+    of the Jacobian, ``-B [e_j]x``, has the columns ``-B (e_j x e_k)``: a column of ``B``, its
+    negative or zero (products with entries 0 and +-1 are exact in any order)."""
     r = np.swapaxes(B - R_pred, 1, 2)
-    J = -B[:, None] @ _SKEW_AXES
+    J, nB = np.zeros((f, 3, 3, 3)), -B
+    J[:, 0, :, 1], J[:, 0, :, 2] = nB[:, :, 2], B[:, :, 1]
+    J[:, 1, :, 0], J[:, 1, :, 2] = B[:, :, 2], nB[:, :, 0]
+    J[:, 2, :, 0], J[:, 2, :, 1] = nB[:, :, 1], B[:, :, 0]
     return r.reshape(f, 9), J.reshape(f, 9, 3)
 
 
