@@ -11,6 +11,7 @@ of each part (bench_online's PARTS plus ``_extend``, ``_freeze_ended``, ``_merge
     python tools/bench_online_cpu.py --frames 240
     python tools/bench_online_cpu.py --frames 60 --baseline /tmp/base   # another checkout's
                                                                          # mapper, alternating
+    python tools/bench_online_cpu.py --split   # + sub-parts, each part per counted frame
 """
 
 from __future__ import annotations
@@ -36,6 +37,37 @@ PARTS = {"validate": "_validated", "track": "_assoc", "start": "_create_waiting"
          "extend": "_extend", "freeze": "_freeze_ended", "merge": "_merge_new"}
 MINE = ("start", "relin", "isam")
 """The mapper's own share of a frame (bench_online's start solves, re-linearise, isam2)."""
+SPLIT = {"relin.grow": ("vid2cad_fg.online.mapper", "OnlineMapper", "_grow"),
+         "relin.setup": ("vid2cad_fg.graph.stacked", "StackedBatch", "__init__"),
+         "relin.evaluate": ("vid2cad_fg.graph.stacked", "StackedBatch", "information"),
+         "vote": ("vid2cad_fg.cad.vote", "RunningVote", "cad")}
+"""Sub-parts (in ``--split`` runs, of the classes where the checkout has them): the new rows
+of the objects' cached arrays, the StackedBatch set-up and evaluation, the running CAD votes'
+look-ups."""
+
+
+def _split(total: dict, frame: dict) -> None:
+    """Wrap the :data:`SPLIT` methods (class attributes) to time them too."""
+    import importlib
+
+    for name, (module, cls, method) in SPLIT.items():
+        owner = getattr(importlib.import_module(module), cls, None)
+        if owner is not None and hasattr(owner, method):
+            _timed(owner, method, name, total, frame)
+
+
+def _timed(owner, method: str, name: str, total: dict, frame: dict) -> None:
+    fn = getattr(owner, method)
+
+    def run(*args, _fn=fn, **kwargs):
+        t0 = time.process_time()
+        try:
+            return _fn(*args, **kwargs)
+        finally:
+            dt = time.process_time() - t0
+            total[name] = total.get(name, 0.0) + dt
+            frame[name] = frame.get(name, 0.0) + dt
+    setattr(owner, method, run)
 
 
 def _wrap(mapper: OnlineMapper, total: dict, frame: dict) -> None:
@@ -54,8 +86,9 @@ def _wrap(mapper: OnlineMapper, total: dict, frame: dict) -> None:
         setattr(owner, method, run)
 
 
-def measure(video: str, n_frames: int, seed: int, live_min: int) -> dict:
-    """The CPU-time statistics of one video (see the module docstring)."""
+def measure(video: str, n_frames: int, seed: int, live_min: int, split: bool = False) -> dict:
+    """The CPU-time statistics of one video (see the module docstring); ``split``: the
+    :data:`SPLIT` sub-parts too, and every part's CPU ms per counted frame."""
     with tempfile.TemporaryDirectory() as tmp:
         if video == "in-view":
             doc = bench.in_view_video(Path(tmp), seed, 20, n_frames)
@@ -66,7 +99,9 @@ def measure(video: str, n_frames: int, seed: int, live_min: int) -> dict:
                               base_dir=tmp)
         total, frame = {}, {}
         _wrap(mapper, total, frame)
-        cpu, mine, live = [], [], []
+        if split:
+            _split(total, frame)
+        cpu, mine, live, parts = [], [], [], []
         for f in doc["frames"]:
             frame.clear()
             t0 = time.process_time()
@@ -74,13 +109,20 @@ def measure(video: str, n_frames: int, seed: int, live_min: int) -> dict:
             cpu.append(1e3 * (time.process_time() - t0))
             mine.append(1e3 * sum(frame.get(k, 0.0) for k in MINE))
             live.append(mapper.stats()["live"])
+            parts.append(dict(frame))
     keep = np.array(live) >= live_min
     import vid2cad_fg
 
-    return {"video": video, "frames": n_frames, "package": str(Path(vid2cad_fg.__file__).parent),
-            "n": int(keep.sum()), "frame_ms": _stats(np.array(cpu)[keep]),
-            "mapper_ms": _stats(np.array(mine)[keep]),
-            "parts_ms_per_frame": {k: round(1e3 * v / n_frames, 2) for k, v in total.items()}}
+    out = {"video": video, "frames": n_frames, "package": str(Path(vid2cad_fg.__file__).parent),
+           "n": int(keep.sum()), "frame_ms": _stats(np.array(cpu)[keep]),
+           "mapper_ms": _stats(np.array(mine)[keep]),
+           "parts_ms_per_frame": {k: round(1e3 * v / n_frames, 2) for k, v in total.items()}}
+    if split and keep.any():
+        counted = [p for p, k in zip(parts, keep) if k]
+        out["parts_ms_per_counted_frame"] = {
+            k: round(1e3 * sum(p.get(k, 0.0) for p in counted) / len(counted), 3)
+            for k in total}
+    return out
 
 
 def _stats(ms: np.ndarray) -> dict:
@@ -99,9 +141,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="count the frames with at least this many live objects")
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--baseline", type=Path, help="another checkout, measured alternately")
+    ap.add_argument("--split", action="store_true",
+                    help="also time the sub-parts (SPLIT) and report each part per counted "
+                         "frame")
     args = ap.parse_args(argv)
     child = [sys.executable, __file__, "--video", args.video, "--frames", str(args.frames),
-             "--seed", str(args.seed), "--live", str(args.live)]
+             "--seed", str(args.seed), "--live", str(args.live)] + \
+        (["--split"] if args.split else [])
     if args.rounds > 1 or args.baseline:
         for _ in range(args.rounds):
             for root in ([args.baseline] if args.baseline else []) + [None]:
@@ -110,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
                     env["VID2CAD_BENCH_ROOT"] = str(root.resolve())
                 subprocess.run(child, env=env, check=True)
         return 0
-    print(json.dumps(measure(args.video, args.frames, args.seed, args.live)))
+    print(json.dumps(measure(args.video, args.frames, args.seed, args.live, args.split)))
     return 0
 
 
