@@ -94,7 +94,8 @@ def summarise(videos: list[dict]) -> dict:
         rows[row] = {"class_avg": 100 * acc.class_average(),
                      "global_avg": 100 * acc.global_average(),
                      "per_class": {c: 100 * a for c, a in acc.per_class().items()},
-                     "seconds": sum(v[row]["seconds"] for v in videos)}
+                     "seconds": sum(v[row]["seconds"] for v in videos),
+                     **_object_errors(acc)}
     recovered = {k: _recovered(rows, k) for k in ("class_avg", "global_avg")}
     cams = {state: {k: float(np.mean([v["camera"][state][k] for v in videos]))
                     for k in ("t_m", "r_deg", "t_last_m", "r_last_deg")}
@@ -103,6 +104,15 @@ def summarise(videos: list[dict]) -> dict:
                   **{row: round(100 * v[row]["eval"].global_average(), 1) for row in ROWS},
                   "camera": v["camera"]} for v in videos]
     return {"rows": rows, "recovered": recovered, "camera": cams, "videos": per_video}
+
+
+def _object_errors(acc: EvalResult) -> dict:
+    """Median and capped mean (at 0.5 m) of the ground-truth objects' translation errors
+    (metres; an object without a same-class prediction counts 0.5 m): a continuous companion
+    of the thresholded accuracy."""
+    t = np.array([0.5 if o.t_err is None else min(o.t_err, 0.5) for o in acc.objects])
+    return {"t_median_m": float(np.median(t)) if t.size else float("nan"),
+            "t_mean_capped_m": float(t.mean()) if t.size else float("nan")}
 
 
 def _recovered(rows: dict, key: str) -> float | None:
@@ -123,10 +133,12 @@ def markdown(r: dict) -> str:
              f"{r['settings']['drift']['jitter_m']} m / {r['settings']['drift']['jitter_deg']}"
              f" deg; cameras config: `{json.dumps(r['settings']['cameras'])}`. Accuracy in % "
              "(Scan2CAD 20 cm / 20 deg / 20 %), time summed over the videos.\n"),
-             "| poses | class avg. | global avg. | time (s) |", "|---|---|---|---|"]
+             ("| poses | class avg. | global avg. | object error median (m) | object error "
+              "mean, capped at 0.5 m | time (s) |"), "|---|---|---|---|---|---|"]
     for row in ROWS:
         x = s["rows"][row]
         lines.append(f"| {row} | {x['class_avg']:.1f} | {x['global_avg']:.1f} | "
+                     f"{x['t_median_m']:.3f} | {x['t_mean_capped_m']:.3f} | "
                      f"{x['seconds']:.1f} |")
     rec = s["recovered"]
     lines.append("\nShare of the drift's loss recovered by refinement (target >= 0.5): class "
