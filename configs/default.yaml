@@ -143,6 +143,13 @@ cameras:                     # camera poses as variables (solve --refine-cameras
                              # after the batch solve, every frame's pose and all objects in one
                              # graph; sigmas per axis, rotation in degrees, translation in metres
   refine: false              # solve the cameras with the objects (method fg only)
+  model: drift               # drift: the given poses = true poses * a random walk * a per-frame
+                             #   jitter (walk_*, jitter_*); odometry: priors at the given poses
+                             #   (prior_*, drift_*) and between-factors (odometry_*)
+  walk_rotation_deg: 0.35    # drift model: per-frame random-walk step of the relative motion
+  walk_translation_m: 0.0115 #   (per axis; 0.6 deg / 2 cm RMS norm)
+  jitter_rotation_deg: 0.29  # drift model: per-frame independent jitter of the given pose
+  jitter_translation_m: 0.0058 #  (per axis; 0.5 deg / 1 cm RMS norm)
   prior_rotation_deg: 0.5    # prior at the given pose of the first frame (its pose noise) ...
   prior_translation_m: 0.01
   drift_rotation_deg: 5.0    # ... growing by this per frame (frame k: sqrt(prior^2 + k drift^2)),
@@ -151,6 +158,8 @@ cameras:                     # camera poses as variables (solve --refine-cameras
                              #   trajectory: a tight prior on every pose counts it twice)
   odometry_rotation_deg: 0.5 # between-factor of consecutive frames at their given relative motion
   odometry_translation_m: 0.015
+  floor_sigma_m: 0.2         # > 0: the floor height a variable of the joint solve, prior at the
+                             #   batch's height with this sigma; 0: fixed at the batch's
   check_objects: true        # an object whose own terms' cost falls by less than min_improvement
   min_improvement: 0.1       #   in the joint solve keeps its batch pose, moved with its cameras
   rounds: 2                  # > 1: re-run association, merging and priors on the refined poses,

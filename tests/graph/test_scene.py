@@ -11,22 +11,33 @@ import gtsam
 import numpy as np
 import pytest
 
+from tests.graph.helpers import (
+    assert_jacobians_close,
+    key_dims,
+    linearized_blocks,
+    numerical_factor_jacobians,
+)
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.errors import ConfigError
 from vid2cad_fg.eval.scan2cad import evaluate
+from vid2cad_fg.graph.drift import drift_key, walk_factor
 from vid2cad_fg.graph.factors.base import ObjectKeys
+from vid2cad_fg.graph.factors.floor import floor_factor
 from vid2cad_fg.graph.scene import (
     add_camera_factors,
     camera_covariances,
     camera_key,
+    floor_key,
+    insert_camera_values,
     keep_unimproved,
+    keyed_floor_factor,
     moved_with_cameras,
     object_of,
     refine_scene,
     scene_graph,
 )
 from vid2cad_fg.io import parse_detections, parse_scene
-from vid2cad_fg.kit.synth.drift import drift_poses, pose_errors
+from vid2cad_fg.kit.synth.drift import DriftModel, drift_poses, drifted_trajectory, pose_errors
 from vid2cad_fg.kit.synth.simulate import generate
 from vid2cad_fg.pipeline import _batch, object_solver, solve
 
@@ -85,8 +96,9 @@ def test_exact_poses_change_nothing(clean):
 
 
 def test_stiff_camera_priors_give_the_batch_solution(drifted):
-    """With priors far tighter than the detections the cameras cannot move, and the scene
-    graph falls apart into the per-object graphs: the batch solution, on noisy data, with
+    """With priors far tighter than the detections the cameras cannot move, and with the
+    floor height fixed (``floor_sigma_m`` 0) the scene graph falls apart into the per-object
+    graphs: the batch solution, on noisy data, with
     the scene priors on (the joint solve makes the batch's prior decisions: an object that
     already satisfied its priors and was not solved under them stays so)."""
     _, ds = drifted
@@ -94,9 +106,9 @@ def test_stiff_camera_priors_give_the_batch_solution(drifted):
     problems, _ = _batch(ds, cfg, False, object_solver("fg"), [])
     assert any(p.floor is not None and not p.priors_solved for p in problems)
     assert any(p.floor is not None and p.priors_solved for p in problems)
-    stiff = {**GIVEN, "cameras": {"refine": True, "prior_rotation_deg": 1e-5,
-                                  "prior_translation_m": 1e-6, "drift_rotation_deg": 0.0,
-                                  "drift_translation_m": 0.0}}
+    stiff = {**GIVEN, "cameras": {"refine": True, "jitter_rotation_deg": 1e-5,
+                                  "jitter_translation_m": 1e-6, "walk_rotation_deg": 1e-5,
+                                  "walk_translation_m": 1e-6, "floor_sigma_m": 0.0}}
     plain, refined = solve(ds, GIVEN), solve(ds, stiff)
     np.testing.assert_allclose(camera_poses(refined),
                                np.stack([f.camera.camera_to_world for f in ds.frames]),
@@ -165,8 +177,8 @@ def test_refinement_reduces_camera_and_object_errors(drifted):
 
 def test_camera_factors_priors_and_odometry():
     """Frame k's prior sigma grows as sqrt(prior^2 + k drift^2); the between-factor holds
-    the given relative motion (zero error at the given poses)."""
-    cams = default_config()["cameras"]
+    the given relative motion (zero error at the given poses): ``model: odometry``."""
+    cams = {**default_config()["cameras"], "model": "odometry"}
     poses = [gtsam.Pose3(gtsam.Rot3.Yaw(0.1 * k), np.array([0.3 * k, 0.0, 1.0])).matrix()
              for k in range(3)]
     graph = gtsam.NonlinearFactorGraph()
@@ -181,6 +193,175 @@ def test_camera_factors_priors_and_odometry():
     prior_sigma = np.sqrt(cams["prior_translation_m"] ** 2 + 2 * cams["drift_translation_m"] ** 2)
     want = 0.5 * (0.01 / prior_sigma) ** 2 + 0.5 * (0.01 / cams["odometry_translation_m"]) ** 2
     assert graph.error(moved) == pytest.approx(want, rel=1e-6)
+
+
+def _poses(rng: np.random.Generator, n: int) -> list[gtsam.Pose3]:
+    return [gtsam.Pose3.Expmap(rng.normal(0.0, 0.6, 6)) for _ in range(n)]
+
+
+def test_walk_factor_jacobians_match_numerical():
+    """The walk step's analytic Jacobians against central differences; a key given twice
+    is refused (frame 1's step, where ``Y_0`` is ``X_0``, is a built-in between-factor)."""
+    rng = np.random.default_rng(4)
+    X0, X1, Y1, Y2, X2 = _poses(rng, 5)
+    values = gtsam.Values()
+    for key, pose in ((camera_key(0), X0), (camera_key(1), X1), (camera_key(2), X2),
+                      (drift_key(1), Y1), (drift_key(2), Y2)):
+        values.insert(key, pose)
+    sigmas = np.r_[np.full(3, 0.01), np.full(3, 0.02)]
+    factor = walk_factor([camera_key(1), camera_key(2), drift_key(1), drift_key(2)], sigmas)
+    blocks, _ = linearized_blocks(factor, values, [6] * 4)
+    analytic = [np.diag(sigmas) @ A for A in blocks]          # unwhiten
+    assert_jacobians_close(numerical_factor_jacobians(factor, values), analytic, rtol=1e-5)
+    assert np.abs(factor.unwhitenedError(values)).max() > 0.1      # far from zero
+    with pytest.raises(ValueError, match="four distinct keys"):
+        walk_factor([camera_key(0), camera_key(1), camera_key(0), drift_key(1)], sigmas)
+
+
+def test_walk_factor_twins_the_between_factor():
+    """With the true cameras held, the walk step is BetweenFactorPose3(Y1, Y2) at their
+    relative motion; with the estimates held, minus BetweenFactorPose3(X1, X2) at the
+    estimates' relative motion: same errors, same Jacobian blocks (up to the sign)."""
+    rng = np.random.default_rng(5)
+    X1, X2, Y1, Y2 = _poses(rng, 4)
+    keys = [camera_key(1), camera_key(2), drift_key(1), drift_key(2)]
+    values = gtsam.Values()
+    for key, pose in zip(keys, (X1, X2, Y1, Y2)):
+        values.insert(key, pose)
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, 0.01), np.full(3, 0.02)])
+    factor = walk_factor(keys, noise.sigmas())
+    blocks, b = linearized_blocks(factor, values, [6] * 4)
+    on_y = gtsam.BetweenFactorPose3(keys[2], keys[3], X1.between(X2), noise)
+    on_x = gtsam.BetweenFactorPose3(keys[0], keys[1], Y1.between(Y2), noise)
+    np.testing.assert_allclose(factor.unwhitenedError(values), on_y.unwhitenedError(values),
+                               atol=1e-12)
+    np.testing.assert_allclose(factor.unwhitenedError(values), -on_x.unwhitenedError(values),
+                               atol=1e-12)
+    (Ay, by), (Ax, _) = (linearized_blocks(f, values, [6, 6]) for f in (on_y, on_x))
+    np.testing.assert_allclose(np.hstack(blocks[2:]), np.hstack(Ay), atol=1e-9)
+    np.testing.assert_allclose(np.hstack(blocks[:2]), -np.hstack(Ax), atol=1e-9)
+    np.testing.assert_allclose(b, by, atol=1e-9)
+    assert factor.error(values) == pytest.approx(on_y.error(values), rel=1e-12)
+
+
+def test_drift_model_solve_recovers_the_truth():
+    """A trajectory drifted by the simulator's model (walk and jitter): zero cost at the
+    given poses with X = Y = G; with the true cameras known (tight priors on X, standing in
+    for strong object terms) the solve recovers the drifting estimates Y without their
+    jitter (the simulator's H, drawn again without jitter), far closer than the given poses;
+    with priors on X at the truth as loose as the jitter (2 cm, 1.1 deg) the cameras come
+    closer to the truth than the given poses (which they also fit)."""
+    n = 30
+    truth = np.stack([gtsam.Pose3(gtsam.Rot3.Yaw(0.05 * k), np.array([0.08 * k, 0.02 * k,
+                                                                       1.5])).matrix()
+                      for k in range(n)])
+    model = DriftModel(walk_m=0.005, walk_deg=0.2, jitter_m=0.03, jitter_deg=1.5)
+    given = drifted_trajectory(truth, np.random.default_rng(3), model)
+    smooth = drifted_trajectory(truth, np.random.default_rng(3),
+                                DriftModel(model.walk_m, model.walk_deg, 0.0, 0.0))
+    cams = {**default_config()["cameras"], "walk_rotation_deg": 0.2 / np.sqrt(3),
+            "walk_translation_m": 0.005 / np.sqrt(3), "jitter_rotation_deg": 1.5 / np.sqrt(3),
+            "jitter_translation_m": 0.03 / np.sqrt(3)}
+    frames = np.arange(n)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    add_camera_factors(graph, frames, given, cams)
+    insert_camera_values(values, given, given, cams)
+    assert graph.size() == 2 * n - 1 and set(key_dims(values)) == \
+        {camera_key(k) for k in range(n)} | {drift_key(k) for k in range(1, n)}
+    assert graph.error(values) == pytest.approx(0.0, abs=1e-18)
+    errors = {}
+    for sigma in (1e-4, 0.02):
+        known = gtsam.NonlinearFactorGraph(graph)
+        for k in range(n):
+            known.add(gtsam.PriorFactorPose3(camera_key(k), gtsam.Pose3(truth[k]),
+                                             gtsam.noiseModel.Isotropic.Sigma(6, sigma)))
+        out = gtsam.LevenbergMarquardtOptimizer(known, values).optimize()
+        X = np.stack([out.atPose3(camera_key(k)).matrix() for k in range(n)])
+        Y = np.stack([X[0]] + [out.atPose3(drift_key(k)).matrix() for k in range(1, n)])
+        errors[sigma] = pose_errors(X, truth), pose_errors(Y, smooth)
+    (tx, rx), (ty, ry) = errors[1e-4]
+    (t0, r0), (tg, rg) = pose_errors(given, smooth), pose_errors(given, truth)
+    assert tx.max() < 1e-3 and ty.mean() < 0.6 * t0.mean() and ry.mean() < 0.6 * r0.mean()
+    (tx, rx), _ = errors[0.02]
+    assert tx.mean() < 0.8 * tg.mean() and rx.mean() < 0.8 * rg.mean()
+
+
+def _floor_values(R: gtsam.Rot3, centre: np.ndarray, log_s: np.ndarray, height: float,
+                  keys: ObjectKeys) -> gtsam.Values:
+    values = gtsam.Values()
+    values.insert(keys.rot, R)
+    values.insert(keys.centre, centre)
+    values.insert(keys.logscale, log_s)
+    values.insert(floor_key(), np.array([height]))
+    return values
+
+
+def test_keyed_floor_factor_jacobians_and_twin():
+    """The floor prior with the height a variable: analytic Jacobians against central
+    differences, and at any height the built-in-free twin floor_factor at that constant
+    height (same error, same object blocks; the height's block is minus the centre's along
+    up)."""
+    rng = np.random.default_rng(8)
+    verts = rng.uniform(-0.5, 0.5, (40, 3))
+    up = np.array([0.0, 0.0, 1.0])
+    keys = ObjectKeys.for_object(3)
+    values = _floor_values(gtsam.Rot3.Ypr(0.4, 0.1, -0.05), np.array([1.0, 2.0, 0.9]),
+                           np.array([0.1, -0.2, 0.05]), 0.03, keys)
+    factor = keyed_floor_factor(verts, up, 2.0, 1.0, keys, floor_key())
+    twin = floor_factor(verts, up, 0.03, 2.0, 1.0, keys=keys)
+    assert factor.error(values) == pytest.approx(twin.error(values), rel=1e-12) and \
+        factor.error(values) > 0.01
+    np.testing.assert_allclose(factor.unwhitenedError(values), twin.unwhitenedError(values))
+    blocks, _ = linearized_blocks(factor, values, [3, 3, 3, 1])
+    twin_blocks, _ = linearized_blocks(twin, values, [3, 3, 3])
+    for a, b in zip(blocks[:3], twin_blocks):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+    np.testing.assert_allclose(blocks[3], -blocks[1] @ up[:, None], atol=1e-12)
+    assert abs(factor.unwhitenedError(values)[0]) < 1.0      # quadratic: Huber weight 1
+    sigma = np.sqrt(1.0 / 2.0)                                # robust_noise's: unwhiten
+    assert_jacobians_close(numerical_factor_jacobians(factor, values),
+                           [b * sigma for b in blocks], rtol=1e-5)
+
+
+def test_the_floor_height_is_a_variable_of_the_scene_graph(drifted):
+    """``floor_sigma_m`` > 0: one floor height variable at the batch's height, which every
+    floored object's prior holds (none of them on a constant floor); 0: no variable."""
+    cfg, problems, results, frames, poses, joint = _batch_scene(drifted[1])
+    floored = [i for i in joint if problems[i].floor is not None and problems[i].priors_solved]
+    assert floored
+    for sigma, want in ((0.2, True), (0.0, False)):
+        c = merge(cfg, {"cameras": {"floor_sigma_m": sigma}})
+        graph, values = scene_graph(problems, results, joint, frames, poses, c)
+        assert values.exists(floor_key()) == want
+        on_h = [graph.at(k) for k in range(graph.size()) if floor_key() in list(graph.at(k).keys())]
+        assert len(on_h) == (len(floored) + 1 if want else 0)        # + its prior
+        if want:
+            height = problems[floored[0]].floor[1]
+            assert values.atVector(floor_key())[0] == pytest.approx(height)
+
+
+def test_a_floor_height_variable_is_recovered():
+    """Objects whose bases stand at 0.12 m, their centres known (priors), a floor prior at
+    0 with a loose sigma: the solve puts the floor height at their base."""
+    verts = np.array([[x, y, z] for x in (-0.4, 0.4) for y in (-0.3, 0.3) for z in (-0.5, 0.5)])
+    up = np.array([0.0, 0.0, 1.0])
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    tight = gtsam.noiseModel.Isotropic.Sigma(3, 1e-4)
+    for i in range(3):
+        keys = ObjectKeys.for_object(i)
+        centre = np.array([i, 1.0, 0.62])
+        graph.add(keyed_floor_factor(verts, up, 1.0, 0.05, keys, floor_key()))
+        graph.add(gtsam.PriorFactorRot3(keys.rot, gtsam.Rot3(), tight))
+        graph.add(gtsam.PriorFactorPoint3(keys.centre, centre, tight))
+        graph.add(gtsam.PriorFactorVector(keys.logscale, np.zeros(3), tight))
+        values.insert(keys.rot, gtsam.Rot3())
+        values.insert(keys.centre, centre)
+        values.insert(keys.logscale, np.zeros(3))
+    graph.add(gtsam.PriorFactorVector(floor_key(), np.zeros(1),
+                                      gtsam.noiseModel.Isotropic.Sigma(1, 1.0)))
+    values.insert(floor_key(), np.zeros(1))
+    out = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
+    assert out.atVector(floor_key())[0] == pytest.approx(0.12, abs=2e-3)
 
 
 def test_an_object_moves_rigidly_with_its_cameras():
@@ -303,13 +484,13 @@ def test_frame_indices_are_labels_the_chain_follows_the_file(tmp_path):
 
 
 def test_the_cameras_uncertainty_enters_the_covariances(drifted):
-    """The covariance the cameras add (free minus held, from the scene graph) is positive
-    semi-definite, grows the translation variance, and vanishes with stiff camera priors."""
+    """The covariance the cameras (and the floor height) add (free minus held, from the
+    scene graph) is positive semi-definite, grows the translation variance, and vanishes
+    with stiff camera priors and a fixed floor."""
     cfg, problems, results, frames, poses, joint = _batch_scene(drifted[1])
-    stiff = merge(cfg, {"cameras": {"prior_rotation_deg": 1e-4, "prior_translation_m": 1e-5,
-                                    "drift_rotation_deg": 0.0, "drift_translation_m": 0.0,
-                                    "odometry_rotation_deg": 1e-4,
-                                    "odometry_translation_m": 1e-5}})
+    stiff = merge(cfg, {"cameras": {"jitter_rotation_deg": 1e-4, "jitter_translation_m": 1e-5,
+                                    "walk_rotation_deg": 1e-4, "walk_translation_m": 1e-5,
+                                    "floor_sigma_m": 0.0}})
     added = {}
     for name, c in (("default", cfg), ("stiff", stiff)):
         graph, values = scene_graph(problems, results, joint, frames, poses, c)

@@ -214,10 +214,14 @@ SCHEMA: dict[str, Spec] = {
     "manhattan.min_offset_deg": Num(0.0, 45.0),
     "manhattan.max_cost_increase": Num(0.0, 1e9),
     "cameras.refine": Flag(),
-    **{f"cameras.{k}_rotation_deg": Num(1e-6, 180.0) for k in ("prior", "odometry")},
-    **{f"cameras.{k}_translation_m": Num(1e-6, 1e4) for k in ("prior", "odometry")},
+    "cameras.model": Choice(("drift", "odometry")),
+    **{f"cameras.{k}_rotation_deg": Num(1e-6, 180.0)
+       for k in ("prior", "odometry", "walk", "jitter")},
+    **{f"cameras.{k}_translation_m": Num(1e-6, 1e4)
+       for k in ("prior", "odometry", "walk", "jitter")},
     "cameras.drift_rotation_deg": Num(0.0, 180.0),     # 0: the prior does not grow
     "cameras.drift_translation_m": Num(0.0, 1e4),
+    "cameras.floor_sigma_m": Num(0.0, 1e4),         # 0: the floor height fixed
     "cameras.rounds": Num(1, 10, integer=True),
     "cameras.check_objects": Flag(),
     "cameras.min_improvement": Num(-1.0, 1.0),   # < 0: keep only objects whose cost rose

@@ -1,14 +1,16 @@
 """Camera poses as variables: all objects and every frame's pose in one scene graph.
 
 After the batch solve, :func:`refine_scene` builds one graph of the whole video: each frame's
-camera is a ``Pose3`` variable ``x_f`` (camera -> world, ``f`` the frame index) with
+camera is a ``Pose3`` variable ``x_k`` (camera -> world, ``k`` the frame's position in the
+video) with the camera model of ``cameras.model``:
 
-* a ``PriorFactorPose3`` at the given pose, sigmas ``sqrt(prior^2 + k drift^2)`` for the k-th
-  frame (k = 0 for the first): the given trajectory is taken to be exact up to a random walk
-  that starts at the first frame, as a SLAM or odometry trajectory is (its world frame is its
-  first camera's);
-* a ``BetweenFactorPose3`` from each frame to the next with the given relative motion
-  (odometry) ``G_k^-1 G_(k+1)``, sigmas ``odometry``;
+* ``drift`` (the default; :mod:`.drift`): the given pose is the true camera times a random
+  walk of the relative motion times a per-frame jitter; a ``Pose3`` ``y_k`` per frame k >= 1
+  (the drifting estimate without its jitter), a prior at the given pose on it (jitter sigmas)
+  and a walk factor per frame (walk sigmas);
+* ``odometry``: a ``PriorFactorPose3`` at the given pose, sigmas ``sqrt(prior^2 + k
+  drift^2)`` for the k-th frame (k = 0 for the first), and a ``BetweenFactorPose3`` from each
+  frame to the next with the given relative motion ``G_k^-1 G_(k+1)``, sigmas ``odometry``;
 
 and every object's terms (the per-object solve's, :func:`~.solve.add_object_factors` frame by
 frame with the camera keys, under :meth:`~.factors.base.ObjectKeys.for_object`), started from
@@ -26,7 +28,9 @@ import gtsam
 import numpy as np
 
 from ..core.geometry import matrix_to_quat
-from .factors.base import AUX_FRAME_BITS, ObjectKeys
+from .drift import add_drift_factors, insert_drift_values
+from .factors.base import AUX_FRAME_BITS, ObjectKeys, custom_factor, robust_noise
+from .factors.floor import floor_residual
 from .problem import ObjectProblem
 from .solve import (
     FAILURES,
@@ -55,11 +59,15 @@ PER_FRAME = ("frames", "K", "T_cw", "size", "boxes", "centres", "scores", "rotat
 """The ObjectProblem fields with one entry per detection."""
 
 
+CAMERA_CHR = ord("x")
+"""The symbol character of :func:`camera_key`."""
+
+
 def camera_key(position: int) -> int:
     """gtsam key ``x<position>`` of the ``Pose3`` camera -> world variable of the video's
     frame at ``position`` (0, 1, ... in the file's, i.e. temporal, order). Keyed by position,
     not by frame ``index``, which may be any unique integer (negative, huge, unsorted)."""
-    return gtsam.symbol("x", int(position))
+    return gtsam.symbol(chr(CAMERA_CHR), int(position))
 
 
 @dataclass
@@ -235,8 +243,7 @@ def scene_graph(problems: list[ObjectProblem], results: list[ObjectResult], join
     ``problems``) under ``ObjectKeys.for_object(index)``, started at their ``results``."""
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     add_camera_factors(graph, frames, poses, cfg["cameras"])
-    for k, T in enumerate(poses if start is None else start):
-        values.insert(camera_key(k), gtsam.Pose3(T))
+    insert_camera_values(values, poses, poses if start is None else start, cfg["cameras"])
     position = {int(f): k for k, f in enumerate(frames)}
     for i in joint:
         add_object(graph, values, problems[i], results[i], ObjectKeys.for_object(i), cfg,
@@ -246,17 +253,44 @@ def scene_graph(problems: list[ObjectProblem], results: list[ObjectResult], join
 
 def add_camera_factors(graph: gtsam.NonlinearFactorGraph, frames: np.ndarray,
                        poses: np.ndarray, cams: dict) -> None:
-    """Priors at the (T, 4, 4) camera -> world ``poses`` of the (T,) ``frames`` (in the
-    video's order; camera ``k`` is :func:`camera_key` ``(k)``) and between-factors of
-    consecutive frames, sigmas of the ``cameras`` config section."""
+    """The camera model of the (T, 4, 4) given camera -> world ``poses`` of the (T,)
+    ``frames`` (in the video's order; camera ``k`` is :func:`camera_key` ``(k)``), sigmas of
+    the ``cameras`` config section: ``model: drift`` the walk and jitter of
+    :mod:`~vid2cad_fg.graph.drift` (its ``Y_k`` variables: :func:`insert_camera_values`),
+    ``model: odometry`` priors at the given poses and between-factors of consecutive frames
+    at their given relative motion."""
+    keys = [camera_key(k) for k in range(len(frames))]
+    if cams["model"] == "drift":
+        add_drift_factors(graph, keys, poses, walk_sigmas(cams), jitter_sigmas(cams))
+        return
     odometry = gtsam.noiseModel.Diagonal.Sigmas(odometry_sigmas(cams))
     pose = [gtsam.Pose3(T) for T in poses]
     for k in range(len(frames)):
-        graph.add(gtsam.PriorFactorPose3(camera_key(k), pose[k], gtsam.noiseModel.Diagonal.Sigmas(
+        graph.add(gtsam.PriorFactorPose3(keys[k], pose[k], gtsam.noiseModel.Diagonal.Sigmas(
             prior_sigmas(cams, k))))
         if k:
-            graph.add(gtsam.BetweenFactorPose3(camera_key(k - 1), camera_key(k),
+            graph.add(gtsam.BetweenFactorPose3(keys[k - 1], keys[k],
                                                pose[k - 1].between(pose[k]), odometry))
+
+
+def insert_camera_values(values: gtsam.Values, poses: np.ndarray, start: np.ndarray,
+                         cams: dict) -> None:
+    """The cameras' variables into ``values``: camera ``k`` at the (T, 4, 4) ``start``, and
+    with ``model: drift`` the drifting estimates ``Y_k`` at the given ``poses``."""
+    for k, T in enumerate(start):
+        values.insert(camera_key(k), gtsam.Pose3(T))
+    if cams["model"] == "drift":
+        insert_drift_values(values, poses)
+
+
+def walk_sigmas(cams: dict) -> np.ndarray:
+    """(6,) sigmas of the drift model's per-frame walk step, rotation (rad) first."""
+    return _sigmas(cams["walk_rotation_deg"], cams["walk_translation_m"])
+
+
+def jitter_sigmas(cams: dict) -> np.ndarray:
+    """(6,) sigmas of the drift model's per-frame jitter, rotation (rad) first."""
+    return _sigmas(cams["jitter_rotation_deg"], cams["jitter_translation_m"])
 
 
 def prior_sigmas(cams: dict, k: int) -> np.ndarray:
@@ -282,16 +316,51 @@ def add_object(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                cfg: dict, position: dict[int, int]) -> None:
     """One object's terms, detection by detection on the camera keys of its frames
     (``position``: frame index -> the frame's position in the video), its weak priors, and
-    its variables at ``result``."""
+    its variables at ``result``. With ``cameras.floor_sigma_m`` > 0 its floor prior holds the
+    scene's floor height variable (:func:`floor_key`) instead of the constant height."""
     problem = as_solved(problem)
+    keyed = problem.floor is not None and cfg["cameras"]["floor_sigma_m"] > 0
+    terms = replace(problem, floor=None) if keyed else problem
     for j in range(problem.n):
-        add_object_factors(graph, detection_problem(problem, j), cfg, keys=keys,
+        add_object_factors(graph, detection_problem(terms, j), cfg, keys=keys,
                            cameras=[camera_key(position[int(problem.frames[j])])],
                            aux_ids=[j])
+    if keyed:
+        up, height = problem.floor
+        if not values.exists(floor_key()):
+            values.insert(floor_key(), np.array([float(height)]))
+            graph.add(gtsam.PriorFactorVector(floor_key(), np.array([float(height)]),
+                      gtsam.noiseModel.Isotropic.Sigma(1, cfg["cameras"]["floor_sigma_m"])))
+        graph.add(keyed_floor_factor(problem.verts, up, cfg["weights"]["floor"] * problem.n,
+                                     cfg["robust"]["floor"], keys, floor_key()))
     add_weak_priors(graph, keys)
     insert_object_values(values, result.R, result.centre, result.s, keys)
     if cfg["solver"]["centre_term"] == "paper":
         insert_auxiliaries(values, problem, result.centre, cfg["solver"]["min_depth"], keys)
+
+
+def floor_key() -> int:
+    """gtsam key ``h0`` of the scene graph's floor height (Vector1, metres along up), a
+    variable with ``cameras.floor_sigma_m`` > 0, started and held by a prior at the batch's
+    height (the first floored object's; the scene pass gives every object one floor)."""
+    return gtsam.symbol("h", 0)
+
+
+def keyed_floor_factor(verts: np.ndarray, up: np.ndarray, weight: float, threshold: float,
+                       keys: ObjectKeys, height: int) -> gtsam.CustomFactor:
+    """The support prior of :mod:`.factors.floor` (``verts`` (M, 3) about the CAD's box
+    centre, ``up`` (3,) unit world up) with the floor height a Vector1 variable ``height``."""
+    noise = robust_noise(weight, threshold, np.ones(1))
+    up = np.asarray(up, dtype=float)
+
+    def residual(values: gtsam.Values, want: bool):
+        r, jac = floor_residual(values.atRot3(keys.rot).matrix(), values.atPoint3(keys.centre),
+                                values.atVector(keys.logscale), verts, up,
+                                float(values.atVector(height)[0]))
+        return r, jac + [-np.ones((1, 1))]
+
+    return custom_factor(noise, [keys.rot, keys.centre, keys.logscale, height], [3, 3, 3, 1],
+                         residual, "keyed floor factor")
 
 
 def as_solved(problem: ObjectProblem) -> ObjectProblem:
@@ -340,7 +409,7 @@ def _object_costs(graph: gtsam.NonlinearFactorGraph, start: gtsam.Values, out: g
         factor = graph.at(k)
         variables = factor.keys()            # a gtsam KeyVector
         owner = {object_of(key) for key in variables}
-        if frames_only and None not in owner:
+        if frames_only and not any(is_camera(key) for key in variables):
             continue
         owner -= {None}
         if owner:
@@ -348,6 +417,11 @@ def _object_costs(graph: gtsam.NonlinearFactorGraph, start: gtsam.Values, out: g
             costs[i][0] += factor.error(start)
             costs[i][1] += factor.error(out)
     return {i: (a, b) for i, (a, b) in costs.items()}
+
+
+def is_camera(key: int) -> bool:
+    """Whether ``key`` is a camera's (:func:`camera_key`)."""
+    return gtsam.Symbol(key).chr() == CAMERA_CHR
 
 
 def object_of(key: int) -> int | None:
