@@ -14,9 +14,9 @@ truth. Writes ``benchmarks/refine/bench.json`` and ``bench.md``.
     python tools/bench_refine.py                      # 20 medium videos, seeds 0-19
     python tools/bench_refine.py --seed 100 --videos 10 --cameras '{"rounds": 2}'   # tuning
 
-The sigmas of the ``cameras`` section were chosen on seeds 100-109 and 100-119 (``--seed 100
---videos 20``), the object check (``check_objects``, ``min_improvement``) on 100-119; the
-reported runs use the held-out seeds 0-19 and 500-519 (docs/refine.md).
+The ``cameras`` section (the model, its sigmas, ``floor_sigma_m``, the object check) was
+chosen on seeds 100-109 and 100-119 (``--seed 100 --videos 20``); the reported runs use the
+held-out seeds 0-19, 500-519 and 600-619 (docs/refine.md).
 """
 
 from __future__ import annotations
