@@ -22,7 +22,7 @@ from vid2cad_fg.associate.boxes import iou_matrix, scale_about
 from vid2cad_fg.associate.motion import predict, single_view_point, track_centre
 from vid2cad_fg.associate.tracker import Track, TrackParams, track_detections
 from vid2cad_fg.core.config import default_config
-from vid2cad_fg.core.types import Detection, DetectionSet, Frame
+from vid2cad_fg.core.types import Camera, Detection, DetectionSet, Frame
 from vid2cad_fg.merge.cluster import ClusterThresholds
 from vid2cad_fg.merge.verify import VerifyGates
 
@@ -133,12 +133,15 @@ def random_detection(rng: np.random.Generator) -> Detection:
                      score=float(rng.uniform(0.2, 0.6)), box=box, center=np.array([x, y]))
 
 
-def test_object_leaving_the_view_gives_two_fragments():
-    """The camera goes 3 m right and back: the chair at x = 0 is out of view for 11 frames."""
+def test_object_leaving_the_view_stays_one_track():
+    """The camera goes 3 m right and back: the chair at x = 0 is out of view for 11 frames,
+    which its 3D estimate predicts (``max_unseen``); counted as misses, they end its track."""
     cams = [camera_at([0.2 * min(i, 30 - i), 0.0, 0.0]) for i in range(31)]
     obj = [Obj("chair", np.array([0.0, 0.0, 3.0]))]
     ds, truth = make_video(obj, cams)
-    tracks = track_detections(ds, config())
+    tracks = track_detections(ds, config(max_unseen=300))
+    assert len(tracks) == 1 and len(tracks[0]) == len(truth)
+    tracks = track_detections(ds, config(max_unseen=0))
     assert len(tracks) == 2 and pure(tracks, truth)
     assert tracks[0][-1][0] < 15 < tracks[1][0][0]
 
@@ -507,3 +510,34 @@ def test_a_crowded_frame_never_builds_the_dense_matrix(monkeypatch):
     tracks = track_detections(ds, config())
     linked = sum(len(t) for t in tracks if len(t) > 1)
     assert tracks and linked > 0
+
+
+# --- issue 20: an object that leaves the view and comes back is one track -----------------
+
+def look_away(yaw: float, n: int = 44, away=(12, 32)) -> list[Camera]:
+    """``n`` cameras moving along +x (5 cm a frame, then 1 cm from the first frame of
+    ``away`` on), turned by ``yaw`` radians (the objects out of view) in the frames ``away``
+    and looking ahead otherwise."""
+    def x(i: int) -> float:
+        return 0.05 * min(i, away[0]) + 0.01 * max(i - away[0], 0)
+    return [camera_at([x(i), 0.0, 0.0], yaw if away[0] <= i < away[1] else 0.0)
+            for i in range(n)]
+
+
+@pytest.mark.parametrize("yaw", [np.pi, 1.2])           # behind the camera; off to the side
+def test_object_out_of_view_longer_than_max_gap_stays_one_track(yaw):
+    ds, truth = make_video(three_objects(), look_away(yaw))
+    assert all(not f.detections for f in ds.frames[12:32])          # 20 frames out of view
+    tracks = track_detections(ds, config(**ALL, max_unseen=300))
+    assert len(tracks) == 3 and pure(tracks, truth)
+    assert sorted(map(len, tracks)) == sorted(
+        sum(truth[id(d)] == j for f in ds.frames for d in f.detections) for j in range(3))
+    # the aging counts those frames as misses without it: each object becomes two tracks
+    assert errors(track_detections(ds, config(**ALL, max_unseen=0)), truth)[0] == 3
+
+
+def test_out_of_view_frames_are_bounded_by_max_unseen():
+    ds, truth = make_video(three_objects(), look_away(np.pi))
+    short = track_detections(ds, config(**ALL, max_gap=3, max_unseen=10))   # 20 > 3 + 10
+    assert errors(short, truth)[0] == 3 and pure(short, truth)
+    assert len(track_detections(ds, config(**ALL, max_gap=3, max_unseen=17))) == 3

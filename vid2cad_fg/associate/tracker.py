@@ -22,8 +22,11 @@ ones just to link more detections.
 
 Detections scoring below ``score_threshold`` are never tracked; they are recorded as one
 ``below-score-threshold`` drop per class (:func:`below_threshold`). Unmatched detections start
-tracks; a track unmatched for more than ``max_gap`` consecutive
-frames (positions in the frame list, not differences of ``index``) ends. Tracks shorter than
+tracks; a track missed for more than ``max_gap`` frames (positions in the frame list, not
+differences of ``index``) ends. A frame where the track's 3D point (triangulated centre or
+single-view ray point) projects outside the image or behind the camera is no miss, for up to
+``max_unseen`` such frames (:func:`out_of_view`): an object that left the view keeps its
+track, and its re-entry is gated by the 3D prediction like any link. Tracks shorter than
 ``min_length`` (or than the video, if it is shorter) or with a mean score below
 ``min_mean_score`` are dropped at the end; with ``use_3d``, a track that no static 3D point
 explains is first split into the parts that one does (:func:`static_parts`: split, never
@@ -88,6 +91,7 @@ class TrackParams:
     min_iou: float = _TRACK["min_iou"]
     max_centre_dist: float = _TRACK["max_centre_dist"]
     max_gap: int = _TRACK["max_gap"]
+    max_unseen: int = _TRACK["max_unseen"]
     min_length: int = _TRACK["min_length"]
     min_mean_score: float = _TRACK["min_mean_score"]
     use_3d: bool = _TRACK["use_3d"]
@@ -109,8 +113,8 @@ class TrackParams:
                    min_depth=sec["solver"]["min_depth"])
 
 
-TRACK_KEYS = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "min_length",
-              "min_mean_score", "use_3d", "class_switch", "class_switch_cost", "class_switch_iou")
+TRACK_KEYS = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "max_unseen",
+              "min_length", "min_mean_score", "use_3d", "class_switch", "class_switch_cost", "class_switch_iou")
 """The keys of the ``track`` section that :class:`TrackParams` holds (all of them)."""
 
 
@@ -125,6 +129,7 @@ class Track:
 
     obs: list[Observation]
     last: int                                   # frame-list position of the newest detection
+    away: int = 0                               # frames since then predicted out of view
     votes: dict[str, float] = field(default_factory=lambda: defaultdict(float))
     centre: np.ndarray | None = None            # (3,) triangulated world centre
     rays: RayTable = field(default_factory=RayTable, repr=False)   # rows of obs, for refits
@@ -171,6 +176,7 @@ class Track:
             self.spread.add(direction)
         self.obs.append(obs)
         self.last = pos
+        self.away = 0
         self.votes[obs[2].cls] += obs[2].score
         self._cls = None
         n = len(self.obs)
@@ -235,12 +241,16 @@ class Tracker:
 
     def live(self, pos: int | None = None) -> list[Track]:
         """Tracks that frame position ``pos`` (default: the next frame) may still continue:
-        unmatched for at most ``max_gap`` frames, in creation order. From the next frame on
-        it scans only the tracks live so far (a track once ended stays ended), so a step's
-        cost does not grow with the number of tracks the video ever had."""
+        missed for at most ``max_gap`` frames, in creation order. A frame where the track's
+        triangulated centre projects outside the image (or behind the camera) is no miss, up
+        to ``max_unseen`` such frames (:func:`out_of_view`); frames after the last step count
+        as misses. From the next frame on it scans only the tracks live so far (a track once
+        ended stays ended), so a step's cost does not grow with the number of tracks the video
+        ever had."""
         pos = self.frames if pos is None else pos
         pool = self._live if pos >= self.frames else self.tracks
-        live = [t for t in pool if pos - t.last - 1 <= self.params.max_gap]
+        p = self.params
+        live = [t for t in pool if pos - t.last - 1 - min(t.away, p.max_unseen) <= p.max_gap]
         if pos == self.frames:
             self._live = live
         return live
@@ -251,7 +261,16 @@ class Tracker:
         order."""
         p, pos = self.params, self.frames
         dets = [d for d in detections if d.score >= p.score_threshold]
-        links = link(self.live(pos), dets, camera, p)
+        live = self.live(pos)
+        aging = p.max_unseen > 0 and bool(live)
+        preds = (predict_anchors(anchor_tracks(live, p), camera, p.min_depth)
+                 if aging or (live and dets) else None)
+        links = link(live, dets, camera, p, preds)
+        if aging:
+            linked = {id(t) for t in links.values()}
+            for t, away in zip(live, out_of_view(preds, camera)):
+                if away and id(t) not in linked:
+                    t.away += 1
         dirs = frame_directions(camera, dets) if p.use_3d else [None] * len(dets)
         touched = []
         for j, det in enumerate(dets):
@@ -366,12 +385,25 @@ def anchor_tracks(tracks: list[Track], p: TrackParams) -> list[Anchor]:
     return out
 
 
+def out_of_view(preds: Predictions, camera: Camera) -> np.ndarray:
+    """(T,) bool: the prediction reprojects a 3D point (the triangulated centre, or before
+    that the point on the newest centre ray at its single-view depth) that lies behind (or
+    nearer than ``min_depth`` to) the camera or outside the image: the object left the view,
+    so a frame without its detection is no evidence that the track ended."""
+    inside = ((preds.centre >= 0) & (preds.centre <= [camera.width, camera.height])).all(1)
+    point = np.array([k != "2d" for k in preds.kinds], dtype=bool)
+    return point & ~(preds.seen & inside)
+
+
 def link(tracks: list[Track], dets: list[Detection], camera: Camera,
-         p: TrackParams) -> dict[int, Track]:
-    """One-to-one links of a frame's detections to live tracks: detection index -> track."""
+         p: TrackParams, preds: Predictions | None = None) -> dict[int, Track]:
+    """One-to-one links of a frame's detections to live tracks: detection index -> track.
+    ``preds``: the tracks' :func:`~.anchors.predict_anchors` in ``camera``, if the caller
+    has them."""
     if not tracks or not dets:
         return {}
-    preds = predict_anchors(anchor_tracks(tracks, p), camera, p.min_depth)
+    if preds is None:
+        preds = predict_anchors(anchor_tracks(tracks, p), camera, p.min_depth)
     if len(tracks) + len(dets) > DENSE_MAX and p.min_iou > 0:
         return sparse_link(tracks, dets, preds.as_list(), camera, p)
     cost, ok, iou = link_terms(preds, dets, camera, p.min_iou, p.max_centre_dist)

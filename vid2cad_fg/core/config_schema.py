@@ -171,6 +171,7 @@ SCHEMA: dict[str, Spec] = {
     "track.min_iou": PROBABILITY,
     "track.max_centre_dist": Num(1e-3, 2.0),
     "track.max_gap": Num(0, 100_000, integer=True),
+    "track.max_unseen": Num(0, 1_000_000, integer=True),
     "track.min_length": Num(1, 1_000_000, integer=True),
     "track.min_mean_score": PROBABILITY,
     "track.use_3d": Flag(),
