@@ -70,7 +70,7 @@ track:                       # tracking-by-detection (vid2cad_fg/associate/track
   min_iou: 0.2               # smallest 2D box IoU of a link to a track's predicted box
   max_centre_dist: 0.2       # largest centre distance of a link, fraction of the image diagonal
   max_gap: 8                 # frames a track may go undetected and still be continued
-  max_unseen: 0              # ... not counting up to this many frames where its 3D estimate
+  max_unseen: 300            # ... not counting up to this many frames where its 3D estimate
                              #   projects out of view (behind the camera or outside the image)
   min_length: 1              # tracks (or split parts) with fewer detections are dropped
   min_mean_score: 0.3        # tracks with a lower mean detection score are dropped

@@ -139,7 +139,7 @@ def test_object_leaving_the_view_stays_one_track():
     cams = [camera_at([0.2 * min(i, 30 - i), 0.0, 0.0]) for i in range(31)]
     obj = [Obj("chair", np.array([0.0, 0.0, 3.0]))]
     ds, truth = make_video(obj, cams)
-    tracks = track_detections(ds, config(max_unseen=300))
+    tracks = track_detections(ds, config())
     assert len(tracks) == 1 and len(tracks[0]) == len(truth)
     tracks = track_detections(ds, config(max_unseen=0))
     assert len(tracks) == 2 and pure(tracks, truth)
@@ -528,7 +528,7 @@ def look_away(yaw: float, n: int = 44, away=(12, 32)) -> list[Camera]:
 def test_object_out_of_view_longer_than_max_gap_stays_one_track(yaw):
     ds, truth = make_video(three_objects(), look_away(yaw))
     assert all(not f.detections for f in ds.frames[12:32])          # 20 frames out of view
-    tracks = track_detections(ds, config(**ALL, max_unseen=300))
+    tracks = track_detections(ds, config(**ALL))
     assert len(tracks) == 3 and pure(tracks, truth)
     assert sorted(map(len, tracks)) == sorted(
         sum(truth[id(d)] == j for f in ds.frames for d in f.detections) for j in range(3))

@@ -15,7 +15,8 @@ from vid2cad_fg.merge.cluster import ClusterThresholds, Estimate
 from vid2cad_fg.merge.fragments import merge_fragments
 from vid2cad_fg.pipeline import build_problems, object_json, problem_for
 
-AUTO = {"association": {"mode": "auto"}}
+FRAGMENTS = {"max_unseen": 0}     # the chair's out-of-view frames count as misses: two tracks
+AUTO = {"association": {"mode": "auto"}, "track": FRAGMENTS}
 
 
 @pytest.fixture(scope="module")
@@ -36,9 +37,11 @@ def n_detections(truth: dict, j: int) -> int:
 
 def test_tracker_splits_the_chair(video):
     ds, truth, _ = video
-    chair = [t for t in track_detections(ds, config()) if t[0][2].cls == "chair"]
+    chair = [t for t in track_detections(ds, config(**FRAGMENTS)) if t[0][2].cls == "chair"]
     assert len(chair) == 2
     assert sum(len(t) for t in chair) == n_detections(truth, 0)
+    whole = [t for t in track_detections(ds, config()) if t[0][2].cls == "chair"]
+    assert len(whole) == 1 and len(whole[0]) == n_detections(truth, 0)   # the default
 
 
 def test_merging_rejoins_the_fragments(video):
@@ -66,7 +69,7 @@ def test_merge_steps_compare_results_as_alignments_json_would(video):
     """The clustering reads solved problems and results directly; its estimate of each is,
     to the bit, the one it read from the object dicts of alignments.json before."""
     ds, _, _ = video
-    cfg = config()
+    cfg = config(**FRAGMENTS)
     problems = build_problems(ds, cfg, associate(ds, cfg))
     results = [solve_object(p, cfg) for p in problems]
     for i, (p, r) in enumerate(zip(problems, results)):

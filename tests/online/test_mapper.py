@@ -239,7 +239,8 @@ def test_a_bad_header_or_method_is_refused(clean):
 
 def test_ended_objects_are_frozen_and_leave_the_estimator(clean):
     folder, doc = clean
-    mapper, updates = _fed(folder, doc, {**ONE, "track": {"max_gap": 1}})
+    # objects out of view stay live for track.max_unseen frames: count those frames as misses
+    mapper, updates = _fed(folder, doc, {**ONE, "track": {"max_gap": 1, "max_unseen": 0}})
     last = {}                       # object id -> its last event: frozen or back (merged)
     for u in updates:
         last.update({i: "frozen" for i in u.frozen})
