@@ -541,3 +541,19 @@ def test_out_of_view_frames_are_bounded_by_max_unseen():
     short = track_detections(ds, config(**ALL, max_gap=3, max_unseen=10))   # 20 > 3 + 10
     assert errors(short, truth)[0] == 3 and pure(short, truth)
     assert len(track_detections(ds, config(**ALL, max_gap=3, max_unseen=17))) == 3
+
+
+def test_only_a_located_track_waits_out_of_view():
+    """A track whose rays spread but meet in no static point (two objects' detections) has
+    no 3D estimate to say it left the view: its frames out of view count as misses."""
+    p = TrackParams()
+    a, b = three_objects()[0], three_objects()[2]
+    one, mixed = Track([], 0), Track([], 0)
+    for i, cam in enumerate(sideways(12, 0.05)):
+        one.add((i, cam, observe(cam, a)), i, p)
+        mixed.add((i, cam, observe(cam, a if i % 2 else b)), i, p)
+    assert one.centre is not None and one.located
+    assert mixed.centre is None and not mixed.located
+    first = Track([], 0)
+    first.add((0, camera_at([0.0, 0.0, 0.0]), observe(camera_at([0.0, 0.0, 0.0]), a)), 0, p)
+    assert first.centre is None and first.located        # one view: its ray point stands

@@ -219,8 +219,16 @@ def track_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: 
     when every two of its rays are within ``min_parallax_deg`` (:func:`collinear`, by
     :data:`COS_MARGIN`), so are those of any subset: None at once, as the test would say.
     """
+    return fit_centre(obs, min_baseline, min_parallax_deg, min_depth, max_error, table)[0]
+
+
+def fit_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: float,
+               min_depth: float, max_error: float = np.inf,
+               table: RayTable | None = None) -> tuple[np.ndarray | None, bool]:
+    """:func:`track_centre`, and whether a None came from degenerate rays (True: the views
+    cannot triangulate yet; False: they can, but no point in front of them fits them)."""
     if table is not None and collinear(table, min_parallax_deg):
-        return None
+        return None, True
     n = len(obs)
     idx = (np.unique(np.linspace(0, n - 1, MAX_RAYS).round().astype(int)) if n > MAX_RAYS
            else slice(None))                   # every row (what the spacing gives then)
@@ -228,12 +236,12 @@ def track_centre(obs: list[Observation], min_baseline: float, min_parallax_deg: 
         table, idx = RayTable(obs[idx] if n <= MAX_RAYS else [obs[i] for i in idx]), slice(None)
     sub = table.take(idx)
     if geometry_status(sub.origins, sub.dirs, min_baseline, min_parallax_deg) is not None:
-        return None
+        return None, True
     X = triangulate_normal(sub.origins, sub.dirs)
     T = sub.T_cw
     if not np.all(T[:, 2, :3] @ X + T[:, 2, 3] > min_depth):
-        return None
-    return X if _reprojection_error(sub, X) <= max_error else None
+        return None, False
+    return (X, False) if _reprojection_error(sub, X) <= max_error else (None, False)
 
 
 def collinear(rays: RayTable | RaySpread, min_parallax_deg: float) -> bool:

@@ -23,10 +23,12 @@ ones just to link more detections.
 Detections scoring below ``score_threshold`` are never tracked; they are recorded as one
 ``below-score-threshold`` drop per class (:func:`below_threshold`). Unmatched detections start
 tracks; a track missed for more than ``max_gap`` frames (positions in the frame list, not
-differences of ``index``) ends. A frame where the track's 3D point (triangulated centre or
-single-view ray point) projects outside the image or behind the camera is no miss, for up to
-``max_unseen`` such frames (:func:`out_of_view`): an object that left the view keeps its
-track, and its re-entry is gated by the 3D prediction like any link. Tracks shorter than
+differences of ``index``) ends. A frame where the track's 3D point projects outside the
+image or behind the camera is no miss, for up to ``max_unseen`` such frames
+(:func:`out_of_view`): an object that left the view keeps its track, and its re-entry is gated
+by the 3D prediction like any link. The point is the triangulated centre, or, while the views
+are too degenerate to triangulate, the newest ray's single-view point; a track whose views
+could triangulate but fit no static point (``Track.located`` False) has none. Tracks shorter than
 ``min_length`` (or than the video, if it is shorter) or with a mean score below
 ``min_mean_score`` are dropped at the end; with ``use_3d``, a track that no static 3D point
 explains is first split into the parts that one does (:func:`static_parts`: split, never
@@ -54,8 +56,8 @@ from .motion import (
     RaySpread,
     RayTable,
     collinear,
+    fit_centre,
     static_error,
-    track_centre,
 )
 from .split import split_track
 
@@ -132,6 +134,9 @@ class Track:
     away: int = 0                               # frames since then predicted out of view
     votes: dict[str, float] = field(default_factory=lambda: defaultdict(float))
     centre: np.ndarray | None = None            # (3,) triangulated world centre
+    located: bool = True                        # has a centre, or its rays are too
+                                                #   degenerate for one yet (False: they
+                                                #   fit no static point)
     rays: RayTable = field(default_factory=RayTable, repr=False)   # rows of obs, for refits
     spread: RaySpread = field(default_factory=RaySpread, repr=False)  # obs' ray directions
     _cls: str | None = field(default=None, init=False, repr=False)
@@ -184,10 +189,12 @@ class Track:
         if not (p.use_3d and n >= 2 and refit):
             return
         if self.spread.n == n and collinear(self.spread, p.min_parallax_deg):
-            self.centre = None
+            self.centre, self.located = None, True
         else:
-            self.centre = track_centre(self.obs, p.min_baseline, p.min_parallax_deg,
-                                       p.min_depth, motion.MAX_CENTRE_ERROR, self.table())
+            self.centre, degenerate = fit_centre(self.obs, p.min_baseline, p.min_parallax_deg,
+                                                 p.min_depth, motion.MAX_CENTRE_ERROR,
+                                                 self.table())
+            self.located = self.centre is not None or degenerate
 
     def table(self) -> RayTable:
         """The :class:`~.motion.RayTable` of ``obs``, extended by the observations added
@@ -241,10 +248,10 @@ class Tracker:
 
     def live(self, pos: int | None = None) -> list[Track]:
         """Tracks that frame position ``pos`` (default: the next frame) may still continue:
-        missed for at most ``max_gap`` frames, in creation order. A frame where the track's
-        triangulated centre projects outside the image (or behind the camera) is no miss, up
-        to ``max_unseen`` such frames (:func:`out_of_view`); frames after the last step count
-        as misses. From the next frame on it scans only the tracks live so far (a track once
+        missed for at most ``max_gap`` frames, in creation order. A frame where a located
+        track's 3D point projected outside the image (or behind the camera) is no miss, up to
+        ``max_unseen`` such frames (:func:`out_of_view`); frames after the last step count as
+        misses. From the next frame on it scans only the tracks live so far (a track once
         ended stays ended), so a step's cost does not grow with the number of tracks the video
         ever had."""
         pos = self.frames if pos is None else pos
@@ -269,7 +276,7 @@ class Tracker:
         if aging:
             linked = {id(t) for t in links.values()}
             for t, away in zip(live, out_of_view(preds, camera)):
-                if away and id(t) not in linked:
+                if away and t.located and id(t) not in linked:
                     t.away += 1
         dirs = frame_directions(camera, dets) if p.use_3d else [None] * len(dets)
         touched = []
