@@ -158,7 +158,8 @@ def test_automatic_association_gives_the_same_bits_with_its_passes_pooled(tmp_pa
 
     det, _ = synth_video(tmp_path, seed=0, n_objects=10, n_frames=30, profile="medium")
     ds = parse_detections(det, file="d.json", base_dir=tmp_path)
-    cfg = {"association": {"mode": "auto"}, "solver": {"workers": 2}}
+    cfg = {"association": {"mode": "auto"}, "solver": {"workers": 2},
+           "track": {"max_unseen": 0}}        # fragments at each re-entry: merging re-solves
     monkeypatch.setattr(pipeline, "POOL_WORTH_S", 1e9)       # never worth a pool
     serial = vid2cad_fg.solve(ds, cfg)
     batches, real = [], pipeline.Runner.map
