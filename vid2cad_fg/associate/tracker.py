@@ -116,7 +116,8 @@ class TrackParams:
 
 
 TRACK_KEYS = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "max_unseen",
-              "min_length", "min_mean_score", "use_3d", "class_switch", "class_switch_cost", "class_switch_iou")
+              "min_length", "min_mean_score", "use_3d", "class_switch", "class_switch_cost",
+              "class_switch_iou")
 """The keys of the ``track`` section that :class:`TrackParams` holds (all of them)."""
 
 
@@ -274,10 +275,7 @@ class Tracker:
                  if aging or (live and dets) else None)
         links = link(live, dets, camera, p, preds)
         if aging:
-            linked = {id(t) for t in links.values()}
-            for t, away in zip(live, out_of_view(preds, camera)):
-                if away and t.located and id(t) not in linked:
-                    t.away += 1
+            age_unseen(live, links, preds, camera)
         dirs = frame_directions(camera, dets) if p.use_3d else [None] * len(dets)
         touched = []
         for j, det in enumerate(dets):
@@ -390,6 +388,16 @@ def anchor_tracks(tracks: list[Track], p: TrackParams) -> list[Anchor]:
             tracks[i].set_anchor(a, p)
             out[i] = a
     return out
+
+
+def age_unseen(live: list[Track], links: dict[int, Track], preds: Predictions,
+               camera: Camera) -> None:
+    """Count a frame out of view (``Track.away``) for each located live track that got no
+    detection in it while its prediction was out of view (:func:`out_of_view`)."""
+    linked = {id(t) for t in links.values()}
+    for t, away in zip(live, out_of_view(preds, camera)):
+        if away and t.located and id(t) not in linked:
+            t.away += 1
 
 
 def out_of_view(preds: Predictions, camera: Camera) -> np.ndarray:
