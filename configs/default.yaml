@@ -94,6 +94,7 @@ merge:                       # fragment merging: cluster per-track results in 3D
   reassign: true             # move detections to the solved object whose projection fits their
                              #   box much better, re-solve both (merge/reassign.py)
   reassign_margin: 0.1       # ... at least this much more box IoU
+  reassign_max_drop: 0.05    # ... undone when the receiving object's own boxes' mean IoU drops more
   priors_first: true         # method fg: apply the floor and layout priors to per-track results
                              #   before clustering them, and again after
   warm_start: true           # re-solve a merged cluster from the solution of its member with the

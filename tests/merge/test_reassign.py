@@ -171,3 +171,48 @@ def test_no_objects_no_moves() -> None:
     projection table of no object used to fail to stack)."""
     assert proposed_moves([], [], margin=0.1, near=0.1) == []
     assert reassigned([], [], lambda obs: None, lambda p: None, 0.1, 0.1) == ([], [])
+
+
+def test_a_move_that_drags_its_receiver_off_its_own_boxes_is_undone(two_tables):
+    """The receiving object's re-solve is made to go 0.5 m astray: the receiving table's own
+    detections no longer fit it, so the moves are undone and both objects stay as they were;
+    without ``max_drop`` (the former rule) they are kept."""
+    ds, _, problems, results, truth = two_tables
+    build = lambda obs: problem_for(ds, CFG, obs)
+
+    def astray(p):
+        r = solve_object(p, CFG)
+        whose = {truth[id(d)] for _, _, d in p.observations}
+        grown = whose == {1} and p.n > problems[1].n
+        return replace(r, centre=r.centre + [0.5, 0.0, 0.0]) if grown else r
+
+    out_p, out_r = reassigned(problems, results, build, astray, 0.1, NEAR, max_drop=0.1)
+    assert [p.n for p in out_p] == [16, 8]
+    assert out_r[0] is results[0] and out_r[1] is results[1]
+    kept, _ = reassigned(problems, results, build, astray, 0.1, NEAR)
+    assert [p.n for p in kept] == [12, 12]
+
+
+def test_only_the_moves_into_the_receiver_that_fails_are_undone(two_tables):
+    """The right table split in two fragments, both receiving misfiled detections: the one
+    whose re-solve goes astray keeps its detections and solution, the other takes its moves,
+    and the source gives up only those."""
+    ds, _, problems, results, _ = two_tables
+    second = [o for o in problems[1].observations if o[0] < 8]
+    third = [o for o in problems[1].observations if o[0] >= 8]
+    parts = [problems[0], problem_for(ds, CFG, second), problem_for(ds, CFG, third)]
+    solved = [results[0]] + [solve_object(p, CFG) for p in parts[1:]]
+    moves = proposed_moves(parts, solved, 0.1, NEAR)
+    into = {d: sum(m.dst == d for m in moves) for d in (1, 2)}
+    assert into[1] > 0 and into[2] > 0 and len(moves) == into[1] + into[2]
+    own = {id(o) for o in second}
+
+    def astray(p):
+        r = solve_object(p, CFG)
+        grown = own < {id(o) for o in p.observations}
+        return replace(r, centre=r.centre + [0.5, 0.0, 0.0]) if grown else r
+
+    out_p, out_r = reassigned(parts, solved, lambda obs: problem_for(ds, CFG, obs), astray,
+                              0.1, NEAR, max_drop=0.1)
+    assert [p.n for p in out_p] == [16 - into[2], parts[1].n, parts[2].n + into[2]]
+    assert out_r[1] is solved[1]

@@ -189,6 +189,7 @@ SCHEMA: dict[str, Spec] = {
     "merge.verify_max_drop": Num(0.0, 2.0),      # above 1: every join passes
     "merge.reassign": Flag(),
     "merge.reassign_margin": Num(0.0, 2.0),      # above 1: no move
+    "merge.reassign_max_drop": Num(0.0, 2.0),    # above 1: every move is kept
     "merge.priors_first": Flag(),
     "merge.warm_start": Flag(),
     "online.min_detections": Num(1, 1_000_000, integer=True),
@@ -253,7 +254,7 @@ RECOMMENDABLE: tuple[str, ...] = (
     "track.score_threshold", "track.min_iou", "track.max_centre_dist", "track.min_mean_score",
     "track.class_switch_cost", "track.class_switch_iou",
     "merge.t", "merge.r_deg", "merge.s", "merge.short_min_score", "merge.verify_radius",
-    "merge.verify_max_drop", "merge.reassign_margin",
+    "merge.verify_max_drop", "merge.reassign_margin", "merge.reassign_max_drop",
     "modal.border_margin", "floor.tolerance", "manhattan.min_coherence",
     "manhattan.tolerance_deg", "single_frame.score_threshold",
     "detect.score_threshold", "detect.nms_iou",

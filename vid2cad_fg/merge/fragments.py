@@ -122,9 +122,11 @@ def reassign_detections(problems: list[ObjectProblem], results: list[ObjectResul
                         solve_many: SolveMany | None = None) -> Solved:
     """Move detections to the solved object whose projection fits their box by
     ``merge.reassign_margin`` more IoU (:mod:`.reassign`), and re-solve the objects that
-    changed (together, by ``solve_many`` if given)."""
-    return reassigned(problems, results, build, solve, cfg["merge"]["reassign_margin"],
-                      cfg["solver"]["near_clip"], solve_many)
+    changed (together, by ``solve_many`` if given); moves into an object whose own boxes' mean
+    IoU then drops by more than ``merge.reassign_max_drop`` are undone."""
+    m = cfg["merge"]
+    return reassigned(problems, results, build, solve, m["reassign_margin"],
+                      cfg["solver"]["near_clip"], solve_many, m["reassign_max_drop"])
 
 
 def drop_short(problems: list[ObjectProblem], results: list[ObjectResult], merge_cfg: dict,

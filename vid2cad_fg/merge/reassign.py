@@ -20,7 +20,7 @@ from ..associate.boxes import row_iou
 from ..graph.factors.box import box_residual
 from ..graph.problem import ObjectProblem
 from ..graph.solve import ObjectResult
-from .verify import projected_boxes
+from .verify import boxes_in, projected_boxes
 
 Build = Callable[[list], ObjectProblem]
 Solve = Callable[[ObjectProblem], ObjectResult]
@@ -117,35 +117,68 @@ def _best_moves(i: int, p: ObjectProblem, result: ObjectResult, views: Views, ma
 
 def reassigned(problems: list[ObjectProblem], results: list[ObjectResult], build: Build,
                solve: Solve, margin: float, near: float,
-               solve_many: Callable[[list[ObjectProblem]], list[ObjectResult]] | None = None
-               ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
+               solve_many: Callable[[list[ObjectProblem]], list[ObjectResult]] | None = None,
+               max_drop: float | None = None) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Apply :func:`proposed_moves` once and re-solve the objects that changed.
 
     ``build(observations)`` makes the problem of a list of ``(frame, camera, detection)``;
     ``solve(problem)`` solves it; ``solve_many(problems)``, if given, solves the changed
     objects together instead (e.g. in a process pool). An object left with no detection is
-    dropped.
+    dropped. With ``max_drop``, a receiving object must keep explaining its own detections:
+    when its re-solved projection's mean box IoU with the detections it had drops by more than
+    ``max_drop``, the moves into it are undone and the rest applied again (one more solve of
+    the objects whose detections that changes).
     """
     moves = proposed_moves(problems, results, margin, near)
-    if not moves:
-        return list(problems), list(results)
+    solved: dict[tuple, ObjectResult] = {}
+    out_p, out_r, dst_of = _apply(problems, results, moves, build, solve, solve_many, solved)
+    if max_drop is None:
+        return out_p, out_r
+    bad = {d for d, k in dst_of.items()
+           if _own_drop(problems[d], results[d], out_p[k], out_r[k], near) > max_drop}
+    if not bad:
+        return out_p, out_r
+    moves = [m for m in moves if m.dst not in bad]
+    out_p, out_r, _ = _apply(problems, results, moves, build, solve, solve_many, solved)
+    return out_p, out_r
+
+
+def _apply(problems: list[ObjectProblem], results: list[ObjectResult], moves: list[Move],
+           build: Build, solve: Solve, solve_many: Callable | None, solved: dict
+           ) -> tuple[list[ObjectProblem], list[ObjectResult], dict[int, int]]:
+    """The objects after ``moves``, the changed ones re-solved (``solved`` caches solutions by
+    their detections' keys across calls), and each receiving object's position in them."""
     obs = [list(p.observations) for p in problems]
     gone = {(m.src, m.row) for m in moves}
     for m in moves:
         obs[m.dst].append(problems[m.src].observations[m.row])
     changed = {m.src for m in moves} | {m.dst for m in moves}
-    out_p, out_r, new = [], [], []
+    out_p, out_r, keys, dst_of = [], [], {}, {}
     for i, p in enumerate(problems):
         if i not in changed:
             out_p.append(p)
             out_r.append(results[i])
             continue
-        keep = [o for k, o in enumerate(obs[i]) if (i, k) not in gone]
+        keep = sorted((o for k, o in enumerate(obs[i]) if (i, k) not in gone),
+                      key=lambda o: o[0])
         if keep:
-            new.append(len(out_p))
-            out_p.append(build(sorted(keep, key=lambda o: o[0])))
-            out_r.append(None)
-    solved = (solve_many or (lambda ps: [solve(q) for q in ps]))([out_p[k] for k in new])
-    for k, r in zip(new, solved):
-        out_r[k] = r
-    return out_p, out_r
+            at = dst_of[i] = len(out_p)
+            keys[at] = tuple(id(o) for o in keep)
+            out_p.append(build(keep))
+            out_r.append(solved.get(keys[at]))
+    todo = [k for k in keys if out_r[k] is None]
+    if todo:
+        many = solve_many or (lambda ps: [solve(q) for q in ps])
+        for k, r in zip(todo, many([out_p[k] for k in todo])):
+            out_r[k] = solved[keys[k]] = r
+    dsts = {m.dst for m in moves}
+    return out_p, out_r, {d: k for d, k in dst_of.items() if d in dsts}
+
+
+def _own_drop(before: ObjectProblem, before_r: ObjectResult, after: ObjectProblem,
+              after_r: ObjectResult, near: float) -> float:
+    """How much the mean box IoU of ``before``'s own detections falls from its solution
+    ``before_r`` to ``after_r`` (the solution of ``after``, which holds them and more)."""
+    own = row_iou(projected_boxes(before, before_r, near), before.boxes)
+    new = row_iou(boxes_in(after, after_r, before, near)[0], before.boxes)
+    return float(np.mean(own) - np.mean(new))
