@@ -15,6 +15,9 @@ from vid2cad_fg.graph.solve import solve_object
 from vid2cad_fg.merge.cluster import ClusterThresholds, Estimate, same_object
 from vid2cad_fg.merge.fragments import verify_fragments
 from vid2cad_fg.merge.verify import (
+    PER_WORKER,
+    JointCache,
+    PairIndex,
     VerifyGates,
     candidate_pairs,
     half_diagonal,
@@ -197,3 +200,30 @@ def test_candidate_pairs_match_the_brute_force_gate(seed):
     gates = VerifyGates(radius=1.0)
     pairs = candidate_pairs(problems, results, gates)
     assert pairs == _brute_pairs(problems, results, gates) and pairs
+
+
+def test_the_pairs_of_an_added_object_are_those_a_full_search_finds(one_chair):
+    """The index tests an added object against its own class only, and forgets removed ones:
+    its pairs are those that testing every pair of the index finds."""
+    ds, _ = one_chair
+    problems, results = fragments(ds, "chair", [range(3), range(3, 6), range(6, 9),
+                                                range(9, 12)])
+    problems[1] = replace(problems[1], cls="table")
+    index = PairIndex(problems[:3], results[:3], GATES)
+    index.remove(2)
+    index.add(7, problems[3], results[3])
+    index.add(8, replace(problems[2], cls="table"), results[2])
+    for key in (0, 1, 7, 8):
+        full = [x for x in index.pairs_among(list(index.items)) if key in x[1:]]
+        assert sorted(index.pairs_with(key)) == sorted(full)
+    assert [x[1:] for x in index.pairs_with(7)] == [(0, 7)]       # not 2 (removed), not 1
+    assert [x[1:] for x in index.pairs_with(8)] == [(1, 8)]       # tables: 1 and 8 only
+
+
+def test_a_batch_of_joint_solves_gives_each_worker_several_pairs():
+    """In a pool of n workers a batch holds PER_WORKER x n pairs; in-process, one."""
+    solve_many = lambda ps: ps
+    assert JointCache({}, None, None, solve_many, 2).width == PER_WORKER * 2 > 2
+    assert JointCache({}, None, None, solve_many, lambda: 3).width == PER_WORKER * 3
+    assert JointCache({}, None, None, solve_many, 1).width == 1
+    assert JointCache({}, None, None, None, 4).width == 1

@@ -51,7 +51,7 @@ def merge_steps(problems: list[ObjectProblem], results: list[ObjectResult], buil
     short weak objects of a video of ``n_frames`` frames; ``held``: see
     :func:`merge_fragments`; ``dropped`` collects the drop records. ``solve_many`` solves a
     list of independent problems (e.g. in a process pool; default: ``solve`` on each);
-    ``width``: how many candidate pairs verification solves at once, or a function that
+    ``width``: the workers that solve verification's candidate pairs, or a function that
     says it when asked (see :func:`~.verify.verified_merges`). ``merge.warm_start``: the
     clusters start warm (module docstring)."""
     problems, results = merge_fragments(problems, results, build, solve,
@@ -112,7 +112,7 @@ def verify_fragments(problems: list[ObjectProblem], results: list[ObjectResult],
                      width: int | Callable[[], int] = 1) -> Solved:
     """Join the fragments that the 3D gates kept apart when one object explains the boxes
     of both (:mod:`.verify`; gates ``merge.verify_radius``, ``merge.verify_max_drop``;
-    ``width`` pairs solved at once by ``solve_many``)."""
+    ``width`` workers of ``solve_many`` solve the pairs)."""
     return verified_merges(problems, results, build, solve, VerifyGates.from_config(cfg),
                            cfg["solver"]["near_clip"], solve_many, width)
 

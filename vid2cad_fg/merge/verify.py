@@ -110,6 +110,7 @@ class PairIndex:
                  gates: VerifyGates, keys: list[int] | None = None):
         self.gates = gates
         self.items: dict[int, tuple[ObjectProblem, ObjectResult, float, frozenset]] = {}
+        self.by_class: dict[str, dict[int, None]] = {}     # class -> its keys, in added order
         for k, (p, r) in zip(keys if keys is not None else range(len(problems)),
                              zip(problems, results)):
             self.add(k, p, r)
@@ -118,10 +119,11 @@ class PairIndex:
         """Register object ``key``."""
         self.items[key] = (problem, result, half_diagonal(problem, result),
                            frozenset(problem.frames.tolist()))
+        self.by_class.setdefault(problem.cls, {})[key] = None
 
     def remove(self, key: int) -> None:
         """Forget object ``key``."""
-        del self.items[key]
+        del self.by_class[self.items.pop(key)[0].cls][key]
 
     def ratio(self, i: int, j: int) -> float | None:
         """Centre distance over the radius gate of the pair, if it is a candidate, else None."""
@@ -156,9 +158,10 @@ class PairIndex:
         return out
 
     def pairs_with(self, key: int) -> list[tuple[float, int, int]]:
-        """``(ratio, i, j)``, ``i < j``, of every candidate pair of ``key`` with the others."""
+        """``(ratio, i, j)``, ``i < j``, of every candidate pair of ``key`` with the others
+        (only those of its class are tested: a pair of two classes is never one)."""
         out = []
-        for other in self.items:
+        for other in self.by_class[self.items[key][0].cls]:
             if other != key:
                 i, j = sorted((key, other))
                 if (ratio := self.ratio(i, j)) is not None:
@@ -205,10 +208,10 @@ def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
     again. The candidate pairs are found once through a spatial index and kept in a heap:
     a join only removes the pairs of its parts and adds those of the joined object.
 
-    With ``width`` > 1 (an int, or a function asked before each batch) and ``solve_many``
-    (which solves a list of problems, e.g. in a process pool), the joint problems of the
-    next ``width`` pairs in the heap with disjoint live parts are solved together ahead of
-    their turn (:class:`JointCache`); the pairs are still
+    With ``width`` > 1 workers (an int, or a function asked before each batch) and
+    ``solve_many`` (which solves a list of problems, e.g. in a process pool), the joint
+    problems of the next :data:`PER_WORKER` x ``width`` pairs in the heap with disjoint live
+    parts are solved together ahead of their turn (:class:`JointCache`); the pairs are still
     decided one by one in heap order, so the result is the same as with ``width`` 1.
     """
     import heapq
@@ -242,7 +245,14 @@ def verified_merges(problems: list[ObjectProblem], results: list[ObjectResult],
 
 SolveMany = Callable[[list[ObjectProblem]], list[ObjectResult]]
 LOOKAHEAD = 4
-""":class:`JointCache` looks this many times ``width`` entries ahead in the heap."""
+""":class:`JointCache` looks this many times its batch size entries ahead in the heap."""
+PER_WORKER = 4
+"""Pairs a batch of :class:`JointCache` gives each of ``width`` workers: one pool round trip
+then serves several decisions, and a worker that finishes a short solve takes the next pair
+instead of waiting for the longest one. On 200 objects x 500 frames (1,095 fragments, 467
+joins of 727 pairs decided, 2 workers) 4 per worker make 144 pool round trips instead of
+391, for 6 pairs solved ahead in vain (1 pair per worker: 1; 16 per worker: 103 round trips,
+98 in vain); the joins are the same whatever the batch."""
 
 
 class JointCache:
@@ -263,10 +273,12 @@ class JointCache:
 
     @property
     def width(self) -> int:
-        """Pairs per batch now (1 without ``solve_many``)."""
+        """Pairs per batch now: :data:`PER_WORKER` times the workers that ``width`` says
+        there are, or 1 (in-process: without ``solve_many``, or ``width`` 1)."""
         if self.solve_many is None:
             return 1
-        return max(1, int(self._width() if callable(self._width) else self._width))
+        workers = max(1, int(self._width() if callable(self._width) else self._width))
+        return 1 if workers == 1 else PER_WORKER * workers
 
     def joint(self, i: int, j: int) -> ObjectProblem:
         """The problem of parts ``i`` and ``j`` as one object."""
