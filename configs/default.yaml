@@ -94,9 +94,6 @@ merge:                       # fragment merging: cluster per-track results in 3D
   reassign_margin: 0.1       # ... at least this much more box IoU
   priors_first: true         # method fg: apply the floor and layout priors to per-track results
                              #   before clustering them, and again after
-  priors_first_min_detections: 3  # ... only to those of at least this many detections; shorter
-                             #   ones are clustered as solved (1: all; 3 = 1 had the same
-                             #   accuracy, 20 % less solve time: benchmarks/bench_solve_s13)
   warm_start: true           # re-solve a merged cluster from the solution of its member with the
                              #   most detections (false: cold, from the data; merge/fragments.py)
 

@@ -155,8 +155,7 @@ def final_passes(detections: DetectionSet, problems: list[ObjectProblem],
     if cfg["association"]["mode"] == "auto" and cfg["merge"]["enabled"]:
         held = results                    # clustered as the priors hold them, kept free:
         if method == "fg" and cfg["merge"]["priors_first"]:     # the last pass decides
-            _, held = scene_prior_pass(problems, results, cfg, prior_map,
-                                       int(cfg["merge"]["priors_first_min_detections"]))
+            _, held = scene_prior_pass(problems, results, cfg, prior_map)
         solve_many = runner.mapper(lambda args: args[1].n)
         problems, results = merge_steps(
             problems, results, lambda obs: problem_for(detections, cfg, obs),

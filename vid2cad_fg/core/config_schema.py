@@ -189,7 +189,6 @@ SCHEMA: dict[str, Spec] = {
     "merge.reassign": Flag(),
     "merge.reassign_margin": Num(0.0, 2.0),      # above 1: no move
     "merge.priors_first": Flag(),
-    "merge.priors_first_min_detections": COUNT,
     "merge.warm_start": Flag(),
     "online.min_detections": Num(1, 1_000_000, integer=True),
     "online.relinearize_threshold": Num(1e-9, 10.0),

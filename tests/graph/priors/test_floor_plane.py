@@ -109,26 +109,3 @@ def test_floor_prior_is_off_for_too_few_objects_or_far_from_the_floor():
     ds, objs = floor_scene(bias=1.15)
     e = centre_errors(solve(ds, given(tolerance=0.1)), objs)
     assert e[0] > 0.3                              # its base is 0.2 m off: left alone
-
-
-def test_objects_below_min_detections_count_in_the_floor_but_are_not_re_solved():
-    """Chair 0 cut to 4 detections: with ``min_detections`` 5 it keeps its free solution and
-    no floor, while the others get the very floor and solutions they get when it is
-    re-solved too (the floor estimate still counts chair 0)."""
-    from vid2cad_fg.associate import associate
-    from vid2cad_fg.graph.priors import scene_prior_pass
-    from vid2cad_fg.graph.solve import solve_object
-    from vid2cad_fg.pipeline import build_problems, problem_for
-
-    ds, _ = floor_scene(bias=1.15)
-    cfg = given()
-    problems = build_problems(ds, cfg, associate(ds, cfg, []))
-    problems[0] = problem_for(ds, cfg, problems[0].observations[:4])
-    results = [solve_object(p, cfg) for p in problems]
-    all_p, all_r = scene_prior_pass(problems, results, cfg)
-    cut_p, cut_r = scene_prior_pass(problems, results, cfg, min_detections=5)
-    assert all_p[0].floor is not None and all_r[0] is not results[0]   # re-solved by default
-    assert cut_p[0] is problems[0] and cut_r[0] is results[0]
-    for k in range(1, len(problems)):
-        assert cut_p[k].floor[1] == all_p[k].floor[1]
-        assert np.array_equal(cut_r[k].t, all_r[k].t) and cut_r[k].cost == all_r[k].cost

@@ -30,8 +30,7 @@ COST_SLACK = 1e-9       # absolute slack of the acceptance test (a noise-free ob
 
 
 def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
-                     cfg: dict, map_fn: Callable[[Callable, list], list] | None = None,
-                     min_detections: int = 1
+                     cfg: dict, map_fn: Callable[[Callable, list], list] | None = None
                      ) -> tuple[list[ObjectProblem], list[ObjectResult]]:
     """Re-solve the objects that stand on the floor or along the walls with those priors.
 
@@ -42,9 +41,7 @@ def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
     ``floor.max_cost_increase``, ``manhattan.max_cost_increase``). Nothing changes when
     the objects do not agree on up (``floor.max_up_deg``). The objects are independent:
     ``map_fn(fn, args_list)`` runs ``fn`` on each argument tuple (e.g. in a process pool;
-    default: one after another). Objects with fewer than ``min_detections`` detections
-    count in the estimates of up, floor and walls but are neither offered a prior nor
-    re-solved.
+    default: one after another).
     """
     fl, mh = cfg["floor"], cfg["manhattan"]
     if not problems or not (fl["enabled"] or mh["enabled"]):
@@ -58,8 +55,7 @@ def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
     problems, results = list(problems), list(results)
     quick = merge(cfg, {"solver": {"relative_error_tol": fl["relative_error_tol"]}})
     tol = (float(fl["max_cost_increase"]), float(mh["max_cost_increase"]))
-    todo = [i for i in sorted(set(floors) | set(walls)) if problems[i].n >= min_detections]
-    tasks = []
+    todo, tasks = sorted(set(floors) | set(walls)), []
     for i in todo:
         height, move_f = floors.get(i, (None, False))
         direction, move_w = walls.get(i, (None, False))
