@@ -71,7 +71,8 @@ track:                       # tracking-by-detection (vid2cad_fg/associate/track
   max_centre_dist: 0.2       # largest centre distance of a link, fraction of the image diagonal
   max_gap: 8                 # frames a track may go undetected and still be continued
   max_unseen: 300            # ... not counting up to this many frames where its 3D estimate
-                             #   projects out of view (behind the camera or outside the image)
+                             #   projects out of view (behind the camera or outside the image;
+                             #   not for a track below min_mean_score)
   min_length: 1              # tracks (or split parts) with fewer detections are dropped
   min_mean_score: 0.3        # tracks with a lower mean detection score are dropped
   use_3d: true               # predict a track's box by reprojecting its running 3D estimate
@@ -148,7 +149,8 @@ cameras:                     # camera poses as variables (solve --refine-cameras
   refine: false              # solve the cameras with the objects (method fg only)
   model: drift               # drift: the given poses = true poses * a random walk * a per-frame
                              #   jitter (walk_*, jitter_*); odometry: priors at the given poses
-                             #   (prior_*, drift_*) and between-factors (odometry_*)
+                             #   (prior_*, drift_*) and between-factors (odometry_*); the online
+                             #   mapper's per-frame chain is always odometry
   walk_rotation_deg: 0.35    # drift model: per-frame random-walk step of the relative motion
   walk_translation_m: 0.0115 #   (per axis; 0.6 deg / 2 cm RMS norm)
   jitter_rotation_deg: 0.29  # drift model: per-frame independent jitter of the given pose

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -18,6 +20,7 @@ from tests.box_world import (
 )
 from tests.tolerances import NUMERIC
 from vid2cad_fg.associate import motion, tracker
+from vid2cad_fg.associate.anchors import Predictions
 from vid2cad_fg.associate.boxes import iou_matrix, scale_about
 from vid2cad_fg.associate.motion import predict, single_view_point, track_centre
 from vid2cad_fg.associate.tracker import Track, TrackParams, track_detections
@@ -87,9 +90,11 @@ def test_gap_of_three_frames_is_bridged():
 
 
 def test_gap_longer_than_max_gap_splits():
+    """Misses in view end a track after ``max_gap`` frames, however long it may wait out of
+    view (``max_unseen``)."""
     drop = {(i, 0) for i in range(8, 12)}
     ds, truth = make_video(three_objects(), sideways(20, 0.05), drop=drop)
-    assert errors(track_detections(ds, config(max_gap=3)), truth) == (1, 0, 0)
+    assert errors(track_detections(ds, config(max_gap=3, max_unseen=300)), truth) == (1, 0, 0)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -135,7 +140,8 @@ def random_detection(rng: np.random.Generator) -> Detection:
 
 def test_object_leaving_the_view_stays_one_track():
     """The camera goes 3 m right and back: the chair at x = 0 is out of view for 11 frames,
-    which its 3D estimate predicts (``max_unseen``); counted as misses, they end its track."""
+    which its 3D estimate predicts (``max_unseen``): one track. With ``max_unseen`` 0 they
+    count as misses and end its track."""
     cams = [camera_at([0.2 * min(i, 30 - i), 0.0, 0.0]) for i in range(31)]
     obj = [Obj("chair", np.array([0.0, 0.0, 3.0]))]
     ds, truth = make_video(obj, cams)
@@ -557,3 +563,22 @@ def test_only_a_located_track_waits_out_of_view():
     first = Track([], 0)
     first.add((0, camera_at([0.0, 0.0, 0.0]), observe(camera_at([0.0, 0.0, 0.0]), a)), 0, p)
     assert first.centre is None and first.located        # one view: its ray point stands
+
+
+def test_a_weak_track_does_not_wait_out_of_view():
+    """A track below ``min_mean_score`` (most often a false positive) is no evidence of an
+    object that left the view: its frames out of view count as misses, so it cannot wait for
+    a real object's re-entry and take its detections (seed 1 of `medium` split a table so)."""
+    p = TrackParams()
+    a = three_objects()[0]
+    cams = sideways(2, 0.05)
+    weak, strong = Track([], 0), Track([], 0)
+    weak.add((0, cams[0], replace(observe(cams[0], a), score=0.24)), 0, p)
+    strong.add((0, cams[0], replace(observe(cams[0], a), score=0.9)), 0, p)
+    assert weak.located and strong.located
+    away = Predictions(box=np.zeros((2, 4)), centre=np.full((2, 2), -50.0),
+                       seen=np.ones(2, dtype=bool), kinds=["ray", "ray"])
+    tracker.age_unseen([weak, strong], {}, away, cams[1], p.min_mean_score)
+    assert (weak.away, strong.away) == (0, 1)
+    tracker.age_unseen([weak, strong], {}, away, cams[1])       # no floor: both wait
+    assert (weak.away, strong.away) == (1, 2)

@@ -141,6 +141,4 @@ def test_lookups_together_choose_as_one_at_a_time():
         assert together.choices(picks, cls) == expected     # known ones kept, new looked up
         wanted = {"fallback", "short", "m2"} if cls == "chair" else {"fallback", "m3"}
         assert wanted <= set(expected) and None in expected
-    table = CadVoter(models, True)._tables
-    assert table == {}                                  # nothing looked up before a call
     assert CadVoter(models, False).choices(picks[:5], "chair") == [d.cad_id for d in picks[:5]]

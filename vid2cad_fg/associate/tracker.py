@@ -28,7 +28,9 @@ image or behind the camera is no miss, for up to ``max_unseen`` such frames
 (:func:`out_of_view`): an object that left the view keeps its track, and its re-entry is gated
 by the 3D prediction like any link. The point is the triangulated centre, or, while the views
 are too degenerate to triangulate, the newest ray's single-view point; a track whose views
-could triangulate but fit no static point (``Track.located`` False) has none. Tracks shorter than
+could triangulate but fit no static point (``Track.located`` False) has none, and a track whose
+mean score is below ``min_mean_score`` (most often a false positive, which would otherwise wait
+to take a re-entering object's detections) does not wait. Tracks shorter than
 ``min_length`` (or than the video, if it is shorter) or with a mean score below
 ``min_mean_score`` are dropped at the end; with ``use_3d``, a track that no static 3D point
 explains is first split into the parts that one does (:func:`static_parts`: split, never
@@ -275,7 +277,7 @@ class Tracker:
                  if aging or (live and dets) else None)
         links = link(live, dets, camera, p, preds)
         if aging:
-            age_unseen(live, links, preds, camera)
+            age_unseen(live, links, preds, camera, self.params.min_mean_score)
         dirs = frame_directions(camera, dets) if p.use_3d else [None] * len(dets)
         touched = []
         for j, det in enumerate(dets):
@@ -391,12 +393,16 @@ def anchor_tracks(tracks: list[Track], p: TrackParams) -> list[Anchor]:
 
 
 def age_unseen(live: list[Track], links: dict[int, Track], preds: Predictions,
-               camera: Camera) -> None:
+               camera: Camera, min_score: float = 0.0) -> None:
     """Count a frame out of view (``Track.away``) for each located live track that got no
-    detection in it while its prediction was out of view (:func:`out_of_view`)."""
+    detection in it while its prediction was out of view (:func:`out_of_view`), unless its
+    mean detection score is below ``min_score`` (``track.min_mean_score``: a track that weak
+    would be dropped at the end; waiting, a false positive would take a re-entering object's
+    detections)."""
     linked = {id(t) for t in links.values()}
     for t, away in zip(live, out_of_view(preds, camera)):
-        if away and t.located and id(t) not in linked:
+        weak = sum(t.votes.values()) < min_score * len(t.obs)
+        if away and t.located and not weak and id(t) not in linked:
             t.away += 1
 
 

@@ -13,7 +13,8 @@ given pose::
 :func:`vid2cad_fg.kit.synth.drift.drifted_trajectory` simulates). The graph holds ``X_k`` and
 ``Y_k`` (k >= 1; ``Y_0`` is ``X_0``): a ``PriorFactorPose3`` at ``G_k`` on ``Y_k`` (``X_0``)
 with the jitter sigmas and a :func:`walk_factor` on ``(X_(k-1), X_k, Y_(k-1), Y_k)`` with the
-walk sigmas (for k = 1 ``Y_0 = X_0`` cancels: ``Log(X_1^-1 Y_1)``, a built-in between-factor). Unlike a between-factor at the given relative motion ``G_(k-1)^-1 G_k`` (which
+walk sigmas (for k = 1 ``Y_0 = X_0`` cancels: ``Log(X_1^-1 Y_1)``, a built-in between-factor).
+Unlike a between-factor at the given relative motion ``G_(k-1)^-1 G_k`` (which
 holds the walk step and two jitters, shared by neighbouring factors) the jitter stays a
 per-frame error that the objects can remove without bending the trajectory.
 """

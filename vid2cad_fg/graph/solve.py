@@ -17,6 +17,7 @@ that several objects and cameras can share one graph.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -185,7 +186,9 @@ def failed_result(problem: ObjectProblem, start: ObjectResult | None = None) -> 
 
 
 def initial_values(problem: ObjectProblem, cfg: dict, origins: np.ndarray, dirs: np.ndarray,
-                   symmetry: str, triangulator=None) -> tuple[str | None, gtsam.Values]:
+                   symmetry: str,
+                   triangulator: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+                   ) -> tuple[str | None, gtsam.Values]:
     """Degenerate-case name (or None) and the initial Values of every variable;
     ``triangulator``: the centre rays' intersection, ``(N, 3) origins, (N, 3) dirs -> (3,)``
     (default :func:`~vid2cad_fg.core.rays.triangulate`)."""

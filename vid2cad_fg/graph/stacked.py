@@ -526,7 +526,7 @@ def box_rows(R: np.ndarray, t: np.ndarray, log_s: np.ndarray, verts: np.ndarray,
 
 class _Intrinsics(NamedTuple):
     """What :func:`_box_sides` takes of (N, 3, 3) intrinsics ``K``: the entries as (N, 1)
-    columns, whether any skew ``K[0, 1]`` is non-zero, the (N, 4) coefficients ``a``, ``b``
+    columns, ``skew`` the (N, 1) column of ``K[0, 1]`` (None when every skew is zero), the (N, 4) coefficients ``a``, ``b``
     of each side's derivative, and the (N, 1) row numbers."""
 
     fx: np.ndarray

@@ -134,8 +134,12 @@ def reassigned(problems: list[ObjectProblem], results: list[ObjectResult], build
     out_p, out_r, dst_of = _apply(problems, results, moves, build, solve, solve_many, solved)
     if max_drop is None:
         return out_p, out_r
+    gave = {m.src: set() for m in moves}
+    for m in moves:
+        gave[m.src].add(m.row)
     bad = {d for d, k in dst_of.items()
-           if _own_drop(problems[d], results[d], out_p[k], out_r[k], near) > max_drop}
+           if _own_drop(problems[d], results[d], out_p[k], out_r[k], near,
+                        gave.get(d, set())) > max_drop}
     if not bad:
         return out_p, out_r
     moves = [m for m in moves if m.dst not in bad]
@@ -144,7 +148,9 @@ def reassigned(problems: list[ObjectProblem], results: list[ObjectResult], build
 
 
 def _apply(problems: list[ObjectProblem], results: list[ObjectResult], moves: list[Move],
-           build: Build, solve: Solve, solve_many: Callable | None, solved: dict
+           build: Build, solve: Solve,
+           solve_many: Callable[[list[ObjectProblem]], list[ObjectResult]] | None,
+           solved: dict[tuple[int, ...], ObjectResult]
            ) -> tuple[list[ObjectProblem], list[ObjectResult], dict[int, int]]:
     """The objects after ``moves``, the changed ones re-solved (``solved`` caches solutions by
     their detections' keys across calls), and each receiving object's position in them."""
@@ -176,9 +182,11 @@ def _apply(problems: list[ObjectProblem], results: list[ObjectResult], moves: li
 
 
 def _own_drop(before: ObjectProblem, before_r: ObjectResult, after: ObjectProblem,
-              after_r: ObjectResult, near: float) -> float:
-    """How much the mean box IoU of ``before``'s own detections falls from its solution
-    ``before_r`` to ``after_r`` (the solution of ``after``, which holds them and more)."""
+              after_r: ObjectResult, near: float, gave: set[int]) -> float:
+    """How much the mean box IoU of ``before``'s own detections that it keeps (all rows but
+    ``gave``, those it gave away) falls from its solution ``before_r`` to ``after_r`` (the
+    solution of ``after``, which holds them and the detections it received)."""
+    keep = np.array([k not in gave for k in range(before.n)])
     own = row_iou(projected_boxes(before, before_r, near), before.boxes)
     new = row_iou(boxes_in(after, after_r, before, near)[0], before.boxes)
-    return float(np.mean(own) - np.mean(new))
+    return float(np.mean(own[keep]) - np.mean(new[keep])) if keep.any() else 0.0

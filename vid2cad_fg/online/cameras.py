@@ -2,8 +2,9 @@
 
 Each accepted frame's camera becomes a ``Pose3`` variable ``x_k`` (camera -> world, ``k``
 the frame's position in the stream, as :func:`~vid2cad_fg.graph.scene.camera_key` numbers
-the frames of a file) in the mapper's iSAM2, with the batch refinement's factors
-(:func:`~vid2cad_fg.graph.scene.add_camera_factors`): a prior at the given pose, sigmas
+the frames of a file) in the mapper's iSAM2, with the batch refinement's ``odometry``
+model's factors whatever ``cameras.model`` says (:func:`~vid2cad_fg.graph.scene.add_camera_factors`;
+the ``drift`` model is used by :meth:`OnlineCameras.finish` only): a prior at the given pose, sigmas
 ``sqrt(prior^2 + k drift^2)``, and a between-factor from the previous frame at the given
 relative motion. Each object's summary in the mapper (docs/online.md) is linearised on the
 camera keys of its frames at their current estimates, so every re-linearisation refines the

@@ -17,7 +17,8 @@ A track enters the estimator once it has ``online.min_detections`` detections an
 constrained (centre rays with enough baseline and parallax, ``degenerate.*``, or a predicted
 scale with the box term), initialised by the batch per-object solve of its detections so far
 (at most ``online.start_iterations`` iterations, ``online.max_new_per_frame`` per frame). An
-object whose tracks all ended (unseen for more than ``track.max_gap`` frames) is frozen: its
+object whose tracks all ended (missed for more than ``track.max_gap`` frames in view; up to
+``track.max_unseen`` frames out of view are no misses) is frozen: its
 estimate is kept and its factors leave the iSAM2, so the cost of a frame does not grow with
 the video's length. A new or ended object that matches another of its class (the merge
 gates ``merge.t``, ``r_deg``, ``s``) and never shares a frame with it is merged into it (both
