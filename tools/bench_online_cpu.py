@@ -73,17 +73,7 @@ def _timed(owner, method: str, name: str, total: dict, frame: dict) -> None:
 def _wrap(mapper: OnlineMapper, total: dict, frame: dict) -> None:
     for name, attr in PARTS.items():
         owner, method = (mapper._assoc, "step") if attr == "_assoc" else (mapper, attr)
-        fn = getattr(owner, method)
-
-        def run(*args, _fn=fn, _name=name, **kwargs):
-            t0 = time.process_time()
-            try:
-                return _fn(*args, **kwargs)
-            finally:
-                dt = time.process_time() - t0
-                total[_name] = total.get(_name, 0.0) + dt
-                frame[_name] = frame.get(_name, 0.0) + dt
-        setattr(owner, method, run)
+        _timed(owner, method, name, total, frame)
 
 
 def measure(video: str, n_frames: int, seed: int, live_min: int, split: bool = False) -> dict:

@@ -169,8 +169,8 @@ class Track:
 
     @property
     def mean_score(self) -> float:
-        """Mean detection score."""
-        return float(np.mean([d.score for _, _, d in self.obs]))
+        """Mean detection score (from the class votes, which sum the scores of ``obs``)."""
+        return sum(self.votes.values()) / len(self.obs)
 
     def add(self, obs: Observation, pos: int, p: TrackParams,
             direction: np.ndarray | None = None) -> None:
@@ -401,8 +401,7 @@ def age_unseen(live: list[Track], links: dict[int, Track], preds: Predictions,
     detections)."""
     linked = {id(t) for t in links.values()}
     for t, away in zip(live, out_of_view(preds, camera)):
-        weak = sum(t.votes.values()) < min_score * len(t.obs)
-        if away and t.located and not weak and id(t) not in linked:
+        if away and t.located and id(t) not in linked and t.mean_score >= min_score:
             t.away += 1
 
 
