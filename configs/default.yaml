@@ -122,9 +122,6 @@ floor:                       # support prior (method fg; not in the paper): a fl
                              # classes that stand on the floor
   tolerance: 0.3             # metres: only objects solved within this of the floor are offered it
   min_offset: 0.05           # metres: ... and those already this close are not re-solved
-  plane: true                # tilt the floor plane to fit the floor objects' bases (its normal
-                             #   held to their mean up by that mean's standard error); false:
-                             #   the plane normal to their mean up
   relative_error_tol: 1.0e-2 # LM stopping rule of the prior re-solve (from the first solution)
   min_objects: 3             # fewer floor-class objects in the video: no floor estimate
   max_cost_increase: 1.0     # keep the prior only if the object's data cost (all terms but the

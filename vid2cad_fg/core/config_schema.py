@@ -204,7 +204,6 @@ SCHEMA: dict[str, Spec] = {
     "floor.classes": Names(),
     "floor.tolerance": Num(0.0, 100.0),
     "floor.min_offset": Num(0.0, 100.0),
-    "floor.plane": Flag(),
     "floor.relative_error_tol": Num(0.0, 1.0),
     "floor.min_objects": Num(1, 1_000_000, integer=True),
     "floor.max_up_deg": Num(0.0, 180.0),

@@ -9,14 +9,7 @@ import pytest
 from tests.box_world import Obj, make_video, sideways
 from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.core.geometry import rot_y
-from vid2cad_fg.graph.priors.floor_plane import (
-    bottom_height,
-    estimate_up,
-    fit_floor,
-    lowest_point,
-    up_sigma,
-    weighted_median,
-)
+from vid2cad_fg.graph.priors.floor_plane import bottom_height, estimate_up, weighted_median
 from vid2cad_fg.pipeline import solve
 
 FLOOR_Y = 1.4                      # the test world is y-down: the floor is 1.4 m below the camera
@@ -55,58 +48,6 @@ def test_bottom_height_and_weighted_median():
         pytest.approx(0.6)
     assert weighted_median(np.array([3.0, 1.0, 2.0]), np.array([1.0, 1.0, 1.0])) == 2.0
     assert weighted_median(np.array([3.0, 1.0, 2.0]), np.array([5.0, 1.0, 1.0])) == 3.0
-
-
-def tilted_floor(deg: float, n: int = 8, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 3) points on the z = 0.1 floor of a 5 m room seen from a frame whose up (z) is
-    ``deg`` degrees off the floor's normal; and that normal (3,)."""
-    rng = np.random.default_rng(seed)
-    xy = rng.uniform(-2.5, 2.5, (n, 2))
-    a = np.radians(deg)
-    normal = np.array([np.sin(a), 0.0, np.cos(a)])
-    pts = np.column_stack([xy, 0.1 - xy[:, 0] * np.tan(a)])   # x sin a + z cos a = 0.1 cos a
-    return pts, normal
-
-
-def test_fit_floor_recovers_a_tilt_the_up_estimate_misses():
-    pts, normal = tilted_floor(3.0)
-    up = np.array([0.0, 0.0, 1.0])
-    flat_h = weighted_median(pts @ up, np.ones(len(pts)))
-    assert np.max(np.abs(pts @ up - flat_h)) > 0.1           # the flat floor is 10+ cm off
-    n, h = fit_floor(pts, np.ones(len(pts)), up, 0.3, sigma_up=0.05)
-    assert np.degrees(np.arccos(n @ normal)) < 0.3
-    assert np.max(np.abs(pts @ n - h)) < 0.01
-    n, h = fit_floor(pts, np.ones(len(pts)), up, 0.3, sigma_up=0.0)   # a certain up: flat
-    assert np.degrees(np.arccos(n @ up)) < 1e-3
-
-
-def test_fit_floor_ignores_objects_on_furniture_and_needs_three_points():
-    pts, _ = tilted_floor(0.0)
-    pts[:2, 2] += 0.25                                       # two bins on tables
-    n, h = fit_floor(pts, np.ones(len(pts)), np.array([0.0, 0.0, 1.0]), 0.3, sigma_up=0.05)
-    assert h == pytest.approx(0.1, abs=1e-3) and n[2] > np.cos(np.radians(0.05))
-    few = np.array([[0.0, 0.0, 0.1], [1.0, 0.0, 0.3]])
-    n, h = fit_floor(few, np.ones(2), np.array([0.0, 0.0, 1.0]), 0.3, sigma_up=1.0)
-    assert n.tolist() == [0.0, 0.0, 1.0] and h in (0.1, 0.3)   # the median, untilted
-
-
-def test_up_sigma_is_the_standard_error_of_the_mean_up():
-    Rs = np.stack([tilt(FLIP, d) for d in (2.0, -2.0, 2.0, -2.0)])
-    up = estimate_up(Rs, np.ones(4), 20.0)
-    s = up_sigma(Rs, np.ones(4), up, 20.0)                   # per-axis scatter / sqrt(4)
-    assert s == pytest.approx(np.sin(np.radians(2.0)) / np.sqrt(2.0) / 2.0, rel=1e-6)
-    assert up_sigma(np.stack([FLIP] * 3), np.ones(3), up, 20.0) < 1e-12
-    on_side = np.concatenate([Rs, tilt(FLIP, 90.0)[None]])  # an outlier does not count
-    assert up_sigma(on_side, np.ones(5), up, 20.0) == pytest.approx(s, rel=1e-6)
-
-
-def test_lowest_point_is_the_bottom_height():
-    verts = np.array([[0.0, -0.2, 0.0], [0.0, 0.3, 0.0]])
-    up = np.array([0.0, 0.0, 1.0])
-    R = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
-    low = lowest_point(R, np.array([0.0, 0.0, 1.0]), np.full(3, 2.0), verts, up)
-    assert low @ up == pytest.approx(bottom_height(R, np.array([0.0, 0.0, 1.0]),
-                                                   np.full(3, 2.0), verts, up))
 
 
 def floor_scene(bias: float, n_chairs: int = 4):

@@ -19,14 +19,7 @@ import numpy as np
 from ...core.config import merge
 from ..problem import ObjectProblem
 from ..solve import ObjectResult, data_cost, solve_object
-from .floor_plane import (
-    bottom_height,
-    estimate_up,
-    fit_floor,
-    lowest_point,
-    up_sigma,
-    weighted_median,
-)
+from .floor_plane import bottom_height, estimate_up, weighted_median
 from .walls import estimate_layout, horizontal_basis, nearest_direction, offset, yaws
 
 log = logging.getLogger(__name__)
@@ -57,18 +50,16 @@ def scene_prior_pass(problems: list[ObjectProblem], results: list[ObjectResult],
     up = estimate_up(np.stack([r.R for r in results]), weights, float(fl["max_up_deg"]))
     if up is None:
         return problems, results
-    rotations = np.stack([r.R for r in results])
-    sigma = up_sigma(rotations, weights, up, float(fl["max_up_deg"]))
-    floors = floor_targets(problems, results, fl, up, sigma) if fl["enabled"] else {}
+    floors = floor_targets(problems, results, fl, up) if fl["enabled"] else {}
     walls = layout_targets(problems, results, mh, up) if mh["enabled"] else {}
     problems, results = list(problems), list(results)
     quick = merge(cfg, {"solver": {"relative_error_tol": fl["relative_error_tol"]}})
     tol = (float(fl["max_cost_increase"]), float(mh["max_cost_increase"]))
     todo, tasks = sorted(set(floors) | set(walls)), []
     for i in todo:
-        plane, move_f = floors.get(i, (None, False))
+        height, move_f = floors.get(i, (None, False))
         direction, move_w = walls.get(i, (None, False))
-        floor = None if plane is None else (plane, move_f)
+        floor = None if height is None else ((up, height), move_f)
         wall = None if direction is None else ((direction, up), move_w)
         tasks.append((problems[i], results[i], floor, wall, quick, tol))
     chosen = (map_fn or (lambda fn, ts: [fn(t) for t in ts]))(_accepted, tasks)
@@ -127,33 +118,22 @@ def _candidates(floor: Prior, wall: Prior) -> list[tuple[Prior, Prior]]:
 
 
 def floor_targets(problems: list[ObjectProblem], results: list[ObjectResult], fl: dict,
-                  up: np.ndarray, sigma_up: float = 0.0
-                  ) -> dict[int, tuple[tuple[np.ndarray, float], bool]]:
-    """``{object index: ((3,) floor normal, its height), re-solve?)}`` for the objects on
-    the floor.
+                  up: np.ndarray) -> dict[int, tuple[float, bool]]:
+    """``{object index: (floor height, re-solve?)}`` for the objects on the floor.
 
-    The floor is the plane through the lowest points of the ``floor.classes`` objects (at
-    least ``floor.min_objects`` of them): normal to ``up`` at their detection-weighted
-    median height, then with ``floor.plane`` tilted to fit the bases near it
-    (:func:`.floor_plane.fit_floor`; ``sigma_up``: the standard error of ``up``, radians).
-    Those whose base lies within ``floor.tolerance`` of it get it; those already within
-    ``floor.min_offset`` need no re-solve for it.
+    The floor is the detection-weighted median base height of the ``floor.classes``
+    objects (at least ``floor.min_objects`` of them). Those whose base lies within
+    ``floor.tolerance`` of it get it; those already within ``floor.min_offset`` need no
+    re-solve for it.
     """
     on = [i for i, p in enumerate(problems) if p.cls in fl["classes"]]
     if len(on) < max(1, int(fl["min_objects"])):
         return {}
-    w = np.array([problems[i].n for i in on], dtype=float)
-    if fl["plane"]:
-        low = np.stack([lowest_point(results[i].R, results[i].centre, results[i].s,
-                                     problems[i].verts, up) for i in on])
-        normal, floor = fit_floor(low, w, up, float(fl["tolerance"]), sigma_up)
-        h = low @ normal
-    else:
-        h = np.array([bottom_height(results[i].R, results[i].centre, results[i].s,
-                                    problems[i].verts, up) for i in on])
-        normal, floor = up, weighted_median(h, w)
-    log.debug("floor at %.3f m along %s", floor, np.round(normal, 3))
-    return {i: ((normal, floor), abs(hi - floor) > float(fl["min_offset"]))
+    h = np.array([bottom_height(results[i].R, results[i].centre, results[i].s,
+                                problems[i].verts, up) for i in on])
+    floor = weighted_median(h, np.array([problems[i].n for i in on], dtype=float))
+    log.debug("floor at %.3f m along up %s", floor, np.round(up, 3))
+    return {i: (floor, abs(hi - floor) > float(fl["min_offset"]))
             for i, hi in zip(on, h) if abs(hi - floor) <= float(fl["tolerance"])}
 
 
