@@ -79,7 +79,8 @@ def solve_warnings(detections: DetectionSet, objects: Sequence[dict]) -> list[st
     return out
 
 
-DROP_REASONS = ("below-score-threshold", "too-short", "low-score", "not-static", "short-weak")
+DROP_REASONS = ("below-score-threshold", "too-short", "low-score", "not-static", "weak-in-track",
+                "short-weak")
 """Every ``reason`` code of a ``dropped`` record (docs/formats.md)."""
 
 
@@ -98,6 +99,8 @@ def _reason_texts(cfg: dict) -> dict[str, str]:
         "low-score": f"mean score below track.min_mean_score={t.get('min_mean_score')}",
         "not-static": "its centres fit no static 3D point (a moving object, a tracking "
                       "mix-up or wrong poses)",
+        "weak-in-track": f"scores below track.min_relative_score="
+                         f"{t.get('min_relative_score')} times its track's median score",
         "short-weak": f"fewer than merge.min_detections={m.get('min_detections')} detections "
                       f"and mean score below merge.short_min_score={m.get('short_min_score')}",
     }

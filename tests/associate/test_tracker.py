@@ -127,7 +127,8 @@ def test_static_check_filters_false_positive_tracks(monkeypatch):
     ds, _ = make_video(three_objects(), sideways(20, 0.05), extra=extra)
     assert len(track_detections(ds, config(min_length=3))) == 3
     monkeypatch.setattr(tracker, "MAX_STATIC_ERROR", None)
-    assert len(track_detections(ds, config(min_length=3, max_gap=5))) == 3 + 8
+    loose = config(min_length=3, max_gap=5, min_relative_score=0.0)    # the check alone
+    assert len(track_detections(ds, loose)) == 3 + 8
 
 
 def random_detection(rng: np.random.Generator) -> Detection:
@@ -582,3 +583,37 @@ def test_a_weak_track_does_not_wait_out_of_view():
     assert (weak.away, strong.away) == (0, 1)
     tracker.age_unseen([weak, strong], {}, away, cams[1])       # no floor: both wait
     assert (weak.away, strong.away) == (1, 2)
+
+
+def test_weak_detections_leave_a_well_detected_track():
+    """Two detections of object 0 score 0.3 against the track's 0.9 (a false positive linked
+    into it would): with ``min_relative_score`` 0.5 they leave the track, recorded as
+    ``weak-in-track``; a track that is weak throughout (object 1, 0.35) keeps every
+    detection, and with the rule off nothing changes."""
+    objs = three_objects()
+    objs[1].score = 0.35
+    ds, truth = make_video(objs, sideways(20, 0.05))
+    for frame in (5, 12):
+        (det,) = [d for d in ds.frames[frame].detections if truth[id(d)] == 0]
+        det.score = 0.3
+    dropped: list[dict] = []
+    tracks = track_detections(ds, config(min_relative_score=0.5), dropped)
+    sizes = {lab[0]: len(lab) for lab in labels(tracks, truth)}
+    assert sizes == {0: 18, 1: 20, 2: 20}
+    assert all(d.score > 0.3 for t in tracks for _, _, d in t if truth[id(d)] == 0)
+    (rec,) = [r for r in dropped if r["reason"] == "weak-in-track"]
+    assert (rec["stage"], rec["n_detections"], rec["frames"]) == ("track", 2, [5, 12])
+    off = track_detections(ds, config(min_relative_score=0.0))
+    assert sorted(len(t) for t in off) == [20, 20, 20]
+
+
+def test_without_weak_keeps_short_and_uniform_tracks():
+    p = TrackParams(min_relative_score=0.5)
+    obs = [(i, None, Detection(cls="chair", score=s, box=np.zeros(4), center=np.zeros(2)))
+           for i, s in enumerate([0.9, 0.3])]
+    kept = lambda o, q=p: [id(x) for x in tracker.without_weak(o, q)]
+    assert kept(obs[1:]) == [id(obs[1])]                          # one detection: kept
+    assert kept(obs) == [id(o) for o in obs]                      # median 0.6: 0.3 is half
+    assert kept(obs + obs[:1]) == [id(obs[0])] * 2                # median 0.9: 0.3 leaves
+    off = TrackParams(min_relative_score=0.0)
+    assert kept(obs + obs[:1], off) == [id(o) for o in obs + obs[:1]]

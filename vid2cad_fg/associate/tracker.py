@@ -34,7 +34,9 @@ to take a re-entering object's detections) does not wait. Tracks shorter than
 ``min_length`` (or than the video, if it is shorter) or with a mean score below
 ``min_mean_score`` are dropped at the end; with ``use_3d``, a track that no static 3D point
 explains is first split into the parts that one does (:func:`static_parts`: split, never
-drop -- only detections that fit no part are lost). Input ``track_id``
+drop -- only detections that fit no part are lost), and a detection scoring below
+``min_relative_score`` times its track's (part's) median score leaves it
+(:func:`without_weak`: a false positive linked into a well-detected object). Input ``track_id``
 values are never read; the result depends only on the input order.
 """
 
@@ -98,6 +100,7 @@ class TrackParams:
     max_unseen: int = _TRACK["max_unseen"]
     min_length: int = _TRACK["min_length"]
     min_mean_score: float = _TRACK["min_mean_score"]
+    min_relative_score: float = _TRACK["min_relative_score"]
     use_3d: bool = _TRACK["use_3d"]
     class_switch: bool = _TRACK["class_switch"]
     class_switch_cost: float = _TRACK["class_switch_cost"]
@@ -118,8 +121,8 @@ class TrackParams:
 
 
 TRACK_KEYS = ("score_threshold", "min_iou", "max_centre_dist", "max_gap", "max_unseen",
-              "min_length", "min_mean_score", "use_3d", "class_switch", "class_switch_cost",
-              "class_switch_iou")
+              "min_length", "min_mean_score", "min_relative_score", "use_3d", "class_switch",
+              "class_switch_cost", "class_switch_iou")
 """The keys of the ``track`` section that :class:`TrackParams` holds (all of them)."""
 
 
@@ -296,8 +299,8 @@ class Tracker:
         """The tracks of the frames so far as :func:`track_detections` returns them: split
         into static parts and filtered by length and score (drops recorded in ``dropped``)."""
         p = replace(self.params, min_length=min(self.params.min_length, self.frames))
-        return [part for t in self.tracks for part in static_parts(t, p, dropped)
-                if keep(part, p, t.cls, dropped)]
+        return [kept for t in self.tracks for part in static_parts(t, p, dropped)
+                if keep(kept := without_weak(part, p, t.cls, dropped), p, t.cls, dropped)]
 
 
 def frame_directions(camera: Camera, dets: list[Detection]) -> np.ndarray:
@@ -360,6 +363,22 @@ def keep(obs: list[Observation], p: TrackParams, cls: str = "",
     if float(np.mean([d.score for _, _, d in obs])) < p.min_mean_score:
         return _drop(dropped, "low-score", cls, obs)
     return True
+
+
+def without_weak(obs: list[Observation], p: TrackParams, cls: str = "",
+                 dropped: list[dict] | None = None) -> list[Observation]:
+    """``obs`` without the detections scoring below ``min_relative_score`` times the median
+    score of ``obs`` (recorded in ``dropped``, reason ``weak-in-track``): a false positive
+    linked into a well-detected track (scores about 0.25 against 0.9) pulls its solution and
+    its class and CAD votes, where given association never sees it."""
+    if p.min_relative_score <= 0 or len(obs) < 2:
+        return obs
+    scores = np.array([d.score for _, _, d in obs])
+    weak = scores < p.min_relative_score * np.median(scores)
+    if not weak.any():
+        return obs
+    _drop(dropped, "weak-in-track", cls, [o for o, w in zip(obs, weak) if w])
+    return [o for o, w in zip(obs, weak) if not w]
 
 
 def drop_record(stage: str, reason: str, cls: str, obs: list[Observation]) -> dict:
