@@ -2,8 +2,8 @@
 """Why automatic association gets a different estimate than the given one, object by object.
 
 For every ground-truth object that ``--association given`` gets right and ``auto`` does not
-(as :mod:`association_loss` counts them), the automatic object holding most of its
-detections is taken apart: which detections differ from the given object's (missing frames,
+(a loss, as :mod:`association_loss` counts them), and every one right only under ``auto``
+(a win), the automatic object holding most of its detections is taken apart: which detections differ from the given object's (missing frames,
 false positives or other objects' detections folded in), whether class or CAD differ, and a
 set of swaps that each change one thing of the automatic result and re-evaluate the scene:
 
@@ -17,7 +17,10 @@ set of swaps that each change one thing of the automatic result and re-evaluate 
 
 The costs printed are the full free cost (every term, no floor / layout prior) of the
 automatic object's free solution and of the cold re-solve, on the automatic object's
-detections. Output: one JSON line per lost object on stdout, a summary at the end.
+detections. ``cause``: ``context`` when the two objects hold the same detections and
+swapping the scene context alone turns the outcome (``given_ctx`` and ``given_obj`` disagree
+the right way), ``detections`` when they hold different detections, else ``estimate``.
+Output: one JSON line per object on stdout, a summary at the end.
 
     python tools/association_causes.py --profile harsh --seed 11000 --videos 60
 """
@@ -83,7 +86,7 @@ def held(problems, key):
                     zip(p.frames, p.boxes)) for p in problems]
 
 
-def video(seed: int, profile: str, variant: str) -> list[dict]:
+def video(seed: int, profile: str, variant: str, over: dict) -> tuple[list[dict], dict]:
     out = []
     with tempfile.TemporaryDirectory() as tmp:
         det, scene = synth_video(Path(tmp), seed=seed, n_objects=8, n_frames=40,
@@ -94,17 +97,18 @@ def video(seed: int, profile: str, variant: str) -> list[dict]:
         key = {(f.index, tuple(np.round(d.box, 6))): d.track_id for f in ds.frames
                for d in f.detections}
         n_det = Counter(v for v in key.values() if v is not None)
-        base = merge(default_config(), {"solver": {"workers": 1}})
+        base = merge(merge(default_config(), over), {"solver": {"workers": 1}})
         cg = merge(base, {"association": {"mode": "given"}})
         ca = merge(base, {"association": {"mode": "auto"}})
         (gp, gr), (gpf, grf) = pre_and_final(ds, cg)
         (ap, ar), (apf, arf) = pre_and_final(ds, ca)
         rg, ra = right_set(gt, ids, cg, gpf, grf), right_set(gt, ids, ca, apf, arf)
         hg, ha = held(gp, key), held(ap, key)
-        for tid in sorted(rg - ra, key=str):
+        for tid, way in ([(t, "loss") for t in sorted(rg - ra, key=str)]
+                         + [(t, "win") for t in sorted(ra - rg, key=str)]):
             k = max(range(len(ha)), key=lambda i: ha[i][tid], default=None)
             g = next(i for i, c in enumerate(hg) if c[tid])
-            rec = {"seed": seed, "object": tid, "cls": gp[g].cls}
+            rec = {"seed": seed, "object": tid, "cls": gp[g].cls, "way": way}
             if k is None or ha[k][tid] == 0:
                 rec["kind"] = "lost"
                 out.append(rec)
@@ -135,6 +139,10 @@ def video(seed: int, profile: str, variant: str) -> list[dict]:
             p3[k], r3[k] = gp[g], gr[g]
             rec["given_obj"] = tid in right_set(gt, ids, ca, *scene_prior_pass(p3, r3, ca))
             rec["given_obj_free"] = tid in right_set(gt, ids, ca, p3, r3)
+            same = set(fa) == set(fg)
+            ctx = rec["given_ctx"] != rec["given_obj"] and rec["given_ctx"] == (way == "loss")
+            rec["cause"] = ("context" if same and ctx else "detections" if not same
+                            else "estimate")
             out.append(rec)
         summary = {"seed": seed, "given_right": len(rg), "auto_right": len(ra),
                    "auto_only": len(ra - rg)}
@@ -147,13 +155,19 @@ def main() -> int:
     ap.add_argument("--variant", default="standard")
     ap.add_argument("--seed", type=int, default=11000)
     ap.add_argument("--videos", type=int, default=10)
+    ap.add_argument("--set", action="append", default=[], help="section.key=json value")
     a = ap.parse_args()
+    over: dict = {}
+    for s in a.set:
+        k, v = s.split("=", 1)
+        sec, name = k.split(".")
+        over.setdefault(sec, {})[name] = json.loads(v)
     kinds, tot = Counter(), Counter()
     for s in range(a.seed, a.seed + a.videos):
-        recs, summ = video(s, a.profile, a.variant)
+        recs, summ = video(s, a.profile, a.variant, over)
         tot.update({k: v for k, v in summ.items() if k != "seed"})
         for r in recs:
-            kinds[r["kind"]] += 1
+            kinds[f'{r["way"]} {r["kind"]} {r.get("cause", "lost")}'] += 1
             sys.stdout.write(json.dumps(r) + "\n")
         sys.stdout.write(json.dumps(summ) + "\n")
         sys.stdout.flush()
