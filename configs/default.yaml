@@ -75,8 +75,8 @@ track:                       # tracking-by-detection (vid2cad_fg/associate/track
                              #   not for a track below min_mean_score)
   min_length: 1              # tracks (or split parts) with fewer detections are dropped
   min_mean_score: 0.3        # tracks with a lower mean detection score are dropped
-  min_relative_score: 0.5    # detections scoring below this times their track's median
-                             #   score leave it (weak-in-track; 0: off)
+  min_relative_score: 0.0    # > 0: detections scoring below this times their track's
+                             #   median score leave it (weak-in-track); 0: off
   use_3d: true               # predict a track's box by reprojecting its running 3D estimate
                              #   (else its last box); also splits tracks no static point explains
   class_switch: true         # also link detections of another class than the track's (at a cost)

@@ -40,12 +40,13 @@ def table_errors(cfg: dict) -> tuple[float, float, float, list[int]]:
 
 
 def test_ghosts_leave_the_track_and_the_table_is_exact():
-    t_err, r_err, s_err, frames = table_errors({})
+    t_err, r_err, s_err, frames = table_errors({"track": {"min_relative_score": 0.5}})
     assert not set(GHOSTS) & set(frames) and len(frames) == 18
     assert t_err < 1e-4 and r_err < 0.01 and s_err < 1e-4          # noise-free: exact
 
 
-def test_without_the_rule_the_ghosts_pull_the_table():
-    t_err, r_err, s_err, frames = table_errors({"track": {"min_relative_score": 0.0}})
+def test_by_default_the_ghosts_pull_the_table():
+    """The rule is off by default (it did not win on the confirmation seeds)."""
+    t_err, r_err, s_err, frames = table_errors({})
     assert set(GHOSTS) <= set(frames)
     assert r_err > 1.0 and t_err > 1e-3 and s_err > 1e-3           # 1.6 deg, 9 mm, 0.4 %
