@@ -27,7 +27,6 @@ Output: one JSON line per object on stdout, a summary at the end.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import tempfile
@@ -50,6 +49,9 @@ from vid2cad_fg.io import parse_detections, parse_scene
 from vid2cad_fg.kit.synth.simulate import synth_video
 from vid2cad_fg.merge.fragments import merge_steps
 from vid2cad_fg.pipeline import SolveResult, _solve_one, build_problems, object_json, problem_for
+
+sys.path.insert(0, str(ROOT / "tools"))
+from association_loss import overrides, video_parser
 
 
 def full_cost(problem, cfg, result) -> float:
@@ -150,18 +152,8 @@ def video(seed: int, profile: str, variant: str, over: dict) -> tuple[list[dict]
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--profile", default="harsh")
-    ap.add_argument("--variant", default="standard")
-    ap.add_argument("--seed", type=int, default=11000)
-    ap.add_argument("--videos", type=int, default=10)
-    ap.add_argument("--set", action="append", default=[], help="section.key=json value")
-    a = ap.parse_args()
-    over: dict = {}
-    for s in a.set:
-        k, v = s.split("=", 1)
-        sec, name = k.split(".")
-        over.setdefault(sec, {})[name] = json.loads(v)
+    a = video_parser(11000).parse_args()
+    over = overrides(a.set)
     kinds, tot = Counter(), Counter()
     for s in range(a.seed, a.seed + a.videos):
         recs, summ = video(s, a.profile, a.variant, over)

@@ -80,21 +80,33 @@ def video_losses(seed: int, profile: str, variant: str, over: dict,
     return out
 
 
-def main() -> int:
+def video_parser(first_seed: int) -> argparse.ArgumentParser:
+    """The options of the per-video association tools: profile, variant, seeds, --set."""
     ap = argparse.ArgumentParser()
     ap.add_argument("--profile", default="harsh")
     ap.add_argument("--variant", default="standard")
-    ap.add_argument("--seed", type=int, default=10000)
+    ap.add_argument("--seed", type=int, default=first_seed)
     ap.add_argument("--videos", type=int, default=10)
     ap.add_argument("--set", action="append", default=[], help="section.key=json value")
-    ap.add_argument("--out", type=Path)
-    ap.add_argument("--detail", action="store_true", help="one line per lost object (stderr)")
-    a = ap.parse_args()
+    return ap
+
+
+def overrides(sets: list[str]) -> dict:
+    """The configuration overrides of ``--set section.key=json`` options."""
     over: dict = {}
-    for s in a.set:
+    for s in sets:
         k, v = s.split("=", 1)
         sec, name = k.split(".")
         over.setdefault(sec, {})[name] = json.loads(v)
+    return over
+
+
+def main() -> int:
+    ap = video_parser(10000)
+    ap.add_argument("--out", type=Path)
+    ap.add_argument("--detail", action="store_true", help="one line per lost object (stderr)")
+    a = ap.parse_args()
+    over = overrides(a.set)
     total = Counter()
     for k in range(a.videos):
         c = video_losses(a.seed + k, a.profile, a.variant, over, a.detail)
