@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import logging
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import gtsam
@@ -338,6 +340,25 @@ def test_the_floor_height_is_a_variable_of_the_scene_graph(drifted):
         if want:
             height = problems[floored[0]].floor[1]
             assert values.atVector(floor_key())[0] == pytest.approx(height)
+
+
+def test_floored_objects_that_disagree_on_the_floor_height_are_warned_of(drifted, caplog):
+    """One floor variable for the scene: an object offered another height (not from the
+    scene pass) joins it with a warning; agreeing heights give none."""
+    cfg, problems, results, frames, poses, joint = _batch_scene(drifted[1])
+    floored = [i for i in joint if problems[i].floor is not None and problems[i].priors_solved]
+    assert len(floored) >= 2
+    c = merge(cfg, {"cameras": {"floor_sigma_m": 0.2}})
+    with caplog.at_level(logging.WARNING, logger="vid2cad_fg.graph.scene"):
+        scene_graph(problems, results, joint, frames, poses, c)
+    assert not caplog.records
+    up, height = problems[floored[1]].floor
+    moved = list(problems)
+    moved[floored[1]] = replace(problems[floored[1]], floor=(up, height + 0.3))
+    with caplog.at_level(logging.WARNING, logger="vid2cad_fg.graph.scene"):
+        scene_graph(moved, results, joint, frames, poses, c)
+    (rec,) = caplog.records
+    assert f"floor height {height + 0.3:.3f} m joins the scene's {height:.3f} m" in rec.getMessage()
 
 
 def test_a_floor_height_variable_is_recovered():

@@ -48,6 +48,8 @@ from .solve import (
 )
 
 log = logging.getLogger(__name__)
+FLOOR_AGREE_M = 1e-6    # floored objects whose heights differ by more share one floor
+                        #   variable with a warning (the scene pass gives them one)
 
 JOINT_STATUSES = ("converged", "max-iterations")
 """Objects of these per-object statuses join the scene graph; the others (degenerate,
@@ -331,6 +333,10 @@ def add_object(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
             values.insert(floor_key(), np.array([float(height)]))
             graph.add(gtsam.PriorFactorVector(floor_key(), np.array([float(height)]),
                       gtsam.noiseModel.Isotropic.Sigma(1, cfg["cameras"]["floor_sigma_m"])))
+        elif abs(float(values.atVector(floor_key())[0]) - float(height)) > FLOOR_AGREE_M:
+            log.warning("object %s: floor height %.3f m joins the scene's %.3f m (one floor "
+                        "variable)", problem.cls, float(height),
+                        float(values.atVector(floor_key())[0]))
         graph.add(keyed_floor_factor(problem.verts, up, cfg["weights"]["floor"] * problem.n,
                                      cfg["robust"]["floor"], keys, floor_key()))
     add_weak_priors(graph, keys)
