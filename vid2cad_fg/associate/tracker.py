@@ -34,9 +34,9 @@ to take a re-entering object's detections) does not wait. Tracks shorter than
 ``min_length`` (or than the video, if it is shorter) or with a mean score below
 ``min_mean_score`` are dropped at the end; with ``use_3d``, a track that no static 3D point
 explains is first split into the parts that one does (:func:`static_parts`: split, never
-drop -- only detections that fit no part are lost), and a detection scoring below
-``min_relative_score`` times its track's (part's) median score leaves it
-(:func:`without_weak`: a false positive linked into a well-detected object). Input ``track_id``
+drop -- only detections that fit no part are lost), and with ``min_relative_score`` > 0
+(off by default) a detection scoring below it times its track's (part's) median score leaves
+it (:func:`without_weak`: a false positive linked into a well-detected object). Input ``track_id``
 values are never read; the result depends only on the input order.
 """
 
