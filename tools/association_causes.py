@@ -45,13 +45,12 @@ from vid2cad_fg.eval.scan2cad import evaluate
 from vid2cad_fg.graph.factors.centre import centre_rays
 from vid2cad_fg.graph.priors import scene_prior_pass
 from vid2cad_fg.graph.solve import build_graph, solve_object, warm_values
-from vid2cad_fg.io import parse_detections, parse_scene
-from vid2cad_fg.kit.synth.simulate import synth_video
+from vid2cad_fg.io import parse_scene
 from vid2cad_fg.merge.fragments import merge_steps
 from vid2cad_fg.pipeline import SolveResult, _solve_one, build_problems, object_json, problem_for
 
 sys.path.insert(0, str(ROOT / "tools"))
-from association_loss import overrides, video_parser
+from association_loss import bench_video, overrides, owners, video_parser
 
 
 def full_cost(problem, cfg, result) -> float:
@@ -91,13 +90,8 @@ def held(problems, key):
 def video(seed: int, profile: str, variant: str, over: dict) -> tuple[list[dict], dict]:
     out = []
     with tempfile.TemporaryDirectory() as tmp:
-        det, scene = synth_video(Path(tmp), seed=seed, n_objects=8, n_frames=40,
-                                 profile=profile, variant=variant)
-        ds = parse_detections(det, file=f"{profile}-{seed}", base_dir=Path(tmp))
-        gt = parse_scene(scene, file="gt")
-        ids = [o["id"] for o in scene["objects"]]
-        key = {(f.index, tuple(np.round(d.box, 6))): d.track_id for f in ds.frames
-               for d in f.detections}
+        ds, gt, ids = bench_video(Path(tmp), seed, profile, variant)
+        key = owners(ds)
         n_det = Counter(v for v in key.values() if v is not None)
         base = merge(merge(default_config(), over), {"solver": {"workers": 1}})
         cg = merge(base, {"association": {"mode": "given"}})

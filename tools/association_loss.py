@@ -40,14 +40,19 @@ def owners(ds) -> dict:
             for d in f.detections}
 
 
+def bench_video(folder: Path, seed: int, profile: str, variant: str):
+    """The bench's simulated video of ``seed`` (8 objects, 40 frames), written to ``folder``:
+    (parsed detections, parsed ground truth, the ground-truth object ids in scene order)."""
+    det, scene = synth_video(folder, seed=seed, n_objects=8, n_frames=40, profile=profile,
+                             variant=variant)
+    ds = parse_detections(det, file=f"{profile}-{seed}", base_dir=folder)
+    return ds, parse_scene(scene, file="gt"), [o["id"] for o in scene["objects"]]
+
+
 def video_losses(seed: int, profile: str, variant: str, over: dict,
                  detail: bool = False) -> Counter:
     with tempfile.TemporaryDirectory() as tmp:
-        det, scene = synth_video(Path(tmp), seed=seed, n_objects=8, n_frames=40, profile=profile,
-                                 variant=variant)
-        ds = parse_detections(det, file=f"{profile}-{seed}", base_dir=Path(tmp))
-        gt = parse_scene(scene, file="gt")
-        ids = [o["id"] for o in scene["objects"]]
+        ds, gt, ids = bench_video(Path(tmp), seed, profile, variant)
         key = owners(ds)
         right, held, err = {}, {}, {}
         for mode in ("given", "auto"):

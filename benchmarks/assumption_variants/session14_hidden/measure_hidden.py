@@ -39,9 +39,11 @@ from vid2cad_fg.core.config import default_config, merge
 from vid2cad_fg.eval.odam import odam_metrics
 from vid2cad_fg.eval.scan2cad import evaluate
 from vid2cad_fg.graph.factors.box import box_residual
-from vid2cad_fg.io import parse_detections, parse_scene
+from vid2cad_fg.io import parse_scene
 from vid2cad_fg.kit.bench import cad_boxes
-from vid2cad_fg.kit.synth.simulate import synth_video
+
+sys.path.insert(0, str(ROOT / "tools"))
+from association_loss import bench_video, owners
 
 ORIGINAL = frag.drop_short
 STATE: dict = {"frames": None, "keep_below": None, "min_own": 0.0, "log": []}
@@ -123,13 +125,8 @@ def scored(ds, cfg, gt, ids, box_of, keep_below):
 
 def video(profile, variant, seed, thresholds, min_own=0.0):
     with tempfile.TemporaryDirectory() as tmp:
-        det, scene = synth_video(Path(tmp), seed=seed, n_objects=8, n_frames=40,
-                                 profile=profile, variant=variant)
-        ds = parse_detections(det, file=f"{profile}-{seed}", base_dir=Path(tmp))
-        gt = parse_scene(scene, file="gt")
-        ids = [o["id"] for o in scene["objects"]]
-        owner = {(f.index, tuple(np.round(d.box, 6))): d.track_id for f in ds.frames
-                 for d in f.detections}
+        ds, gt, ids = bench_video(Path(tmp), seed, profile, variant)
+        owner = owners(ds)
         STATE["min_own"] = min_own
         cfg = merge(default_config(), {"association": {"mode": "auto"}, "solver": {"workers": 1}})
         box_of = cad_boxes(ds)
